@@ -1,0 +1,1 @@
+"""control stage of the RSPT pipeline (see the package docstring)."""

@@ -1,0 +1,1 @@
+"""evaluate stage of the RSPT pipeline (see the package docstring)."""

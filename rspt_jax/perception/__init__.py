@@ -1,0 +1,1 @@
+"""perception stage of the RSPT pipeline (see the package docstring)."""

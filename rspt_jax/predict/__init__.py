@@ -1,0 +1,1 @@
+"""predict stage of the RSPT pipeline (see the package docstring)."""

@@ -1,0 +1,1 @@
+"""sim stage of the RSPT pipeline (see the package docstring)."""
