@@ -1,0 +1,248 @@
+"""Actor-critic networks of the tracker (RSPT motion controller) and the adversarial target.
+
+Tracker (paper §Motion Controller): ``Phi_t = [Vis_t, E'_map(M_t^0), E'_traj(tau_hat_t)]``
+is fed to an MLP with a categorical policy head over the 7 actions of
+:mod:`rspt_jax.sim.actions` and a value head. ``E'_map`` is a small CNN over the
+tracker-centric grid map and ``E'_traj`` an LSTM over the F predicted future steps of the
+GMM trajectory prediction; both have their own parameters (the paper: "identical
+architecture as E_map and E_traj, but independent parameters"). The switches of
+:class:`TrackerNetConfig` give the paper's ablations:
+
+=========  =========  =========
+name       use_map    use_pred
+=========  =========  =========
+VisT       False      False
+VisT+RS    True       False
+VisT+PT    False      True
+RSPT       True       True
+=========  =========  =========
+
+A switched-off input is never read, so it may be ``None`` in the observation.
+
+Target (AD-VAT+ asymmetric dueling): sees ground truth, namely both relative poses and a
+ground-truth local map.
+
+Every module accepts any number of leading batch dimensions (including none) and is
+jittable and vmappable. ``apply`` returns ``(logits (..., 7), value (...))``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import flax.linen as nn
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from rspt_jax.sim.actions import NUM_ACTIONS
+
+
+@flax.struct.dataclass
+class TrackerObs:
+    """Observation of the tracker policy, in the tracker ("ego") frame.
+
+    Fields (``...`` = any leading batch dims, identical for all fields):
+      vis: (..., 5) float32. ``[P01_x, P01_y, P1last_x, P1last_y, C_inv]``: current relative
+        position of the target (m), last position where the target was seen (m, in the
+        current tracker frame), and ``C_inv`` the number of consecutive steps the target has
+        been invisible (steps, >= 0; scaled by ``TrackerNetConfig.c_inv_scale`` in the net).
+      local_map: (..., 40, 40, 2) float32. Tracker-centric grid map, channels
+        [occupancy probability in [0, 1] (0.5 unknown), observed mask in {0, 1}].
+        May be ``None`` when ``use_map=False``.
+      pred: (..., F, 5K) float32. Predicted target trajectory per future step, as made by
+        :func:`flatten_prediction`: ``[softmax weights (K), means (2K, m, xy interleaved
+        per component), stds (2K, m)]``. May be ``None`` when ``use_pred=False``.
+    """
+
+    vis: jax.Array
+    local_map: jax.Array | None
+    pred: jax.Array | None
+
+
+@flax.struct.dataclass
+class TargetObs:
+    """Observation of the adversarial target policy (ground truth).
+
+    Fields (``...`` = any leading batch dims):
+      rel_pose: (..., 10) float32. ``[x, y, cos, sin, dist]`` of the tracker seen from the
+        target (target frame; x, y, dist in m; cos/sin of the tracker's yaw minus the
+        target's), then the same five for the target seen from the tracker (tracker frame).
+      local_map: (..., 40, 40, C) float32 with C in {1, 2}. Ground-truth local map around the
+        target (occupancy in [0, 1], optional observed-mask channel).
+    """
+
+    rel_pose: jax.Array
+    local_map: jax.Array
+
+
+def flatten_prediction(logits: jax.Array, mean: jax.Array, std: jax.Array) -> jax.Array:
+    """Flatten a GMM trajectory prediction into the ``TrackerObs.pred`` layout.
+
+    Args:
+      logits: (..., F, K) unnormalised mixture log-weights.
+      mean: (..., F, K, 2) component means (m, tracker frame).
+      std: (..., F, K, 2) component standard deviations (m).
+
+    Returns:
+      (..., F, 5K) float32: ``[softmax(logits) (K), mean (2K), std (2K)]`` per step.
+    """
+    lead = mean.shape[:-2]
+    weights = jax.nn.softmax(logits, axis=-1)
+    return jnp.concatenate(
+        [weights, mean.reshape(*lead, -1), std.reshape(*lead, -1)], axis=-1
+    ).astype(jnp.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackerNetConfig:
+    """Architecture of :class:`TrackerNet`.
+
+    Fields:
+      use_map: feed ``E'_map(local_map)`` to the MLP (default True: RSPT; False for VisT and
+        VisT+PT, paper Table ablations).
+      use_pred: feed ``E'_traj(pred)`` to the MLP (default True: RSPT; False for VisT and
+        VisT+RS).
+      conv_features: channels of the 3x3 stride-2 conv layers of the map CNN (default
+        (16, 32, 32): small CNN, our choice; the paper does not give sizes).
+      map_features: width of the dense layer after the CNN (default 128, our choice).
+      rnn_features: LSTM hidden size of the prediction encoder (default 64, our choice).
+      mlp_features: hidden widths of the shared MLP torso (default (256, 256), our choice).
+      c_inv_scale: ``C_inv`` is divided by this inside the net (default 50 steps = the lost
+        termination patience, DESIGN.md, so the input lies in [0, 1] before termination).
+      num_actions: size of the categorical policy (default NUM_ACTIONS = 7, paper).
+    """
+
+    use_map: bool = True
+    use_pred: bool = True
+    conv_features: Sequence[int] = (16, 32, 32)
+    map_features: int = 128
+    rnn_features: int = 64
+    mlp_features: Sequence[int] = (256, 256)
+    c_inv_scale: float = 50.0
+    num_actions: int = NUM_ACTIONS
+
+
+@dataclasses.dataclass(frozen=True)
+class TargetNetConfig:
+    """Architecture of :class:`TargetNet`.
+
+    Fields:
+      use_map: feed the CNN features of the ground-truth local map (default True, DESIGN.md:
+        target sees "ground-truth relative poses (+ local GT map)").
+      conv_features: conv channels of the map CNN (default (16, 32, 32), as the tracker).
+      map_features: dense width after the CNN (default 128, as the tracker).
+      mlp_features: hidden widths of the MLP torso (default (256, 256), as the tracker).
+      dist_scale: distances/positions of ``rel_pose`` are divided by this (default 2.5 m =
+        the expected tracking distance rho*, DESIGN.md).
+      num_actions: size of the categorical policy (default NUM_ACTIONS = 7).
+    """
+
+    use_map: bool = True
+    conv_features: Sequence[int] = (16, 32, 32)
+    map_features: int = 128
+    mlp_features: Sequence[int] = (256, 256)
+    dist_scale: float = 2.5
+    num_actions: int = NUM_ACTIONS
+
+
+def _ortho(scale: float) -> nn.initializers.Initializer:
+    return nn.initializers.orthogonal(scale)
+
+
+class MapEncoder(nn.Module):
+    """CNN ``(B, H, W, C) -> (B, map_features)``: conv3x3/2 + ReLU layers, dense + ReLU."""
+
+    conv_features: Sequence[int] = (16, 32, 32)
+    map_features: int = 128
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for f in self.conv_features:
+            x = nn.Conv(f, (3, 3), strides=(2, 2), padding="SAME",
+                        kernel_init=_ortho(math.sqrt(2.0)))(x)
+            x = nn.relu(x)
+        x = x.reshape(x.shape[0], -1)
+        return nn.relu(nn.Dense(self.map_features, kernel_init=_ortho(math.sqrt(2.0)))(x))
+
+
+class SeqEncoder(nn.Module):
+    """LSTM over a sequence ``(B, T, D) -> (B, features)``: the last hidden state."""
+
+    features: int = 64
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        cell = nn.OptimizedLSTMCell(self.features)
+        (_, h), _ = nn.RNN(cell, return_carry=True)(x)
+        return h
+
+
+class _ActorCriticHead(nn.Module):
+    """MLP torso + policy logits (orthogonal 0.01 init) + scalar value (init 1.0)."""
+
+    mlp_features: Sequence[int]
+    num_actions: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+        for f in self.mlp_features:
+            x = nn.relu(nn.Dense(f, kernel_init=_ortho(math.sqrt(2.0)))(x))
+        logits = nn.Dense(self.num_actions, kernel_init=_ortho(0.01), name="policy")(x)
+        value = nn.Dense(1, kernel_init=_ortho(1.0), name="value")(x)[..., 0]
+        return logits, value
+
+
+def _flat(x: jax.Array, n_trailing: int) -> jax.Array:
+    """Merge all leading dims of ``x`` (all but the last ``n_trailing``) into one."""
+    return x.reshape((-1,) + x.shape[x.ndim - n_trailing:])
+
+
+class TrackerNet(nn.Module):
+    """RSPT motion controller ``TrackerObs -> (logits (..., A), value (...))``."""
+
+    config: TrackerNetConfig = TrackerNetConfig()
+
+    @nn.compact
+    def __call__(self, obs: TrackerObs) -> tuple[jax.Array, jax.Array]:
+        cfg = self.config
+        lead = obs.vis.shape[:-1]
+        vis = _flat(obs.vis, 1).astype(jnp.float32)
+        vis = jnp.concatenate([vis[:, :4], vis[:, 4:5] / cfg.c_inv_scale], axis=-1)
+        feats = [vis]
+        if cfg.use_map:
+            m = _flat(obs.local_map, 3).astype(jnp.float32)
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, name="map_enc")(m))
+        if cfg.use_pred:
+            p = _flat(obs.pred, 2).astype(jnp.float32)
+            feats.append(SeqEncoder(cfg.rnn_features, name="traj_enc")(p))
+        logits, value = _ActorCriticHead(cfg.mlp_features, cfg.num_actions, name="head")(
+            jnp.concatenate(feats, axis=-1))
+        return logits.reshape(*lead, cfg.num_actions), value.reshape(lead)
+
+
+class TargetNet(nn.Module):
+    """Adversarial target policy ``TargetObs -> (logits (..., A), value (...))``."""
+
+    config: TargetNetConfig = TargetNetConfig()
+
+    @nn.compact
+    def __call__(self, obs: TargetObs) -> tuple[jax.Array, jax.Array]:
+        cfg = self.config
+        lead = obs.rel_pose.shape[:-1]
+        pose = _flat(obs.rel_pose, 1).astype(jnp.float32)
+        is_length = jnp.array([True, True, False, False, True] * 2)
+        feats = [jnp.where(is_length, pose / cfg.dist_scale, pose)]
+        if cfg.use_map:
+            m = _flat(obs.local_map, 3).astype(jnp.float32)
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, name="map_enc")(m))
+        logits, value = _ActorCriticHead(cfg.mlp_features, cfg.num_actions, name="head")(
+            jnp.concatenate(feats, axis=-1))
+        return logits.reshape(*lead, cfg.num_actions), value.reshape(lead)
+
+
+def param_count(params) -> int:
+    """Total number of scalars in a parameter pytree."""
+    return int(sum(x.size for x in jax.tree_util.tree_leaves(params)))

@@ -1,0 +1,220 @@
+"""Occupancy grid map (paper, Method: Structure Reconstruction, M0_t = SR(D_t, K, P0_t)).
+
+Per env, a world-frame log-odds grid (:class:`GridMapState`) accumulates evidence from
+every depth image, placed with the (possibly noisy) tracker pose; each step the
+tracker-centric map ``M0_t`` is read out of it, rotated into the tracker's heading.
+
+World grid: ``world_cells x world_cells`` square cells of ``world_cell_m`` centred on
+``world_origin``; cell ``[a, b]`` covers world x in ``[x0 + a res, x0 + (a + 1) res)`` and y
+likewise, ``x0 = origin_x - world_cells res / 2``. Default 128 x 0.25 m = 32 m square, which
+holds the 26 m training room with margin; larger scenes need a larger grid (points outside
+it are dropped, readouts outside it are "unobserved").
+
+Update (one frame, :func:`update_map`):
+
+* Hits: pixels with depth > 0 whose back-projected point lies in the height band
+  ``[z_min, z_max]`` and within ``max_range`` (horizontal), moved to the world frame, are
+  counted per cell (scatter-add).
+* Free space: a virtual 2-D laser scan, one ray per image column (every pixel of a column
+  lies in one vertical plane through the camera, so a column has one azimuth). The column's
+  free length is the horizontal distance of its nearest in-band hit; a column without one is
+  free as far as its pixels' rays stay inside the height band: up to the hit, or up to
+  where the ray leaves the band (for a floor hit that is where it drops below ``z_min``,
+  slightly before the floor point; a ray that hits nothing counts to ``max_range`` along
+  the ray), whichever is nearer, longest over the column. Samples every ``free_step_m``
+  from the camera (0 included) strictly short of the free length are counted per cell.
+  Cells behind a short obstacle that higher rays pass over therefore stay unknown.
+* Per cell and frame, at most one observation: ``+l_hit`` if it got at least ``min_hits``
+  hit points, else ``+l_miss`` if a free sample fell in it (a hit wins over free space, so
+  a ray never clears the cell it ends in), else nothing; log-odds are clamped to
+  ``[l_min, l_max]``; ``n_obs`` counts the frames that touched the cell. Unseen cells keep
+  the prior 0 and ``n_obs = 0``.
+
+Readout (:func:`local_map`): ``local_cells x local_cells`` cells of ``local_cell_m``
+covering ego x, y in ``[-half, half)`` with ``half = local_cells local_cell_m / 2``; index
+``[i, j]`` with ``i = floor((x + half) / res)`` along ego x, ``j`` along ego y. Each cell
+gathers ``readout_subsamples^2`` points on a regular sub-grid (nearest world cell each):
+it is observed if any sub-sample is, and its log-odds is the largest among the observed
+sub-samples (an obstacle anywhere in the cell makes it occupied). Channels:
+``[sigmoid(logodds) (0.5 where unobserved), observed {0, 1}]``.
+
+Defaults: log-odds ``l_hit = log(0.7 / 0.3)``, ``l_miss = log(0.4 / 0.6)``, clamp
+``[logit(0.12), logit(0.97)]`` are OctoMap's (Hornung et al. 2013) sensor model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rspt_jax.perception.camera_model import backproject, ego_to_world, pixel_rays
+
+
+@dataclasses.dataclass(frozen=True)
+class GridMapConfig:
+    """World log-odds grid and the tracker-centric readout.
+
+    Attributes:
+        world_cells: cells per side of the world grid. Default 128 (chosen: 32 m square).
+        world_cell_m: world cell size, metres. Default 0.25 (chosen: half the readout cell,
+            so a rotated readout samples 2 x 2 world cells per cell).
+        world_origin: world (x, y) of the grid centre, metres. Default (0, 0), the arena
+            origin of the scene generator.
+        l_hit: log-odds added to a cell hit in a frame. Default 0.847 = logit(0.7) (OctoMap).
+        l_miss: log-odds added to a cell seen free in a frame. Default -0.405 = logit(0.4)
+            (OctoMap).
+        l_min: lower log-odds clamp. Default -1.992 = logit(0.12) (OctoMap).
+        l_max: upper log-odds clamp. Default 3.476 = logit(0.97) (OctoMap).
+        min_hits: hit points a cell needs in one frame to count as hit. Default 1.
+        z_min: lower edge of the point height band above the floor, metres. Default 0.1
+            (DESIGN.md).
+        z_max: upper edge of the height band, metres. Default 2.0 (DESIGN.md).
+        max_range: horizontal range of the evidence, metres. Default 10 (camera range).
+        free_step_m: spacing of the free-space samples along a scan ray, metres. Default
+            0.25 (one world cell).
+        mount_height: camera height above the floor, metres. Default 0.8 (DESIGN.md).
+        local_cells: readout cells per side. Default 40 (paper: 40 x 40).
+        local_cell_m: readout cell size, metres. Default 0.5 (paper: 50 cm, +-10 m).
+        readout_subsamples: sub-samples per readout cell and axis. Default 2
+            (= local_cell_m / world_cell_m).
+    """
+
+    world_cells: int = 128
+    world_cell_m: float = 0.25
+    world_origin: tuple[float, float] = (0.0, 0.0)
+    l_hit: float = math.log(0.7 / 0.3)
+    l_miss: float = math.log(0.4 / 0.6)
+    l_min: float = math.log(0.12 / 0.88)
+    l_max: float = math.log(0.97 / 0.03)
+    min_hits: int = 1
+    z_min: float = 0.1
+    z_max: float = 2.0
+    max_range: float = 10.0
+    free_step_m: float = 0.25
+    mount_height: float = 0.8
+    local_cells: int = 40
+    local_cell_m: float = 0.5
+    readout_subsamples: int = 2
+
+
+@struct.dataclass
+class GridMapState:
+    """World-frame occupancy evidence of one env.
+
+    Attributes:
+        logodds: (world_cells, world_cells) float32 occupancy log-odds, prior 0, indexed
+            [a, b] with a along world x, b along world y.
+        n_obs: (world_cells, world_cells) int32 number of frames that gave the cell evidence
+            (0 = never observed; distinguishes "observed, balanced evidence" from unknown).
+    """
+
+    logodds: jax.Array
+    n_obs: jax.Array
+
+
+def init_map(cfg: GridMapConfig) -> GridMapState:
+    """An empty map (every cell at the prior, unobserved); also the reset."""
+    n = cfg.world_cells
+    return GridMapState(logodds=jnp.zeros((n, n), jnp.float32), n_obs=jnp.zeros((n, n), jnp.int32))
+
+
+def world_cell_index(p_world: jax.Array, cfg: GridMapConfig) -> tuple[jax.Array, jax.Array]:
+    """Flat world-cell index of world xy points (..., 2) and whether they lie in the grid.
+
+    Outside points get index ``world_cells ** 2`` (one past the end, for ``mode="drop"``).
+    """
+    n = cfg.world_cells
+    x0 = cfg.world_origin[0] - 0.5 * n * cfg.world_cell_m
+    y0 = cfg.world_origin[1] - 0.5 * n * cfg.world_cell_m
+    a = jnp.floor((p_world[..., 0] - x0) / cfg.world_cell_m).astype(jnp.int32)
+    b = jnp.floor((p_world[..., 1] - y0) / cfg.world_cell_m).astype(jnp.int32)
+    inside = (a >= 0) & (a < n) & (b >= 0) & (b < n)
+    return jnp.where(inside, a * n + b, n * n), inside
+
+
+def _count(idx: jax.Array, valid: jax.Array, size: int) -> jax.Array:
+    flat = jnp.where(valid, idx, size).ravel()
+    return jnp.zeros(size, jnp.int32).at[flat].add(1, mode="drop")
+
+
+def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Array,
+               cfg: GridMapConfig) -> GridMapState:
+    """Fuse one depth image into the map.
+
+    Args:
+        state: the env's map.
+        depth: (H, W) z-depth, metres, 0 = no hit.
+        pose: (3,) tracker pose estimate (x, y, yaw) used to place the points.
+        k: (3, 3) intrinsics.
+        cfg: map config.
+    """
+    h, w = depth.shape
+    size = cfg.world_cells * cfg.world_cells
+    rays = pixel_rays(k, h, w)
+    xn, yn = rays[..., 0], rays[..., 1]
+    horiz = jnp.sqrt(1.0 + xn * xn)
+    pts = backproject(k, depth, cfg.mount_height)
+    valid = depth > 0
+    hdist = depth * horiz
+    in_band = valid & (pts[..., 2] >= cfg.z_min) & (pts[..., 2] <= cfg.z_max) & (hdist <= cfg.max_range)
+    hit_idx, _ = world_cell_index(ego_to_world(pose, pts[..., :2]), cfg)
+    hits = _count(hit_idx, in_band, size)
+
+    slope = -yn / horiz
+    exit_up = (cfg.z_max - cfg.mount_height) / jnp.where(slope > 0, slope, 1.0)
+    exit_down = (cfg.z_min - cfg.mount_height) / jnp.where(slope < 0, slope, -1.0)
+    band_exit = jnp.where(slope > 0, exit_up, jnp.where(slope < 0, exit_down, jnp.inf))
+    no_hit_len = cfg.max_range * horiz / jnp.sqrt(1.0 + xn * xn + yn * yn)
+    extent = jnp.minimum(jnp.where(valid, hdist, no_hit_len), band_exit)
+    extent = jnp.minimum(extent, cfg.max_range)
+    nearest_hit = jnp.min(jnp.where(in_band, hdist, jnp.inf), axis=0)
+    free_len = jnp.minimum(nearest_hit, jnp.max(extent, axis=0))
+
+    n_steps = int(math.ceil(cfg.max_range / cfg.free_step_m))
+    s = cfg.free_step_m * jnp.arange(n_steps, dtype=jnp.float32)
+    xn_col = xn[0]
+    dir_col = jnp.stack([jnp.ones_like(xn_col), -xn_col], -1) / horiz[0][:, None]
+    samples = s[None, :, None] * dir_col[:, None, :]
+    free_idx, _ = world_cell_index(ego_to_world(pose, samples), cfg)
+    free = _count(free_idx, s[None, :] < free_len[:, None], size)
+
+    hit = hits >= cfg.min_hits
+    seen_free = (free > 0) & ~hit
+    delta = jnp.where(hit, cfg.l_hit, jnp.where(seen_free, cfg.l_miss, 0.0)).astype(jnp.float32)
+    touched = (hit | seen_free).astype(jnp.int32)
+    shape = state.logodds.shape
+    logodds = jnp.clip(state.logodds + delta.reshape(shape), cfg.l_min, cfg.l_max)
+    return GridMapState(logodds=logodds, n_obs=state.n_obs + touched.reshape(shape))
+
+
+def local_cell_centres(cfg: GridMapConfig) -> jax.Array:
+    """(local_cells,) ego coordinate of the readout cell centres along either axis, metres."""
+    half = 0.5 * cfg.local_cells * cfg.local_cell_m
+    return -half + cfg.local_cell_m * (jnp.arange(cfg.local_cells, dtype=jnp.float32) + 0.5)
+
+
+def local_map(state: GridMapState, pose: jax.Array, cfg: GridMapConfig) -> jax.Array:
+    """Tracker-centric map ``M0_t`` in the heading of ``pose`` (3,).
+
+    Returns:
+        (local_cells, local_cells, 2) float32: [occupancy probability (0.5 unobserved),
+        observed mask {0, 1}], indexed [i along ego x, j along ego y].
+    """
+    n, m = cfg.local_cells, cfg.readout_subsamples
+    offsets = cfg.local_cell_m * ((jnp.arange(m, dtype=jnp.float32) + 0.5) / m - 0.5)
+    axis = (local_cell_centres(cfg)[:, None] + offsets[None, :]).ravel()
+    ex, ey = jnp.meshgrid(axis, axis, indexing="ij")
+    idx, inside = world_cell_index(ego_to_world(pose, jnp.stack([ex, ey], -1)), cfg)
+    safe = jnp.where(inside, idx, 0)
+    lo = state.logodds.ravel()[safe]
+    obs = inside & (state.n_obs.ravel()[safe] > 0)
+    lo = jnp.where(obs, lo, -jnp.inf).reshape(n, m, n, m)
+    obs = obs.reshape(n, m, n, m)
+    cell_lo = jnp.max(lo, axis=(1, 3))
+    cell_obs = jnp.any(obs, axis=(1, 3))
+    prob = jnp.where(cell_obs, jax.nn.sigmoid(jnp.where(cell_obs, cell_lo, 0.0)), 0.5)
+    return jnp.stack([prob, cell_obs.astype(jnp.float32)], -1).astype(jnp.float32)

@@ -1,0 +1,252 @@
+"""Target localisation (paper, Method: Target Localization).
+
+The paper's DiMP video tracker is replaced by a bbox of the target's visible pixels (the
+ray caster's geom-id image gives the mask), with optional detector noise. Any other box
+source (a real robot's video tracker) plugs in through the :class:`BBoxSource` signature::
+
+    source(key, depth, hit_id, target_geom_id, cfg: DetectorConfig) -> Detection
+
+``CT(K, D_t, B_t)`` (:func:`ct`) sees only the depth image and the box, as on a robot:
+``(u, v)`` is the box centre and ``d`` the median of the valid (> 0) depths of the pixels
+whose centres lie in the central part of the box (``center_fraction`` of its width and
+height around the centre, at least the pixel(s) next to the centre). The median of a central
+patch survives a centre pixel that misses a thin target and partial occlusion by less than
+half the patch. ``d`` is the z-depth of the target's front surface; the target centre lies
+``target_radius`` further along the horizontal ray, which :func:`ct` adds (0 disables).
+
+Visibility state ``Vis_t = [P01_t, P1_last, C_inv]`` (:class:`VisState`): ``p01`` is the
+current relative position (zeros when not found, as the paper's "not found" flag),
+``p1_last`` the last observed position re-expressed in the current tracker frame with the
+(possibly noisy) pose estimates, ``c_inv`` the number of consecutive steps without a
+detection (raw count, float32; normalise in the network if needed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Protocol
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rspt_jax.perception.camera_model import reexpress
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectorConfig:
+    """Simulated detector (bbox of the target mask) and its noise.
+
+    Attributes:
+        min_pixels: fewest visible target pixels for "found". Default 4 (chosen: a target
+            at 10 m covers about 2 x 5 pixels of the 64 x 64 image).
+        noise_enabled: apply the jitter / misses below. Default False (clean boxes).
+        center_sigma_px: std of the box-centre jitter per axis, pixels. Default 1.0 (chosen;
+            the paper gives no number).
+        scale_sigma: std of the relative jitter of box width and height (independent),
+            fraction. Default 0.1 (chosen).
+        miss_rate: probability per frame that a visible target is reported "not found".
+            Default 0.05 (chosen).
+    """
+
+    min_pixels: int = 4
+    noise_enabled: bool = False
+    center_sigma_px: float = 1.0
+    scale_sigma: float = 0.1
+    miss_rate: float = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalizeConfig:
+    """Target localisation.
+
+    Attributes:
+        detector: the simulated detector and its noise.
+        center_fraction: share of the box width / height around its centre whose depths
+            feed the median in :func:`ct`. Default 0.5 (chosen).
+        target_radius: metres added along the horizontal ray from the front surface to the
+            target centre. Default 0.3 (the target cylinder's radius, DESIGN.md).
+        mount_height: camera height above the floor, metres. Default 0.8 (DESIGN.md); only
+            used for the 3-D point, the output is 2-D.
+    """
+
+    detector: DetectorConfig = DetectorConfig()
+    center_fraction: float = 0.5
+    target_radius: float = 0.3
+    mount_height: float = 0.8
+
+
+@struct.dataclass
+class Detection:
+    """One frame's box.
+
+    Attributes:
+        bbox: (4,) float32 ``(u_min, v_min, u_max, v_max)`` in pixel-edge coordinates (a box
+            around pixel columns c0..c1 has ``u_min = c0``, ``u_max = c1 + 1``); zeros when
+            nothing is visible.
+        found: () bool, the detector reports the target.
+        count: () int32 number of visible target pixels (-1 where the source has none).
+    """
+
+    bbox: jax.Array
+    found: jax.Array
+    count: jax.Array
+
+
+class BBoxSource(Protocol):
+    """Signature of a box source (see the module docstring)."""
+
+    def __call__(self, key: jax.Array, depth: jax.Array, hit_id: jax.Array,
+                 target_geom_id: int | jax.Array, cfg: DetectorConfig) -> Detection: ...
+
+
+@struct.dataclass
+class VisState:
+    """Visibility state of the target (paper: Vis_t), per env.
+
+    Attributes:
+        p01: (2,) float32 target position in the current tracker frame (x fwd, y left), m;
+            zeros when not found.
+        p1_last: (2,) float32 last observed target position, in the current tracker frame, m;
+            zeros before the first detection.
+        c_inv: () float32 consecutive control steps without a detection (0 when found).
+        ever_seen: () bool, the target has been detected since the reset.
+    """
+
+    p01: jax.Array
+    p1_last: jax.Array
+    c_inv: jax.Array
+    ever_seen: jax.Array
+
+
+def mask_bbox(hit_id: jax.Array, target_geom_id: int | jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Tight box around the pixels with ``hit_id == target_geom_id``.
+
+    Returns:
+        ``(bbox (4,) float32, count () int32)``; bbox is zeros when count is 0.
+    """
+    h, w = hit_id.shape
+    mask = hit_id == target_geom_id
+    cols = jnp.any(mask, axis=0)
+    rows = jnp.any(mask, axis=1)
+    ci = jnp.arange(w)
+    ri = jnp.arange(h)
+    c0 = jnp.min(jnp.where(cols, ci, w))
+    c1 = jnp.max(jnp.where(cols, ci, -1))
+    r0 = jnp.min(jnp.where(rows, ri, h))
+    r1 = jnp.max(jnp.where(rows, ri, -1))
+    count = jnp.sum(mask, dtype=jnp.int32)
+    bbox = jnp.stack([c0, r0, c1 + 1, r1 + 1]).astype(jnp.float32)
+    return jnp.where(count > 0, bbox, 0.0), count
+
+
+def jitter_detection(key: jax.Array, det: Detection, image_hw: tuple[int, int],
+                     cfg: DetectorConfig) -> Detection:
+    """Detector noise: centre jitter, independent width / height scale jitter, misses.
+
+    The box stays inside the image and at least 1 px wide and tall. Identity (no random
+    numbers drawn) when ``cfg.noise_enabled`` is False.
+    """
+    if not cfg.noise_enabled:
+        return det
+    k_c, k_s, k_m = jax.random.split(key, 3)
+    h, w = image_hw
+    centre = 0.5 * (det.bbox[:2] + det.bbox[2:])
+    size = det.bbox[2:] - det.bbox[:2]
+    centre = centre + cfg.center_sigma_px * jax.random.normal(k_c, (2,))
+    size = jnp.maximum(size * (1.0 + cfg.scale_sigma * jax.random.normal(k_s, (2,))), 1.0)
+    hi = jnp.array([w, h], jnp.float32)
+    lo_corner = jnp.clip(centre - 0.5 * size, 0.0, hi - 1.0)
+    hi_corner = jnp.clip(centre + 0.5 * size, lo_corner + 1.0, hi)
+    missed = jax.random.uniform(k_m) < cfg.miss_rate
+    bbox = jnp.where(det.found, jnp.concatenate([lo_corner, hi_corner]), det.bbox)
+    return Detection(bbox=bbox, found=det.found & ~missed, count=det.count)
+
+
+def mask_bbox_source(key: jax.Array, depth: jax.Array, hit_id: jax.Array,
+                     target_geom_id: int | jax.Array, cfg: DetectorConfig) -> Detection:
+    """The simulated :data:`BBoxSource`: mask box, ``found`` if enough pixels, then noise."""
+    del depth
+    bbox, count = mask_bbox(hit_id, target_geom_id)
+    det = Detection(bbox=bbox, found=count >= cfg.min_pixels, count=count)
+    return jitter_detection(key, det, hit_id.shape, cfg)
+
+
+def ct(k: jax.Array, depth: jax.Array, bbox: jax.Array, cfg: LocalizeConfig) -> tuple[jax.Array, jax.Array]:
+    """CT(K, D_t, B_t): box centre and a robust depth to the target's ego (x, y).
+
+    Args:
+        k: (3, 3) intrinsics.
+        depth: (H, W) z-depth, 0 = no hit.
+        bbox: (4,) ``(u_min, v_min, u_max, v_max)`` pixel-edge coordinates.
+        cfg: localisation config.
+
+    Returns:
+        ``(p (2,) float32, ok () bool)``: the target centre in the ego frame and whether the
+        central patch held any valid depth (``p`` is zeros when not ok).
+    """
+    h, w = depth.shape
+    uc = 0.5 * (bbox[0] + bbox[2])
+    vc = 0.5 * (bbox[1] + bbox[3])
+    half_u = jnp.maximum(0.5 * cfg.center_fraction * (bbox[2] - bbox[0]), 0.5)
+    half_v = jnp.maximum(0.5 * cfg.center_fraction * (bbox[3] - bbox[1]), 0.5)
+    u = jnp.arange(w, dtype=jnp.float32) + 0.5
+    v = jnp.arange(h, dtype=jnp.float32) + 0.5
+    inside = (jnp.abs(v - vc) <= half_v)[:, None] & (jnp.abs(u - uc) <= half_u)[None, :]
+    sel = inside & (depth > 0)
+    n = jnp.sum(sel, dtype=jnp.int32)
+    ordered = jnp.sort(jnp.where(sel, depth, jnp.inf).ravel())
+    d = ordered[jnp.maximum((n - 1) // 2, 0)]
+    ok = n > 0
+    xn = (uc - k[0, 2]) / k[0, 0]
+    front = jnp.stack([d, -xn * d])
+    direction = jnp.stack([jnp.ones_like(xn), -xn]) / jnp.sqrt(1.0 + xn * xn)
+    p = front + cfg.target_radius * direction
+    return jnp.where(ok, p, 0.0), ok
+
+
+def localize(key: jax.Array, k: jax.Array, depth: jax.Array, hit_id: jax.Array,
+             target_geom_id: int | jax.Array, cfg: LocalizeConfig,
+             source: BBoxSource = mask_bbox_source) -> tuple[jax.Array, jax.Array, Detection]:
+    """Detect and localise the target in one frame.
+
+    Returns:
+        ``(p01 (2,), found () bool, detection)``; ``p01`` is zeros when not found.
+    """
+    det = source(key, depth, hit_id, target_geom_id, cfg.detector)
+    p, ok = ct(k, depth, det.bbox, cfg)
+    found = det.found & ok
+    return jnp.where(found, p, 0.0), found, det
+
+
+def init_vis() -> VisState:
+    """Visibility state at an episode reset: nothing seen yet."""
+    return VisState(p01=jnp.zeros(2, jnp.float32), p1_last=jnp.zeros(2, jnp.float32),
+                    c_inv=jnp.zeros((), jnp.float32), ever_seen=jnp.zeros((), bool))
+
+
+def update_vis(vis: VisState, detection_pos: jax.Array, found: jax.Array,
+               tracker_pose_prev: jax.Array, tracker_pose_now: jax.Array) -> VisState:
+    """Advance the visibility state by one control step.
+
+    Args:
+        vis: state at the previous step (positions in the frame of ``tracker_pose_prev``).
+        detection_pos: (2,) this step's localised target, ego frame of ``tracker_pose_now``.
+        found: () bool, this step's detection succeeded.
+        tracker_pose_prev: (3,) pose estimate (x, y, yaw) at the previous step.
+        tracker_pose_now: (3,) pose estimate now (noisy where pose noise is on).
+    """
+    carried = reexpress(vis.p1_last, tracker_pose_prev, tracker_pose_now)
+    carried = jnp.where(vis.ever_seen, carried, 0.0)
+    return VisState(
+        p01=jnp.where(found, detection_pos, 0.0).astype(jnp.float32),
+        p1_last=jnp.where(found, detection_pos, carried).astype(jnp.float32),
+        c_inv=jnp.where(found, 0.0, vis.c_inv + 1.0).astype(jnp.float32),
+        ever_seen=vis.ever_seen | found,
+    )
+
+
+def vis_vector(vis: VisState) -> jax.Array:
+    """(5,) float32 ``[p01_x, p01_y, p1_last_x, p1_last_y, c_inv]`` for the policy."""
+    return jnp.concatenate([vis.p01, vis.p1_last, vis.c_inv[None]]).astype(jnp.float32)
+

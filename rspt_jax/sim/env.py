@@ -1,0 +1,410 @@
+"""The active-tracking environment: MJX physics of tracker and target among obstacles.
+
+Brax-style and functional: ``env.reset(key) -> EnvState`` and
+``env.step(state, action) -> EnvState`` for one environment; ``jax.vmap`` them (or use
+``reset_batch`` / ``step_batch``) for ``num_envs``. ``action`` is an int32 pair
+``[tracker_action, target_action]`` indexing :data:`rspt_jax.sim.actions.ACTION_TABLE`;
+the target's entry is used only when ``EnvConfig.target_mode == "policy"``, else the
+scripted target drives itself (``navigate``: random goals around obstacles at 0.5-1.2 m/s;
+``random_walk``: random actions held for a random number of steps).
+
+One env step is one 0.1 s control step of both agents: the commanded (v, w) of each agent
+is turned into planar joint velocities in the world frame and imposed before each of
+``substeps`` MJX physics steps; contacts with obstacles, walls and the other agent then
+stop the motion through the constraint solver.
+
+Rewards (AD-VAT+): tracker ``r0 = max(1 - |rho - rho*|/2.5 - |theta|/45deg, -1)``, target
+``r1 = max(-r0 - w_pzr * (max(|rho - rho*| - 2.5, 0)/2.5 + max(|theta| - 45deg, 0)/45deg), -1)``
+(partial zero-sum). ``rho, theta`` are the target's distance and bearing in the tracker
+frame. The target is *visible* inside the fan (rho <= 7.5 m, |theta| <= 45 deg); the episode
+*terminates* (lost) at the ``lost_steps``-th consecutive step out of the fan and is
+*truncated* at ``episode_length`` steps; both flags are kept apart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from rspt_jax.sim import scenes
+from rspt_jax.sim.actions import ACTION_TABLE, NUM_ACTIONS
+from rspt_jax.sim.camera import CameraConfig, intrinsics, ray_scene, render_depth
+from rspt_jax.sim.model import AGENT_RADIUS, apply_layout_mjx, build_model
+
+TARGET_MODES = ("policy", "navigate", "random_walk")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Environment configuration (every constant of DESIGN.md is a field).
+
+    Attributes:
+      family: scene family name or path of a family TOML file (train: flexible_room).
+      num_box_slots: box obstacle slots (walls come on top), 24: the largest shipped family.
+      num_cylinder_slots: cylinder obstacle slots, 16.
+      control_dt: seconds per env step (0.1 s = 10 Hz, gym-unrealcv reference fps).
+      substeps: MJX physics steps per control step (timestep = control_dt / substeps).
+      max_geom_pairs: nearest candidate pairs kept per collision function (MJX custom
+        numeric); 8 covers both agents (BENCHMARKS.md has the speed figures).
+      episode_length: steps before truncation (500, paper).
+      lost_steps: consecutive steps out of the fan that terminate an episode (50 = 5 s, paper).
+      fan_radius: visible fan radius in m (7.5, paper).
+      fan_half_angle_deg: visible fan half angle in degrees (45, paper: 90 deg range).
+      expected_distance: rho* in m (2.5, gym-unrealcv exp_distance 250 cm).
+      reward_distance_scale: m dividing |rho - rho*| in r0 (2.5, AD-VAT+).
+      reward_angle_scale_deg: degrees dividing |theta| in r0 (45, AD-VAT+).
+      pzr_weight: w of the target's partial zero-sum penalty (1, AD-VAT+).
+      target_mode: "policy" (adversary acts), "navigate" or "random_walk" (scripted).
+      target_speed_scale: the adversary's action table is the tracker's scaled by this
+        (0.8: forward 1.2 m/s, the gym-unrealcv target top speed).
+      nav_speed: (min, max) speed of the navigating target, m/s (0.5-1.2, gym-unrealcv).
+      nav_goal_radius: m; a goal closer than this is reached and a new one drawn.
+      nav_avoid_distance: m; obstacles nearer than this repel the navigating target.
+      nav_patience: steps without progress after which the navigating target re-plans.
+      walk_hold: (min, max) steps a random-walk action is held.
+      camera: the tracker's depth camera.
+    """
+
+    family: str = scenes.TRAIN_FAMILY
+    num_box_slots: int = 24
+    num_cylinder_slots: int = 16
+    control_dt: float = 0.1
+    substeps: int = 2
+    max_geom_pairs: int = 8
+    episode_length: int = 500
+    lost_steps: int = 50
+    fan_radius: float = 7.5
+    fan_half_angle_deg: float = 45.0
+    expected_distance: float = 2.5
+    reward_distance_scale: float = 2.5
+    reward_angle_scale_deg: float = 45.0
+    pzr_weight: float = 1.0
+    target_mode: str = "navigate"
+    target_speed_scale: float = 0.8
+    nav_speed: tuple[float, float] = (0.5, 1.2)
+    nav_goal_radius: float = 1.0
+    nav_avoid_distance: float = 1.2
+    nav_patience: int = 30
+    walk_hold: tuple[int, int] = (5, 20)
+    camera: CameraConfig = CameraConfig()
+
+    def __post_init__(self):
+        if self.target_mode not in TARGET_MODES:
+            raise ValueError(f"EnvConfig.target_mode must be one of {TARGET_MODES}, got {self.target_mode!r}")
+        for name in ("substeps", "episode_length", "lost_steps", "num_box_slots", "num_cylinder_slots"):
+            if getattr(self, name) < 1 and not (name.startswith("num_") and getattr(self, name) == 0):
+                raise ValueError(f"EnvConfig.{name} must be positive, got {getattr(self, name)}")
+
+
+@struct.dataclass
+class TargetScript:
+    """State of the scripted target (one env).
+
+    Attributes:
+      goal: (2,) navigation goal in the world, m.
+      speed: () cruise speed towards the goal, m/s.
+      best_dist: () closest distance to the goal reached so far, m.
+      stall: () int32 steps since ``best_dist`` last improved by 0.1 m.
+      walk_action: () int32 random-walk action being held.
+      walk_left: () int32 steps left to hold it.
+    """
+
+    goal: jax.Array
+    speed: jax.Array
+    best_dist: jax.Array
+    stall: jax.Array
+    walk_action: jax.Array
+    walk_left: jax.Array
+
+
+@struct.dataclass
+class EnvState:
+    """State of one environment (batch dims lead when vmapped).
+
+    Attributes:
+      data: MJX physics data; qpos = [tracker x, y, yaw, target x, y, yaw] (m, rad).
+      layout: the episode's obstacle layout (:class:`~rspt_jax.sim.scenes.Layout`).
+      script: scripted target state.
+      key: PRNG key of this env.
+      t: () int32 steps taken in this episode.
+      lost: () int32 consecutive steps with the target outside the fan.
+      reward: (2,) float32 [r0 tracker, r1 target] of the last step.
+      visible: () bool, target inside the fan after the last step.
+      terminated: () bool, lost at the last step.
+      truncated: () bool, reached episode_length at the last step (and not lost).
+      episode_return: (2,) float32 sum of rewards this episode.
+    """
+
+    data: mjx.Data
+    layout: scenes.Layout
+    script: TargetScript
+    key: jax.Array
+    t: jax.Array
+    lost: jax.Array
+    reward: jax.Array
+    visible: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    episode_return: jax.Array
+
+    @property
+    def done(self) -> jax.Array:
+        return self.terminated | self.truncated
+
+    @property
+    def tracker_pose(self) -> jax.Array:
+        """(…, 3) [x, y, yaw] of the tracker."""
+        return self.data.qpos[..., 0:3]
+
+    @property
+    def target_pose(self) -> jax.Array:
+        """(…, 3) [x, y, yaw] of the target."""
+        return self.data.qpos[..., 3:6]
+
+
+def wrap_angle(a):
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def relative_polar(tracker_pose, target_pose):
+    """Distance rho (m) and bearing theta (rad, + = left) of the target in the tracker frame."""
+    d = target_pose[..., :2] - tracker_pose[..., :2]
+    rho = jnp.linalg.norm(d, axis=-1)
+    theta = wrap_angle(jnp.arctan2(d[..., 1], d[..., 0]) - tracker_pose[..., 2])
+    return rho, theta
+
+
+def to_ego(pose, xy):
+    """World points ``xy`` (..., 2) in the frame of one ``pose`` (3,): x forward, y left."""
+    d = xy - pose[:2]
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    return jnp.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+
+
+def rewards(cfg: EnvConfig, rho, theta):
+    """[r0, r1] of the tracker and the target (AD-VAT+ with partial zero-sum)."""
+    ang = jnp.abs(jnp.rad2deg(theta))
+    derr = jnp.abs(rho - cfg.expected_distance)
+    r0 = jnp.maximum(1.0 - derr / cfg.reward_distance_scale - ang / cfg.reward_angle_scale_deg, -1.0)
+    pen = (jnp.maximum(derr - cfg.reward_distance_scale, 0.0) / cfg.reward_distance_scale
+           + jnp.maximum(ang - cfg.fan_half_angle_deg, 0.0) / cfg.fan_half_angle_deg)
+    r1 = jnp.maximum(-r0 - cfg.pzr_weight * pen, -1.0)
+    return jnp.stack([r0, r1], -1)
+
+
+def in_fan(cfg: EnvConfig, rho, theta):
+    return (rho <= cfg.fan_radius) & (jnp.abs(theta) <= jnp.deg2rad(cfg.fan_half_angle_deg))
+
+
+def _obstacle_distances(layout: scenes.Layout, p):
+    """Signed-ish surface distance and outward unit normal of every active obstacle to p (2,)."""
+    rel = p - layout.box_pos[:, :2]
+    c, s = jnp.cos(layout.box_yaw), jnp.sin(layout.box_yaw)
+    lx = c * rel[:, 0] + s * rel[:, 1]
+    ly = -s * rel[:, 0] + c * rel[:, 1]
+    qx = jnp.clip(lx, -layout.box_half[:, 0], layout.box_half[:, 0])
+    qy = jnp.clip(ly, -layout.box_half[:, 1], layout.box_half[:, 1])
+    ex, ey = lx - qx, ly - qy
+    bd = jnp.sqrt(ex * ex + ey * ey + 1e-12)
+    bn = jnp.stack([(c * ex - s * ey) / bd, (s * ex + c * ey) / bd], -1)
+    rc = p - layout.cyl_pos[:, :2]
+    cn_len = jnp.linalg.norm(rc, axis=-1) + 1e-9
+    cd = cn_len - layout.cyl_size[:, 0]
+    cn = rc / cn_len[:, None]
+    dist = jnp.concatenate([jnp.where(layout.box_active, bd, jnp.inf), jnp.where(layout.cyl_active, cd, jnp.inf)])
+    normal = jnp.concatenate([bn, cn], 0)
+    return dist, normal
+
+
+class TrackingEnv:
+    """Batched MJX active-tracking environment. See the module docstring."""
+
+    def __init__(self, cfg: EnvConfig = EnvConfig()):
+        self.cfg = cfg
+        self.family = scenes.load_family(cfg.family, {"box": cfg.num_box_slots, "cylinder": cfg.num_cylinder_slots})
+        self.mj_model, self.index = build_model(cfg.num_box_slots, cfg.num_cylinder_slots,
+                                                cfg.max_geom_pairs, cfg.control_dt / cfg.substeps)
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self._data0 = mjx.make_data(self.mj_model)
+        self.K = intrinsics(cfg.camera)
+        self._actions = jnp.asarray(ACTION_TABLE)
+        hx, hy = self.family.arena[0] / 2, self.family.arena[1] / 2
+        self._arena_half = np.array([hx, hy], np.float32)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def target_geom_id(self) -> int:
+        """Geom id whose pixels form the target's mask in ``hit_id``."""
+        return self.index.target_geom
+
+    @property
+    def num_actions(self) -> int:
+        return NUM_ACTIONS
+
+    # ------------------------------------------------------------------ reset
+    def sample_layout(self, key) -> scenes.Layout:
+        return scenes.sample_layout(key, self.family, self.cfg.num_box_slots, self.cfg.num_cylinder_slots)
+
+    def _new_goal(self, u, p):
+        """A goal uniform in the arena (inside the margin) and a cruise speed, from u (3,) ~ U[0, 1)."""
+        m = self.family.spawn_margin
+        lo = -self._arena_half + m
+        goal = lo + u[:2] * (2 * (self._arena_half - m))
+        speed = self.cfg.nav_speed[0] + u[2] * (self.cfg.nav_speed[1] - self.cfg.nav_speed[0])
+        return goal, speed, jnp.linalg.norm(goal - p)
+
+    def _walk_draw(self, u):
+        """A random-walk action and hold time from u (2,) ~ U[0, 1)."""
+        lo, hi = self.cfg.walk_hold
+        action = jnp.minimum(jnp.floor(u[0] * NUM_ACTIONS), NUM_ACTIONS - 1).astype(jnp.int32)
+        hold = (lo + jnp.floor(u[1] * (hi - lo + 1))).astype(jnp.int32)
+        return action, hold
+
+    def reset(self, key) -> EnvState:
+        """A new episode with a new layout (one env)."""
+        k_layout, k_draw, k_next = jax.random.split(key, 3)
+        layout = self.sample_layout(k_layout)
+        qpos = jnp.concatenate([layout.tracker_pose, layout.target_pose])
+        data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
+        u = jax.random.uniform(k_draw, (5,))
+        goal, speed, dist = self._new_goal(u[:3], layout.target_pose[:2])
+        walk_action, walk_left = self._walk_draw(u[3:])
+        script = TargetScript(goal=goal, speed=speed, best_dist=dist, stall=jnp.int32(0),
+                              walk_action=walk_action, walk_left=walk_left)
+        rho, theta = relative_polar(layout.tracker_pose, layout.target_pose)
+        return EnvState(
+            data=data, layout=layout, script=script, key=k_next,
+            t=jnp.int32(0), lost=jnp.int32(0),
+            reward=jnp.zeros(2, jnp.float32), visible=in_fan(self.cfg, rho, theta),
+            terminated=jnp.bool_(False), truncated=jnp.bool_(False),
+            episode_return=jnp.zeros(2, jnp.float32))
+
+    # ------------------------------------------------------------------ scripted target
+    def _navigate(self, u, script: TargetScript, layout: scenes.Layout, pose):
+        """(v, w) towards the goal with obstacle repulsion; new goal when reached or stuck."""
+        cfg = self.cfg
+        p = pose[:2]
+        dist_goal = jnp.linalg.norm(script.goal - p)
+        improved = dist_goal < script.best_dist - 0.1
+        stall = jnp.where(improved, 0, script.stall + 1)
+        best = jnp.where(improved, dist_goal, script.best_dist)
+        replan = (dist_goal < cfg.nav_goal_radius) | (stall > cfg.nav_patience)
+        goal_n, speed_n, dist_n = self._new_goal(u, p)
+        script = script.replace(
+            goal=jnp.where(replan, goal_n, script.goal), speed=jnp.where(replan, speed_n, script.speed),
+            best_dist=jnp.where(replan, dist_n, best), stall=jnp.where(replan, 0, stall))
+        to_goal = script.goal - p
+        steer = to_goal / (jnp.linalg.norm(to_goal) + 1e-6)
+        dist, normal = _obstacle_distances(layout, p)
+        clearance = dist - AGENT_RADIUS
+        w = jnp.clip((cfg.nav_avoid_distance - clearance) / cfg.nav_avoid_distance, 0.0, 1.0) ** 2
+        steer = steer + 2.0 * jnp.sum(w[:, None] * normal, 0)
+        want = jnp.arctan2(steer[1], steer[0])
+        err = wrap_angle(want - pose[2])
+        wmax = jnp.deg2rad(90.0)
+        omega = jnp.clip(3.0 * err, -wmax, wmax)
+        v = script.speed * jnp.clip(jnp.cos(err), 0.0, 1.0)
+        return script, jnp.stack([v, omega])
+
+    def _random_walk(self, u, script: TargetScript):
+        left = script.walk_left - 1
+        new = left <= 0
+        action_n, hold_n = self._walk_draw(u)
+        action = jnp.where(new, action_n, script.walk_action)
+        left = jnp.where(new, hold_n, left)
+        script = script.replace(walk_action=action, walk_left=left)
+        return script, self._actions[action] * self.cfg.target_speed_scale
+
+    # ------------------------------------------------------------------ step
+    def physics(self, data: mjx.Data, layout: scenes.Layout, cmd) -> mjx.Data:
+        """Advances one control step. cmd: (2, 2) [(v, w) tracker, (v, w) target]."""
+        model = apply_layout_mjx(self.mjx_model, layout, self.index)
+
+        def substep(d, _):
+            yaw = d.qpos[jnp.array([2, 5])]
+            v, w = cmd[:, 0], cmd[:, 1]
+            qvel = jnp.stack([v * jnp.cos(yaw), v * jnp.sin(yaw), w], -1).reshape(-1)
+            d = mjx.step(model, d.replace(qvel=qvel))
+            return d, None
+
+        data, _ = jax.lax.scan(substep, data, None, length=self.cfg.substeps)
+        return data
+
+    def step(self, state: EnvState, action) -> EnvState:
+        """One control step of both agents (one env). action: (2,) int32."""
+        cfg = self.cfg
+        key, k_draw = jax.random.split(state.key)
+        action = jnp.asarray(action, jnp.int32)
+        tracker_cmd = self._actions[action[0]]
+        pose_target = state.data.qpos[3:6]
+        script = state.script
+        if cfg.target_mode == "policy":
+            target_cmd = self._actions[action[1]] * cfg.target_speed_scale
+        elif cfg.target_mode == "navigate":
+            script, target_cmd = self._navigate(jax.random.uniform(k_draw, (3,)), script, state.layout, pose_target)
+        else:
+            script, target_cmd = self._random_walk(jax.random.uniform(k_draw, (2,)), script)
+        data = self.physics(state.data, state.layout, jnp.stack([tracker_cmd, target_cmd]))
+        qpos = data.qpos.at[jnp.array([2, 5])].set(wrap_angle(data.qpos[jnp.array([2, 5])]))
+        data = data.replace(qpos=qpos)
+        rho, theta = relative_polar(qpos[0:3], qpos[3:6])
+        visible = in_fan(cfg, rho, theta)
+        lost = jnp.where(visible, 0, state.lost + 1)
+        t = state.t + 1
+        terminated = lost >= cfg.lost_steps
+        truncated = (t >= cfg.episode_length) & ~terminated
+        reward = rewards(cfg, rho, theta)
+        return state.replace(
+            data=data, script=script, key=key, t=t, lost=lost, reward=reward, visible=visible,
+            terminated=terminated, truncated=truncated, episode_return=state.episode_return + reward)
+
+    def auto_reset(self, state: EnvState) -> EnvState:
+        """Replaces a finished episode by a fresh one (new layout); keeps the done flags and
+        the last reward so the caller can still see how the episode ended."""
+        key, k_reset = jax.random.split(state.key)
+        fresh = self.reset(k_reset)
+        fresh = fresh.replace(reward=state.reward, terminated=state.terminated, truncated=state.truncated)
+        done = state.done
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), fresh, state)
+        return out.replace(key=jnp.where(done, fresh.key, key))
+
+    # ------------------------------------------------------------------ camera
+    def render(self, state: EnvState):
+        """Depth (H, W) float32 z-depth in m (0 = no hit) and hit ids (H, W) int32 (one env)."""
+        model = apply_layout_mjx(self.mjx_model, state.layout, self.index)
+        scene = ray_scene(model.geom_pos, model.geom_quat, model.geom_size, state.data.qpos[3:5], self.index)
+        return render_depth(self.cfg.camera, state.data.qpos[0:3], scene, self.index.floor)
+
+    # ------------------------------------------------------------------ batched helpers
+    @functools.partial(jax.jit, static_argnums=(0, 2))
+    def reset_batch(self, key, num_envs: int) -> EnvState:
+        return jax.vmap(self.reset)(jax.random.split(key, num_envs))
+
+    @functools.partial(jax.jit, static_argnums=(0,))
+    def step_batch(self, state: EnvState, action) -> EnvState:
+        return jax.vmap(self.step)(state, action)
+
+    @functools.partial(jax.jit, static_argnums=(0,))
+    def render_batch(self, state: EnvState):
+        return jax.vmap(self.render)(state)
+
+
+def make_mujoco_reference(env: TrackingEnv, state: EnvState):
+    """A ``mujoco.MjModel`` / ``MjData`` pair holding one (unbatched) env state, for
+    reference computations with MuJoCo's C code (``mj_ray``, ``mj_step``)."""
+    from rspt_jax.sim.model import apply_layout_mujoco
+
+    m = build_model(env.cfg.num_box_slots, env.cfg.num_cylinder_slots, env.cfg.max_geom_pairs,
+                    env.cfg.control_dt / env.cfg.substeps)[0]
+    apply_layout_mujoco(m, state.layout, env.index)
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(state.data.qpos)
+    mujoco.mj_forward(m, d)
+    return m, d

@@ -1,0 +1,143 @@
+"""MDN-RNN and regression predictors: shapes, std bounds, masking, encoders."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rspt_jax.predict import (MapEncoder, PredictionBatch, PredictorConfig, PredictorTrainState,
+                              TrajEncoder, make_optimizer, make_predictor, make_update,
+                              metrics_of)
+
+SMALL = dict(map_channels=(8, 16), map_features=32, traj_hidden=32, decoder_hidden=32)
+B = 5
+
+
+@pytest.fixture(scope="module", params=["mdn", "regression"])
+def model(request):
+    cfg = PredictorConfig(kind=request.param, num_components=3, **SMALL)
+    pred = make_predictor(cfg)
+    return cfg, pred.init(jax.random.PRNGKey(0)), jax.jit(pred.predict)
+
+
+def _inputs(cfg, seed=0):
+    rng = np.random.default_rng(seed)
+    maps = rng.uniform(size=(B, 40, 40, 2)).astype(np.float32)
+    hist = rng.normal(size=(B, cfg.history_len, 2)).astype(np.float32) * 3
+    mask = np.ones((B, cfg.history_len), bool)
+    mask[0] = False                      # all invalid
+    mask[1, :-1] = False                 # only the current step
+    mask[2, 0] = False                   # H-1 valid
+    mask[3, [2, 5, 6]] = False           # holes in the middle
+    mask[4, -2:] = False                 # target not seen for the last two steps
+    return maps, hist, mask
+
+
+def test_shapes_and_std_bounds(model):
+    cfg, params, predict = model
+    maps, hist, mask = _inputs(cfg)
+    g = predict(params, maps, hist, mask)
+    k = 1 if cfg.kind == "regression" else cfg.num_components
+    assert g.logits.shape == (B, cfg.future_len, k)
+    assert g.mean.shape == g.std.shape == (B, cfg.future_len, k, 2)
+    for a in (g.logits, g.mean, g.std):
+        assert np.all(np.isfinite(np.asarray(a)))
+    std = np.asarray(g.std)
+    assert np.all(std >= cfg.std_min) and np.all(std <= cfg.std_max)
+    if cfg.kind == "regression":
+        np.testing.assert_array_equal(std, cfg.regression_std)
+
+
+def test_garbage_in_invalid_rows_is_ignored(model):
+    cfg, params, predict = model
+    maps, hist, mask = _inputs(cfg)
+    g = predict(params, maps, hist, mask)
+    garbage = np.where(mask[..., None], hist, np.float32(1e5))
+    g2 = predict(params, maps, garbage, mask)
+    for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g2)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # a change in a valid row does change the prediction (the test can fail)
+    moved = hist.copy()
+    moved[2, 4] += 1.0
+    g3 = predict(params, maps, moved, mask)
+    assert not np.allclose(np.asarray(g.mean[2]), np.asarray(g3.mean[2]))
+    np.testing.assert_array_equal(np.asarray(g.mean[1]), np.asarray(g3.mean[1]))
+    # and the map matters
+    g4 = predict(params, maps[::-1], hist, mask)
+    assert not np.allclose(np.asarray(g.mean), np.asarray(g4.mean))
+
+
+def test_encoders_handle_leading_dims_and_have_own_params():
+    enc = MapEncoder(channels=(4, 8), features=16)
+    x = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 3, 40, 40, 2)), jnp.float32)
+    init, apply = jax.jit(enc.init), jax.jit(enc.apply)
+    p1, p2 = init(jax.random.PRNGKey(1), x), init(jax.random.PRNGKey(2), x)
+    y = apply(p1, x)
+    assert y.shape == (2, 3, 16)
+    np.testing.assert_allclose(np.asarray(apply(p1, x[1, 2])), np.asarray(y[1, 2]), atol=1e-5)
+    assert not np.allclose(np.asarray(y), np.asarray(apply(p2, x)))
+
+    tenc = TrajEncoder(hidden=8)
+    tinit, tapply = jax.jit(tenc.init), jax.jit(tenc.apply)
+    seq = jnp.asarray(np.random.default_rng(1).normal(size=(4, 10, 15)), jnp.float32)
+    pt = tinit(jax.random.PRNGKey(0), seq)
+    assert tapply(pt, seq).shape == (4, 8)
+    mask = jnp.broadcast_to(jnp.arange(10) >= 3, (4, 10))
+    ptm = tinit(jax.random.PRNGKey(0), seq, mask)
+    out = tapply(ptm, seq, mask)
+    out2 = tapply(ptm, seq.at[:, :3].set(99.0), mask)
+    np.testing.assert_array_equal(np.asarray(out), np.asarray(out2))
+
+
+def test_config_rejects_unknown_kind():
+    with pytest.raises(ValueError):
+        PredictorConfig(kind="transformer")
+
+
+def _straight_line_batch(key, cfg, b):
+    """Constant-velocity targets: p(t + s) = p0 + v * s * dt; random holes in the history."""
+    k_p, k_v, k_m = jax.random.split(key, 3)
+    p0 = jax.random.uniform(k_p, (b, 1, 2), minval=-5.0, maxval=5.0)
+    v = jax.random.uniform(k_v, (b, 1, 2), minval=-1.5, maxval=1.5)
+    hs = (jnp.arange(cfg.history_len) - (cfg.history_len - 1))[None, :, None] * cfg.dt
+    fs = jnp.arange(1, cfg.future_len + 1)[None, :, None] * cfg.dt
+    hmask = jax.random.uniform(k_m, (b, cfg.history_len)) < 0.8
+    hmask = hmask.at[:, -1].set(True)
+    return PredictionBatch(map=jnp.zeros((b, 40, 40, 2)), history=p0 + v * hs,
+                           history_mask=hmask, future=p0 + v * fs,
+                           future_mask=jnp.ones((b, cfg.future_len), bool))
+
+
+def _train(cfg, params, steps, batch_size=64):
+    pred = make_predictor(cfg)
+    update = make_update(cfg, pred)
+    opt = make_optimizer(cfg)
+
+    @jax.jit
+    def run(params, key):
+        state = PredictorTrainState(params=params, opt_state=opt.init(params), step=jnp.int32(0))
+
+        def body(state, k):
+            return update(state, _straight_line_batch(k, cfg, batch_size))
+
+        k_train, k_eval = jax.random.split(key)
+        state, metrics = jax.lax.scan(body, state, jax.random.split(k_train, steps))
+        test = _straight_line_batch(k_eval, cfg, 256)
+        final = metrics_of(pred.predict(state.params, test.map, test.history, test.history_mask), test)
+        return metrics, final
+
+    return run(params, jax.random.PRNGKey(42))
+
+
+def test_training_on_straight_lines_reduces_nll_and_ade(model):
+    cfg, params, _ = model
+    cfg = dataclasses.replace(cfg, learning_rate=3e-3)
+    metrics, final = _train(cfg, params, steps=200)
+    nll0 = float(np.mean(metrics["nll"][:5]))
+    assert np.all(np.isfinite(np.asarray(metrics["nll"])))
+    print(cfg.kind, nll0, float(final["nll"]), float(final["ade"]), float(final["fde"]))
+    assert float(final["nll"]) < nll0 - 1.0
+    assert float(final["ade"]) < 0.2
+    assert float(final["fde"]) < 0.4
