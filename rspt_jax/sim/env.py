@@ -50,7 +50,9 @@ class EnvConfig:
       num_box_slots: box obstacle slots (walls come on top), 24: the largest shipped family.
       num_cylinder_slots: cylinder obstacle slots, 16.
       control_dt: seconds per env step (0.1 s = 10 Hz, gym-unrealcv reference fps).
-      substeps: MJX physics steps per control step (timestep = control_dt / substeps).
+      substeps: MJX physics steps per control step (timestep = control_dt / substeps); 1
+        suffices: agents driven at 1.5 m/s into a wall stop at its face with no visible
+        penetration, and slide along rotated boxes and cylinders (tests/sim).
       max_geom_pairs: nearest candidate pairs kept per collision function (MJX custom
         numeric); 8 covers both agents (BENCHMARKS.md has the speed figures).
       episode_length: steps before truncation (500, paper).
@@ -76,7 +78,7 @@ class EnvConfig:
     num_box_slots: int = 24
     num_cylinder_slots: int = 16
     control_dt: float = 0.1
-    substeps: int = 2
+    substeps: int = 1
     max_geom_pairs: int = 8
     episode_length: int = 500
     lost_steps: int = 50
@@ -269,8 +271,12 @@ class TrackingEnv:
 
     def reset(self, key) -> EnvState:
         """A new episode with a new layout (one env)."""
-        k_layout, k_draw, k_next = jax.random.split(key, 3)
-        layout = self.sample_layout(k_layout)
+        k_layout, k_rest = jax.random.split(key)
+        return self.reset_with_layout(k_rest, self.sample_layout(k_layout))
+
+    def reset_with_layout(self, key, layout: scenes.Layout) -> EnvState:
+        """A new episode in a given layout (one env), e.g. from :func:`scenes.make_layout`."""
+        k_draw, k_next = jax.random.split(key)
         qpos = jnp.concatenate([layout.tracker_pose, layout.target_pose])
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
         u = jax.random.uniform(k_draw, (5,))

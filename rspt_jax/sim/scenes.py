@@ -517,3 +517,56 @@ def sample_layout(key: jax.Array, fam: Family, num_box_slots: int, num_cylinder_
         tracker_pose=f32(tracker),
         target_pose=f32(target),
     )
+
+
+def make_layout(num_box_slots: int, num_cylinder_slots: int, tracker_pose, target_pose,
+                boxes=(), cylinders=(), arena: tuple[float, float] | None = None,
+                wall_height: float = 3.0, wall_thickness: float = 0.2) -> Layout:
+    """A hand-made layout (tests, examples, replaying a real scene).
+
+    Args:
+      num_box_slots / num_cylinder_slots: the env's slot counts.
+      tracker_pose, target_pose: [x, y, yaw] spawn poses.
+      boxes: sequence of (x, y, yaw, size_x, size_y, height) in m / rad (full sizes).
+      cylinders: sequence of (x, y, radius, height) in m.
+      arena: (size_x, size_y) of a walled arena, or None for no walls.
+    """
+    import numpy as np
+
+    fam_walls = arena is not None
+    ax, ay = arena if fam_walls else (10.0, 10.0)
+    fam = Family(name="custom", path="<make_layout>", split="unseen", description="", arena=(ax, ay),
+                 walls=fam_walls, wall_height=wall_height, wall_thickness=wall_thickness,
+                 spawn_distance=2.5, spawn_margin=1.0, spawn_clearance=0.8, spawn_tries=1, groups=())
+    wpos, whalf, wyaw, wact = (np.asarray(a) for a in _walls(fam))
+    nb, nc = len(boxes), len(cylinders)
+    if nb > num_box_slots or nc > num_cylinder_slots:
+        raise ValueError(f"{nb} boxes / {nc} cylinders for {num_box_slots} / {num_cylinder_slots} slots")
+    bpos = np.zeros((num_box_slots, 3), np.float32)
+    bhalf = np.full((num_box_slots, 3), 0.1, np.float32)
+    byaw = np.zeros((num_box_slots,), np.float32)
+    bact = np.zeros((num_box_slots,), bool)
+    for i, (x, y, yaw, sx, sy, h) in enumerate(boxes):
+        bpos[i] = (x, y, h / 2)
+        bhalf[i] = (sx / 2, sy / 2, h / 2)
+        byaw[i] = yaw
+        bact[i] = True
+    cpos = np.zeros((num_cylinder_slots, 3), np.float32)
+    csize = np.full((num_cylinder_slots, 2), 0.1, np.float32)
+    cact = np.zeros((num_cylinder_slots,), bool)
+    for i, (x, y, r, h) in enumerate(cylinders):
+        cpos[i] = (x, y, h / 2)
+        csize[i] = (r, h / 2)
+        cact[i] = True
+    bact = np.concatenate([wact, bact])
+    return Layout(
+        box_pos=_park(jnp.asarray(np.concatenate([wpos, bpos]), jnp.float32), jnp.asarray(bact)),
+        box_half=jnp.asarray(np.concatenate([whalf, bhalf]), jnp.float32),
+        box_yaw=jnp.asarray(np.concatenate([wyaw, byaw]), jnp.float32),
+        box_active=jnp.asarray(bact),
+        cyl_pos=_park(jnp.asarray(cpos), jnp.asarray(cact)),
+        cyl_size=jnp.asarray(csize),
+        cyl_active=jnp.asarray(cact),
+        tracker_pose=jnp.asarray(tracker_pose, jnp.float32),
+        target_pose=jnp.asarray(target_pose, jnp.float32),
+    )

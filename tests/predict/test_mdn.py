@@ -134,10 +134,11 @@ def _train(cfg, params, steps, batch_size=64):
 def test_training_on_straight_lines_reduces_nll_and_ade(model):
     cfg, params, _ = model
     cfg = dataclasses.replace(cfg, learning_rate=3e-3)
-    metrics, final = _train(cfg, params, steps=200)
+    metrics, final = _train(cfg, params, steps=150, batch_size=32)
     nll0 = float(np.mean(metrics["nll"][:5]))
     assert np.all(np.isfinite(np.asarray(metrics["nll"])))
-    print(cfg.kind, nll0, float(final["nll"]), float(final["ade"]), float(final["fde"]))
-    assert float(final["nll"]) < nll0 - 1.0
+    assert float(final["nll"]) < nll0 - 1.5
+    if cfg.kind == "mdn":
+        assert float(final["nll"]) < 0.0
     assert float(final["ade"]) < 0.2
     assert float(final["fde"]) < 0.4
