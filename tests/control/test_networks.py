@@ -21,11 +21,12 @@ ABLATIONS = {"VisT": (False, False), "VisT+RS": (True, False), "VisT+PT": (False
              "RSPT": (True, True)}
 
 
-def _tracker_obs(key, lead):
-    k1, k2, k3 = jax.random.split(key, 3)
-    return TrackerObs(vis=jax.random.normal(k1, lead + (5,)),
-                      local_map=jax.random.uniform(k2, lead + (40, 40, 2)),
-                      pred=jax.random.normal(k3, lead + (F, 5 * K)))
+def _tracker_obs(seed, lead):
+    rng = np.random.default_rng(seed)
+    f32 = np.float32
+    return TrackerObs(vis=jnp.asarray(rng.normal(size=lead + (5,)), f32),
+                      local_map=jnp.asarray(rng.uniform(size=lead + (40, 40, 2)), f32),
+                      pred=jnp.asarray(rng.normal(size=lead + (F, 5 * K)), f32))
 
 
 def _expected_tracker_params(use_map, use_pred):
@@ -38,28 +39,27 @@ def _expected_tracker_params(use_map, use_pred):
     return head + map_enc * use_map + lstm * use_pred
 
 
-def _random_params(net, obs, key):
-    """Random parameters of the right structure, without the (slow to compile) orthogonal
-    initialisers; the real ``init`` is exercised in ``test_tracker_init_and_lead_dims``."""
-    shapes = jax.eval_shape(net.init, key, obs)
+def _random_params(net, obs, seed):
+    """Random parameters of ``net``'s structure (scaled by 1/sqrt(fan-in)), drawn with numpy:
+    compiling flax's per-parameter initialisers costs seconds on CPU. The real ``init`` is
+    exercised in ``test_tracker_init_and_lead_dims``."""
+    shapes = jax.eval_shape(net.init, jax.random.PRNGKey(0), obs)
     leaves, treedef = jax.tree_util.tree_flatten(shapes)
-
-    @jax.jit
-    def fill(k):
-        ks = jax.random.split(k, len(leaves))
-        return treedef.unflatten([0.2 * jax.random.normal(kk, s.shape, s.dtype)
-                                  for kk, s in zip(ks, leaves)])
-
-    return fill(key)
+    sizes = [int(np.prod(s.shape)) for s in leaves]
+    flat = np.random.default_rng(seed).normal(size=sum(sizes)).astype(np.float32)
+    chunks = np.split(flat, np.cumsum(sizes)[:-1])
+    return treedef.unflatten([
+        jnp.asarray(c.reshape(s.shape) / np.sqrt(np.prod(s.shape[:-1]) or 10.0))
+        for c, s in zip(chunks, leaves)])
 
 
 @pytest.fixture(scope="module")
 def tracker_variants():
-    obs = _tracker_obs(jax.random.PRNGKey(0), (2,))
+    obs = _tracker_obs(0, (2,))
     out = {}
     for name, (use_map, use_pred) in ABLATIONS.items():
         net = TrackerNet(TrackerNetConfig(use_map=use_map, use_pred=use_pred))
-        out[name] = (net, _random_params(net, obs, jax.random.PRNGKey(1)))
+        out[name] = (net, _random_params(net, obs, 1))
     return out
 
 
@@ -68,7 +68,7 @@ def test_tracker_shapes_and_param_count(name):
     net = TrackerNet(TrackerNetConfig(*ABLATIONS[name]))
     key = jax.random.PRNGKey(1)
     for lead in [(), (4,), (2, 3)]:
-        obs = _tracker_obs(jax.random.PRNGKey(2), lead)
+        obs = _tracker_obs(2, lead)
         variables = jax.eval_shape(net.init, key, obs)
         logits, value = jax.eval_shape(net.apply, variables, obs)
         assert logits.shape == lead + (A,) and value.shape == lead
@@ -80,7 +80,7 @@ def test_tracker_shapes_and_param_count(name):
 def test_tracker_init_and_lead_dims():
     """Real (orthogonal) init; unbatched, batched and doubly batched inputs agree."""
     net = TrackerNet(TrackerNetConfig())
-    obs = _tracker_obs(jax.random.PRNGKey(2), (2, 3))
+    obs = _tracker_obs(2, (2, 3))
     variables = jax.jit(net.init)(jax.random.PRNGKey(1), obs)
 
     @jax.jit
@@ -101,7 +101,7 @@ def test_tracker_init_and_lead_dims():
 def test_tracker_ablation_switches_remove_inputs(tracker_variants, name):
     net, variables = tracker_variants[name]
     use_map, use_pred = ABLATIONS[name]
-    obs = _tracker_obs(jax.random.PRNGKey(3), (2,))
+    obs = _tracker_obs(3, (2,))
 
     def f(o):
         logits, value = net.apply(variables, o)
@@ -124,7 +124,7 @@ def test_tracker_ablation_switches_remove_inputs(tracker_variants, name):
 
 def test_tracker_vmap_matches_batch(tracker_variants):
     net, variables = tracker_variants["RSPT"]
-    obs = _tracker_obs(jax.random.PRNGKey(4), (2,))
+    obs = _tracker_obs(4, (2,))
     lb, vb = jax.jit(net.apply)(variables, obs)
     lv, vv = jax.jit(jax.vmap(lambda o: net.apply(variables, o)))(obs)
     np.testing.assert_allclose(lb, lv, rtol=1e-5, atol=1e-6)
@@ -134,7 +134,7 @@ def test_tracker_vmap_matches_batch(tracker_variants):
 def test_tracker_c_inv_is_scaled(tracker_variants):
     """C_inv enters divided by c_inv_scale: scaling it by 2 equals halving the scale."""
     net, variables = tracker_variants["VisT"]
-    obs = _tracker_obs(jax.random.PRNGKey(5), (3,))
+    obs = _tracker_obs(5, (3,))
     obs = obs.replace(vis=obs.vis.at[:, 4].set(jnp.array([0.0, 20.0, 50.0])))
     half = TrackerNet(TrackerNetConfig(use_map=False, use_pred=False, c_inv_scale=25.0))
     doubled = obs.replace(vis=obs.vis.at[:, 4].multiply(2.0))
@@ -159,10 +159,10 @@ def test_target_net_shapes_and_param_count(channels):
 @pytest.mark.parametrize("use_map", [True, False])
 def test_target_net_gradients(use_map):
     net = TargetNet(TargetNetConfig(use_map=use_map))
-    k1, k2 = jax.random.split(jax.random.PRNGKey(6))
-    obs = TargetObs(rel_pose=jax.random.normal(k1, (3, 10)),
-                    local_map=jax.random.uniform(k2, (3, 40, 40, 1)))
-    variables = _random_params(net, obs, jax.random.PRNGKey(7))
+    rng = np.random.default_rng(6)
+    obs = TargetObs(rel_pose=jnp.asarray(rng.normal(size=(3, 10)), jnp.float32),
+                    local_map=jnp.asarray(rng.uniform(size=(3, 40, 40, 1)), jnp.float32))
+    variables = _random_params(net, obs, 7)
 
     def f(o):
         logits, value = net.apply(variables, o)

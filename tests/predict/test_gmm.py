@@ -82,7 +82,7 @@ def test_sample_statistics_match_mixture():
     logits, mean, std = _random_gmm(rng, (2,), 3, 4, spread=2.0)
     g = _as_gmm(logits, mean, std)
     n = 200_000
-    s = np.asarray(jax.jit(G.sample, static_argnums=2)(jax.random.PRNGKey(0), g, n))
+    s = np.asarray(jax.jit(G.sample, static_argnums=2)(jax.random.key(0, impl="rbg"), g, n))
     assert s.shape == (n, 2, 3, 2)
     w = np.exp(logits) / np.exp(logits).sum(-1, keepdims=True)
     mix_mean = np.sum(w[..., None] * mean, axis=-2)

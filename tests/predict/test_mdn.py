@@ -11,6 +11,13 @@ from rspt_jax.predict import (MapEncoder, PredictionBatch, PredictorConfig, Pred
                               TrajEncoder, make_optimizer, make_predictor, make_update,
                               metrics_of)
 
+
+
+def _key(seed):
+    """RBG keys: on CPU, XLA compiles threefry-based initialisers several times slower."""
+    return jax.random.key(seed, impl="rbg")
+
+
 SMALL = dict(map_channels=(8, 16), map_features=32, traj_hidden=32, decoder_hidden=32)
 B = 5
 
@@ -19,7 +26,7 @@ B = 5
 def model(request):
     cfg = PredictorConfig(kind=request.param, num_components=3, **SMALL)
     pred = make_predictor(cfg)
-    return cfg, pred.init(jax.random.PRNGKey(0)), jax.jit(pred.predict)
+    return cfg, pred.init(_key(0)), jax.jit(pred.predict)
 
 
 def _inputs(cfg, seed=0):
@@ -71,9 +78,9 @@ def test_garbage_in_invalid_rows_is_ignored(model):
 
 def test_encoders_handle_leading_dims_and_have_own_params():
     enc = MapEncoder(channels=(4, 8), features=16)
-    x = jnp.asarray(np.random.default_rng(0).uniform(size=(2, 3, 40, 40, 2)), jnp.float32)
+    x = np.random.default_rng(0).uniform(size=(2, 3, 40, 40, 2)).astype(np.float32)
     init, apply = jax.jit(enc.init), jax.jit(enc.apply)
-    p1, p2 = init(jax.random.PRNGKey(1), x), init(jax.random.PRNGKey(2), x)
+    p1, p2 = init(_key(1), x), init(_key(2), x)
     y = apply(p1, x)
     assert y.shape == (2, 3, 16)
     np.testing.assert_allclose(np.asarray(apply(p1, x[1, 2])), np.asarray(y[1, 2]), atol=1e-5)
@@ -81,13 +88,15 @@ def test_encoders_handle_leading_dims_and_have_own_params():
 
     tenc = TrajEncoder(hidden=8)
     tinit, tapply = jax.jit(tenc.init), jax.jit(tenc.apply)
-    seq = jnp.asarray(np.random.default_rng(1).normal(size=(4, 10, 15)), jnp.float32)
-    pt = tinit(jax.random.PRNGKey(0), seq)
+    seq = np.random.default_rng(1).normal(size=(4, 10, 15)).astype(np.float32)
+    pt = tinit(_key(0), seq)
     assert tapply(pt, seq).shape == (4, 8)
-    mask = jnp.broadcast_to(jnp.arange(10) >= 3, (4, 10))
-    ptm = tinit(jax.random.PRNGKey(0), seq, mask)
+    mask = np.broadcast_to(np.arange(10) >= 3, (4, 10))
+    ptm = tinit(_key(0), seq, mask)
     out = tapply(ptm, seq, mask)
-    out2 = tapply(ptm, seq.at[:, :3].set(99.0), mask)
+    garbage = seq.copy()
+    garbage[:, :3] = 99.0
+    out2 = tapply(ptm, garbage, mask)
     np.testing.assert_array_equal(np.asarray(out), np.asarray(out2))
 
 
@@ -110,9 +119,9 @@ def _straight_line_batch(key, cfg, b):
                            future_mask=jnp.ones((b, cfg.future_len), bool))
 
 
-def _train(cfg, params, steps, batch_size=64):
-    pred = make_predictor(cfg)
-    update = make_update(cfg, pred)
+def _train(cfg, params, steps, batch_size):
+    """Adam on fresh synthetic batches; each step's metrics are of unseen data (pre-update)."""
+    update = make_update(cfg, make_predictor(cfg))
     opt = make_optimizer(cfg)
 
     @jax.jit
@@ -122,23 +131,21 @@ def _train(cfg, params, steps, batch_size=64):
         def body(state, k):
             return update(state, _straight_line_batch(k, cfg, batch_size))
 
-        k_train, k_eval = jax.random.split(key)
-        state, metrics = jax.lax.scan(body, state, jax.random.split(k_train, steps))
-        test = _straight_line_batch(k_eval, cfg, 256)
-        final = metrics_of(pred.predict(state.params, test.map, test.history, test.history_mask), test)
-        return metrics, final
+        return jax.lax.scan(body, state, jax.random.split(key, steps))[1]
 
-    return run(params, jax.random.PRNGKey(42))
+    return jax.tree.map(np.asarray, run(params, _key(42)))
 
 
 def test_training_on_straight_lines_reduces_nll_and_ade(model):
     cfg, params, _ = model
     cfg = dataclasses.replace(cfg, learning_rate=3e-3)
-    metrics, final = _train(cfg, params, steps=150, batch_size=32)
-    nll0 = float(np.mean(metrics["nll"][:5]))
-    assert np.all(np.isfinite(np.asarray(metrics["nll"])))
-    assert float(final["nll"]) < nll0 - 1.5
+    metrics = _train(cfg, params, steps=160, batch_size=32)
+    assert np.all(np.isfinite(metrics["nll"]))
+    first = {k: v[:5].mean() for k, v in metrics.items()}
+    last = {k: v[-10:].mean() for k, v in metrics.items()}
+    assert last["nll"] < first["nll"] - 1.5
     if cfg.kind == "mdn":
-        assert float(final["nll"]) < 0.0
-    assert float(final["ade"]) < 0.2
-    assert float(final["fde"]) < 0.4
+        assert last["nll"] < 0.0
+    assert first["ade"] > 0.5
+    assert last["ade"] < 0.2
+    assert last["fde"] < 0.4

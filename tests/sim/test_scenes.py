@@ -1,0 +1,254 @@
+"""Scene families: loading, validation errors, and properties of 1,000 sampled layouts each."""
+
+import os
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _helpers as H  # noqa: E402
+
+from rspt_jax.sim import scenes  # noqa: E402
+from rspt_jax.sim.env import EnvConfig  # noqa: E402
+from rspt_jax.sim.model import AGENT_RADIUS  # noqa: E402
+from rspt_jax.sim.scenes import FamilyError  # noqa: E402
+
+SLOTS = {"box": EnvConfig().num_box_slots, "cylinder": EnvConfig().num_cylinder_slots}
+
+
+def test_shipped_families_load_with_env_slot_budget():
+    assert scenes.available_families() == sorted(H.FAMILIES)
+    assert (H.NB, H.NC) == (SLOTS["box"], SLOTS["cylinder"])
+    for name in H.FAMILIES:
+        fam = scenes.load_family(name, SLOTS)
+        assert fam.name == name
+        assert fam.split == ("train" if name == scenes.TRAIN_FAMILY else "unseen")
+        need = fam.slot_counts()
+        assert need["box"] <= SLOTS["box"] and need["cylinder"] <= SLOTS["cylinder"]
+        assert fam.groups
+    assert set(scenes.UNSEEN_FAMILIES) | {scenes.TRAIN_FAMILY} == set(H.FAMILIES)
+
+
+# ---------------------------------------------------------------------------- broken files
+
+BASE = """
+name = "broken"
+split = "unseen"
+{top}
+
+[arena]
+size = {arena}
+walls = true
+
+[spawn]
+distance = 2.5
+
+[[groups]]
+shape = "box"
+count = {count}
+placement = "{placement}"
+size_x = {size_x}
+size_y = [0.5, 1.0]
+height = [0.5, 1.0]
+{group_extra}
+"""
+
+GOOD = dict(top="", arena="[20.0, 20.0]", count="[2, 4]", placement="uniform", size_x="[0.5, 1.0]",
+            group_extra="")
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(textwrap.dedent(text))
+    return str(p)
+
+
+def test_base_file_is_valid(tmp_path):
+    fam = scenes.load_family(_write(tmp_path, "good", BASE.format(**GOOD)), SLOTS)
+    assert fam.groups[0].count == (2, 4) and fam.arena == (20.0, 20.0)
+
+
+BROKEN = {
+    "unknown_top_key": (dict(top='colour = "red"'), "colour"),
+    "unknown_group_key": (dict(group_extra="colour = 3"), "groups[0].colour"),
+    "negative_size": (dict(size_x="[-1.0, 2.0]"), "groups[0].size_x"),
+    "count_min_gt_max": (dict(count="[5, 2]"), "groups[0].count"),
+    "too_many_for_slots": (dict(count=f"[2, {SLOTS['box'] + 1}]"), "groups"),
+    "spawn_cannot_clear": (dict(arena="[5.0, 5.0]"), "spawn"),
+    "bad_placement": (dict(placement="spiral"), "groups[0].placement"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BROKEN))
+def test_broken_family_raises_naming_file_and_field(tmp_path, case):
+    over, field = BROKEN[case]
+    path = _write(tmp_path, case, BASE.format(**{**GOOD, **over}))
+    with pytest.raises(FamilyError) as e:
+        scenes.load_family(path, SLOTS)
+    msg = str(e.value)
+    assert path in msg
+    assert f"'{field}'" in msg, msg
+
+
+def test_invalid_toml(tmp_path):
+    path = _write(tmp_path, "bad_toml", 'name = "x"\n[arena\nsize = 3\n')
+    with pytest.raises(FamilyError) as e:
+        scenes.load_family(path)
+    assert path in str(e.value) and "TOML" in str(e.value)
+
+
+def test_missing_family_lists_known_families(tmp_path):
+    with pytest.raises(FamilyError) as e:
+        scenes.load_family("no_such_family")
+    for name in H.FAMILIES:
+        assert name in str(e.value)
+    missing = str(tmp_path / "nope.toml")
+    with pytest.raises(FamilyError) as e:
+        scenes.load_family(missing)
+    assert missing in str(e.value)
+
+
+# ---------------------------------------------------------------------------- sampling
+
+
+def _same(a, b):
+    return all(np.array_equal(np.asarray(x), np.asarray(y))
+               for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)))
+
+
+def test_keys_determine_layouts():
+    fam, fn = H.sampler("flexible_room")
+    _, lay = H.family_layouts("flexible_room")
+    again = fn(H.layout_keys())  # same keys (same jitted function, no recompile)
+    assert _same(again, lay)
+    # eager, unbatched: the same key gives the same layout, another key another one
+    k0, k1 = H.layout_keys()[:2]
+    a = scenes.sample_layout(k0, fam, H.NB, H.NC)
+    b = scenes.sample_layout(k0, fam, H.NB, H.NC)
+    c = scenes.sample_layout(k1, fam, H.NB, H.NC)
+    assert _same(a, b)
+    assert not np.allclose(a.box_pos, c.box_pos) and not np.allclose(a.tracker_pose, c.tracker_pose)
+    np.testing.assert_allclose(a.box_pos, lay.box_pos[0], atol=1e-5)
+    # all 1000 spawn poses differ
+    assert len(np.unique(np.round(lay.tracker_pose, 4), axis=0)) == H.NUM_LAYOUTS
+
+
+@pytest.fixture(scope="module", params=H.FAMILIES)
+def sampled(request):
+    return H.family_layouts(request.param)
+
+
+def _obstacle_sdf(lay, p):
+    """Signed distances (N, NB + NC) from points p (N, 2) to every slot's footprint."""
+    bd = H.box_sdf(p[:, None], lay.box_pos[..., :2], lay.box_half[..., :2], lay.box_yaw)
+    cd = H.circle_sdf(p[:, None], lay.cyl_pos[..., :2], lay.cyl_size[..., 0])
+    return bd, cd
+
+
+def test_agents_clear_of_obstacles(sampled):
+    fam, lay = sampled
+    for name in ("tracker_pose", "target_pose"):
+        p = getattr(lay, name)[:, :2].astype(np.float64)
+        bd, cd = _obstacle_sdf(lay, p)
+        bd = np.where(lay.box_active, bd, np.inf)
+        cd = np.where(lay.cyl_active, cd, np.inf)
+        worst = min(bd.min(), cd.min())
+        assert worst >= AGENT_RADIUS, f"{fam.name}: {name} {worst:.3f} m from an obstacle"
+        # documented: obstacles (not walls) are kept spawn.clearance away from both agents
+        obs = min(bd[:, scenes.NUM_WALLS:].min(), cd.min())
+        assert obs >= fam.spawn_clearance - 1e-4, f"{fam.name}: {name} {obs:.3f} m from an obstacle"
+
+
+def test_agents_inside_arena(sampled):
+    fam, lay = sampled
+    hx, hy = fam.arena[0] / 2, fam.arena[1] / 2
+    for name in ("tracker_pose", "target_pose"):
+        p = getattr(lay, name)
+        assert (np.abs(p[:, 0]) <= hx - AGENT_RADIUS).all() and (np.abs(p[:, 1]) <= hy - AGENT_RADIUS).all()
+        assert (np.abs(p[:, 0]) <= hx - fam.spawn_margin + 1e-4).all()
+        assert (np.abs(p[:, 1]) <= hy - fam.spawn_margin + 1e-4).all()
+    # the walls enclose the arena exactly when the family says so
+    assert (lay.box_active[:, :scenes.NUM_WALLS] == fam.walls).all()
+    if fam.walls:
+        w = lay.box_pos[0, :scenes.NUM_WALLS]
+        wh = lay.box_half[0, :scenes.NUM_WALLS]
+        inner = np.abs(w[:, :2]).max(1) - wh[np.arange(4), [1, 1, 0, 0]]
+        np.testing.assert_allclose(inner, [hy, hy, hx, hx], atol=1e-5)
+
+
+def test_target_starts_in_view(sampled):
+    fam, lay = sampled
+    d = lay.target_pose[:, :2] - lay.tracker_pose[:, :2]
+    rho = np.linalg.norm(d, axis=1)
+    theta = H.wrap(np.arctan2(d[:, 1], d[:, 0]) - lay.tracker_pose[:, 2])
+    np.testing.assert_allclose(rho, 2.5, atol=1e-4)
+    np.testing.assert_allclose(theta, 0.0, atol=1e-4)
+    cfg = EnvConfig()
+    assert ((rho <= cfg.fan_radius) & (np.abs(theta) <= np.deg2rad(cfg.fan_half_angle_deg))).all()
+
+
+def test_line_of_sight_clear(sampled):
+    fam, lay = sampled
+    a = lay.tracker_pose[:, None, :2].astype(np.float64)
+    b = lay.target_pose[:, None, :2].astype(np.float64)
+    hit = H.segment_hits_box(a, b, lay.box_pos[..., :2], lay.box_half[..., :2], lay.box_yaw)
+    assert not (hit & lay.box_active).any(), f"{fam.name}: a box blocks the line of sight"
+    cd = H.segment_circle_dist(a, b, lay.cyl_pos[..., :2], lay.cyl_size[..., 0])
+    assert not ((cd <= 0) & lay.cyl_active).any(), f"{fam.name}: a cylinder blocks the line of sight"
+    # documented: the line of sight is kept spawn.clearance clear (sampled along the segment)
+    s = np.linspace(0, 1, 201)[None, :, None]
+    pts = (a + s * (b - a)).reshape(-1, 2)
+    rep = lambda x: np.repeat(x, 201, axis=0)  # noqa: E731
+    bd = H.box_sdf(pts[:, None], rep(lay.box_pos[..., :2]), rep(lay.box_half[..., :2]), rep(lay.box_yaw))
+    cdd = H.circle_sdf(pts[:, None], rep(lay.cyl_pos[..., :2]), rep(lay.cyl_size[..., 0]))
+    bd = np.where(rep(lay.box_active), bd, np.inf)[:, scenes.NUM_WALLS:]
+    cdd = np.where(rep(lay.cyl_active), cdd, np.inf)
+    assert min(bd.min(), cdd.min()) >= fam.spawn_clearance - 1e-3
+
+
+def test_inactive_slots_parked_below_floor(sampled):
+    fam, lay = sampled
+    for pos, top, act in ((lay.box_pos, lay.box_half[..., 2], lay.box_active),
+                          (lay.cyl_pos, lay.cyl_size[..., 1], lay.cyl_active)):
+        assert (pos[..., 2][~act] == scenes.PARK_Z).all()
+        assert (pos[..., 2][~act] + top[~act] < 0).all()
+        # active obstacles stand on the floor
+        np.testing.assert_allclose(pos[..., 2][act], top[act], atol=1e-5)
+
+
+def test_active_counts_within_family_ranges(sampled):
+    fam, lay = sampled
+    slices, used = H.group_slices(fam)
+    total = 0
+    for g, shape, sl in slices:
+        act = (lay.box_active if shape == "box" else lay.cyl_active)[:, sl]
+        n = act.sum(1)
+        assert (n <= g.count[1]).all(), f"{fam.name}: {g} has {n.max()} active"
+        if g.placement == "uniform":
+            # the drawn count is within [min, max]; spawn conflicts may only park some of them
+            assert n.max() >= g.count[0] and n.mean() >= 0.5 * g.count[0], (fam.name, g, n.mean())
+        total += n
+    # unused slots are never active
+    assert not lay.box_active[:, used["box"]:].any()
+    assert not lay.cyl_active[:, used["cylinder"]:].any()
+    assert total.min() > 0 and total.mean() >= 3
+
+
+def test_obstacles_respect_group_sizes(sampled):
+    fam, lay = sampled
+    slices, _ = H.group_slices(fam)
+    for g, shape, sl in slices:
+        if shape == "box":
+            act = lay.box_active[:, sl]
+            full = 2 * lay.box_half[:, sl][act]
+            lo = np.array([g.size_x[0], g.size_y[0], g.height[0]]) - 1e-4
+            hi = np.array([g.size_x[1], g.size_y[1], g.height[1]]) + 1e-4
+        else:
+            act = lay.cyl_active[:, sl]
+            full = 2 * lay.cyl_size[:, sl][act]
+            lo = np.array([g.size_x[0], g.height[0]]) - 1e-4
+            hi = np.array([g.size_x[1], g.height[1]]) + 1e-4
+        assert ((full >= lo) & (full <= hi)).all(), (fam.name, g)
