@@ -109,3 +109,21 @@ def test_constant_velocity_is_extrapolated():
                                              jnp.ones((1, H), bool))
     expect = np.array([2.0, 1.0]) + np.arange(1, F + 1)[:, None] * CFG.dt * v
     np.testing.assert_allclose(np.asarray(g.mean[0, :, 0]), expect, atol=0.02)
+
+
+def test_update_runs_with_empty_params_and_reports_metrics():
+    from rspt_jax.predict import PredictionBatch, init_train_state, make_update
+    v = np.array([1.0, 0.5], np.float32)
+    steps = np.arange(-H + 1, F + 1)[:, None] * CFG.dt * v
+    traj = np.broadcast_to(steps, (3, H + F, 2)).astype(np.float32)
+    batch = PredictionBatch(map=np.zeros((3, 40, 40, 2), np.float32), history=traj[:, :H],
+                            history_mask=np.ones((3, H), bool), future=traj[:, H:],
+                            future_mask=np.ones((3, F), bool))
+    state = init_train_state(CFG, _PRED, jax.random.key(0, impl="rbg"))
+    state, metrics = jax.jit(make_update(CFG, _PRED))(state, batch)
+    assert state.params == {} and int(state.step) == 1
+    _, _, fut = _filterpy(traj[0, :H].astype(np.float64), np.ones(H, bool))
+    err = np.linalg.norm(np.stack([f[0][:2] for f in fut]) - traj[0, H:], axis=-1)
+    np.testing.assert_allclose(float(metrics["ade"]), err.mean(), rtol=1e-4)
+    np.testing.assert_allclose(float(metrics["fde"]), err[-1], rtol=1e-4)
+    assert np.isfinite(float(metrics["nll"]))

@@ -1,0 +1,382 @@
+"""The training loop: ``make_train(config) -> (init, update)`` in the PureJaxRL manner.
+
+One call of ``update(runner) -> (runner, metrics)`` is one jitted program that
+1. rolls all environments forward ``rollout_steps`` control steps with ``lax.scan``:
+   physics, depth rays, perception (localisation, grid map, history), trajectory
+   prediction, both policies acting, rewards, auto-reset with new layouts;
+2. computes GAE and runs PPO epochs x minibatches for the tracker and - with asymmetric
+   dueling (AD-VAT+) - for the adversarial target, each with its own optax optimizer;
+3. cuts (map, history, future) windows out of the rollout and takes a supervised NLL step
+   of the trajectory predictor (MDN-RNN or regression; the Kalman filter has no parameters).
+
+Method variants (paper ablations) are config: ``method`` picks what the tracker sees
+(``vist``: Vis_t only; ``vist_rs``: + map; ``vist_pt``: + predicted trajectory; ``rspt``:
+all), ``predictor.kind`` the predictor (``mdn`` | ``kf`` | ``regression``), ``gt_target``
+replaces the localised target by the ground truth ("RSPT with GT"), and ``adversarial=False``
+trains against the scripted target of ``env.target_mode``.
+
+The env batch can be sharded over devices: put the runner state with
+:func:`shard_runner`; jit then partitions every stage over the env axis and the PPO and
+predictor losses (means over the global batch) average their gradients across devices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from flax.training.train_state import TrainState
+
+from rspt_jax.control import ppo
+from rspt_jax.control.networks import TargetNet, TargetNetConfig, TargetObs, TrackerNet, TrackerNetConfig, TrackerObs
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.predict import PredictorConfig, as_features, cut_windows, init_train_state, make_predictor, make_update
+from rspt_jax.predict.trainer import PredictorTrainState
+from rspt_jax.sim import groundtruth
+from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
+
+METHODS = ("vist", "vist_rs", "vist_pt", "rspt")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (saved beside every checkpoint).
+
+    Attributes:
+      env: environment (scene family, physics, camera, rewards, scripted target).
+      perception: localisation, grid map, noise switches.
+      predictor: trajectory predictor (kind, sizes, optimiser).
+      tracker_ppo / target_ppo: PPO constants of each agent.
+      tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are set
+        from ``method``).
+      method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations).
+      gt_target: tracker sees the ground-truth target position ("RSPT with GT").
+      adversarial: train the target by PPO (asymmetric dueling); False = scripted target.
+      num_envs: parallel environments (2048 default scale).
+      rollout_steps: control steps per env per update (T).
+      total_env_steps: stop after this many env steps (num_envs x T x updates).
+      predictor_batch: windows per predictor update (random subset of the rollout's T x N).
+      seed: PRNG seed.
+    """
+
+    env: EnvConfig = EnvConfig(target_mode="policy")
+    perception: perception.PerceptionConfig = perception.PerceptionConfig()
+    predictor: PredictorConfig = PredictorConfig()
+    tracker_ppo: ppo.PPOConfig = ppo.PPOConfig()
+    target_ppo: ppo.PPOConfig = ppo.PPOConfig()
+    tracker_net: TrackerNetConfig = TrackerNetConfig()
+    target_net: TargetNetConfig = TargetNetConfig()
+    method: str = "rspt"
+    gt_target: bool = False
+    adversarial: bool = True
+    num_envs: int = 2048
+    rollout_steps: int = 32
+    total_env_steps: int = 50_000_000
+    predictor_batch: int = 4096
+    seed: int = 0
+
+    @property
+    def use_map(self) -> bool:
+        return self.method in ("vist_rs", "rspt")
+
+    @property
+    def use_pred(self) -> bool:
+        return self.method in ("vist_pt", "rspt")
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.rollout_steps
+
+    @property
+    def num_updates(self) -> int:
+        return max(self.total_env_steps // self.steps_per_update, 1)
+
+
+def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
+    """Raises ValueError with a message that says what to change (before any compile)."""
+    if cfg.method not in METHODS:
+        raise ValueError(f"--method must be one of {METHODS}, got {cfg.method!r}")
+    if cfg.adversarial and cfg.env.target_mode != "policy":
+        raise ValueError("adversarial training needs env.target_mode='policy'; pass --no-adversarial "
+                         "to train against a scripted target")
+    if not cfg.adversarial and cfg.env.target_mode == "policy":
+        raise ValueError("without --adversarial the target must be scripted: set --env.target-mode "
+                         "navigate or random_walk")
+    if cfg.num_envs < 1 or cfg.rollout_steps < 1:
+        raise ValueError("--num-envs and --rollout-steps must be positive")
+    if cfg.num_envs % num_devices:
+        raise ValueError(f"--num-envs {cfg.num_envs} is not divisible by the {num_devices} devices: "
+                         f"use a multiple of {num_devices}")
+    for name, p in (("tracker", cfg.tracker_ppo), ("target", cfg.target_ppo)):
+        if cfg.steps_per_update % p.num_minibatches:
+            raise ValueError(f"num_envs x rollout_steps = {cfg.steps_per_update} is not divisible by "
+                             f"--{name}-ppo.num-minibatches {p.num_minibatches}")
+    if cfg.predictor_batch > cfg.steps_per_update:
+        raise ValueError(f"--predictor-batch {cfg.predictor_batch} exceeds the {cfg.steps_per_update} "
+                         "windows of one rollout: lower it")
+
+
+@struct.dataclass
+class Observation:
+    """What both agents observe at one step (leading dims (N,) or (T, N)).
+
+    Attributes:
+      tracker: tracker policy input (Vis_t, M0_t, predicted trajectory features).
+      target: target policy input (ground-truth relative poses and local map).
+    """
+
+    tracker: TrackerObs
+    target: TargetObs
+
+
+@struct.dataclass
+class StepRecord:
+    """What the rollout keeps of one step, leaves (T, N, ...).
+
+    Attributes:
+      obs: observation the actions were taken from.
+      action: (T, N, 2) int32 [tracker, target].
+      log_prob: (T, N, 2) float32 behaviour log-probabilities.
+      value: (T, N, 2) float32 behaviour values.
+      reward: (T, N, 2) float32 [r0, r1].
+      terminated / truncated: (T, N) bool, the step ended the episode (lost / time limit).
+      target_world: (T, N, 2) true target position at the observation, m.
+      tracker_pose: (T, N, 3) true tracker pose at the observation.
+      est_world: (T, N, 2) localised target position in the world (via the pose estimate).
+      found: (T, N) bool target localised at the observation.
+      local_map: (T, N, 40, 40, 2) tracker map at the observation (predictor input).
+      episode_return: (T, N, 2) episode return when the step ended an episode.
+      episode_length: (T, N) int32 episode length when the step ended an episode.
+    """
+
+    obs: Observation
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    truncated: jax.Array
+    target_world: jax.Array
+    tracker_pose: jax.Array
+    est_world: jax.Array
+    found: jax.Array
+    local_map: jax.Array
+    episode_return: jax.Array
+    episode_length: jax.Array
+
+
+@struct.dataclass
+class RunnerState:
+    """Everything that changes during training (the checkpointed state).
+
+    Attributes:
+      env: (N,) environment states.
+      percept_state: (N,) perception memories.
+      percept: (N,) latest percepts (map, vis, history).
+      tracker: tracker policy TrainState. target: target policy TrainState.
+      predictor: predictor parameters and optimiser state.
+      key: PRNG key.
+      update: () int32 updates done.
+      env_steps: () int32-like total env steps done (float32 to avoid overflow).
+    """
+
+    env: EnvState
+    percept_state: perception.PerceptionState
+    percept: perception.Percept
+    tracker: TrainState
+    target: TrainState
+    predictor: PredictorTrainState
+    key: jax.Array
+    update: jax.Array
+    env_steps: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class System:
+    """The pieces ``make_train`` wires together (static; built once per config).
+
+    Attributes:
+      cfg: the training config. env: the environment. predictor: the trajectory predictor.
+      tracker_net / target_net: flax modules.
+    """
+
+    cfg: TrainConfig
+    env: TrackingEnv
+    predictor: Any
+    tracker_net: TrackerNet
+    target_net: TargetNet
+
+
+def build_system(cfg: TrainConfig) -> System:
+    env = TrackingEnv(cfg.env)
+    tnet_cfg = dataclasses.replace(cfg.tracker_net, use_map=cfg.use_map, use_pred=cfg.use_pred)
+    return System(cfg=cfg, env=env, predictor=make_predictor(cfg.predictor),
+                  tracker_net=TrackerNet(tnet_cfg), target_net=TargetNet(cfg.target_net))
+
+
+# ----------------------------------------------------------------------------- observation
+def gt_detection(env_cfg: EnvConfig, env_state: EnvState):
+    """Ground-truth (p01, found) of one env: the true relative position, found in the fan."""
+    tracker, target = env_state.data.qpos[0:3], env_state.data.qpos[3:6]
+    rho, theta = relative_polar(tracker, target)
+    found = in_fan(env_cfg, rho, theta)
+    rel = groundtruth.relative_pose(tracker, target)[:2]
+    return jnp.where(found, rel, 0.0), found
+
+
+def perceive(sys: System, p_state: perception.PerceptionState, env_state: EnvState, key):
+    """Renders the camera and runs the perception stage (one env)."""
+    env = sys.env
+    depth, hit_id = env.render(env_state)
+    detection = gt_detection(env.cfg, env_state) if sys.cfg.gt_target else None
+    return perception.step(sys.cfg.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
+                           env_state.data.qpos[0:3], detection=detection)
+
+
+def observe(sys: System, predictor_params, percept: perception.Percept, env_state: EnvState) -> Observation:
+    """Both agents' observations for a batch (N,) of envs."""
+    pred = None
+    if sys.cfg.use_pred:
+        gmm = sys.predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
+        pred = jax.lax.stop_gradient(as_features(gmm))
+    tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if sys.cfg.use_map else None, pred=pred)
+    tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
+    rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq), jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
+    gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
+    return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map))
+
+
+# ----------------------------------------------------------------------------- init / update
+def make_train(cfg: TrainConfig):
+    """Returns ``(system, init(key) -> RunnerState, update(runner) -> (runner, metrics))``.
+
+    ``update`` is pure; jit it (``jax.jit(update, donate_argnums=0)``).
+    """
+    sys = build_system(cfg)
+    env = sys.env
+    n = cfg.num_envs
+
+    def init(key) -> RunnerState:
+        k_env, k_p, k_tr, k_tg, k_pred, k_run = jax.random.split(key, 6)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n))
+        p0 = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(env_state)
+        p_state, percept = jax.vmap(lambda p, s, k: perceive(sys, p, s, k))(p0, env_state, jax.random.split(k_p, n))
+        pred_state = init_train_state(cfg.predictor, sys.predictor, k_pred)
+        obs = observe(sys, pred_state.params, percept, env_state)
+        one = jax.tree_util.tree_map(lambda x: x[:1], obs)
+        tr_params = sys.tracker_net.init(k_tr, one.tracker)
+        tg_params = sys.target_net.init(k_tg, one.target)
+        return RunnerState(
+            env=env_state, percept_state=p_state, percept=percept,
+            tracker=ppo.create_train_state(sys.tracker_net.apply, tr_params, cfg.tracker_ppo),
+            target=ppo.create_train_state(sys.target_net.apply, tg_params, cfg.target_ppo),
+            predictor=pred_state, key=k_run, update=jnp.int32(0), env_steps=jnp.float32(0))
+
+    def env_step(runner: RunnerState, key):
+        k_a0, k_a1, k_p = jax.random.split(key, 3)
+        obs = observe(sys, runner.predictor.params, runner.percept, runner.env)
+        logits0, v0 = sys.tracker_net.apply(runner.tracker.params, obs.tracker)
+        logits1, v1 = sys.target_net.apply(runner.target.params, obs.target)
+        a0, lp0 = ppo.sample_action(k_a0, logits0)
+        a1, lp1 = ppo.sample_action(k_a1, logits1)
+        action = jnp.stack([a0, a1], -1)
+        es = runner.env
+        pose_est = runner.percept.pose_est
+        est_world = jnp.stack([
+            pose_est[:, 0] + jnp.cos(pose_est[:, 2]) * runner.percept.vis[:, 0] - jnp.sin(pose_est[:, 2]) * runner.percept.vis[:, 1],
+            pose_est[:, 1] + jnp.sin(pose_est[:, 2]) * runner.percept.vis[:, 0] + jnp.cos(pose_est[:, 2]) * runner.percept.vis[:, 1]], -1)
+        stepped = jax.vmap(env.step)(es, action)
+        record = StepRecord(
+            obs=obs, action=action, log_prob=jnp.stack([lp0, lp1], -1), value=jnp.stack([v0, v1], -1),
+            reward=stepped.reward, terminated=stepped.terminated, truncated=stepped.truncated,
+            target_world=es.data.qpos[:, 3:5], tracker_pose=es.data.qpos[:, 0:3], est_world=est_world,
+            found=runner.percept.found, local_map=runner.percept.local_map,
+            episode_return=stepped.episode_return, episode_length=stepped.t)
+        done = stepped.done
+        reset = jax.vmap(env.auto_reset)(stepped)
+        p_fresh = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(reset)
+        p_state = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), p_fresh, runner.percept_state)
+        p_state, percept = jax.vmap(lambda p, s, k: perceive(sys, p, s, k))(p_state, reset, jax.random.split(k_p, n))
+        return runner.replace(env=reset, percept_state=p_state, percept=percept), record
+
+    def agent_batch(rec: StepRecord, last_value, i: int, obs, pcfg: ppo.PPOConfig):
+        adv, ret = ppo.compute_gae(rec.reward[..., i], rec.value[..., i], rec.terminated, rec.truncated,
+                                   last_value, pcfg.gamma, pcfg.gae_lambda)
+        return ppo.Transition(obs=obs, action=rec.action[..., i], log_prob=rec.log_prob[..., i],
+                              value=rec.value[..., i], advantage=adv, returns=ret,
+                              mask=1.0 - rec.truncated.astype(jnp.float32))
+
+    def predictor_step(pred_state, rec: StepRecord, key):
+        if cfg.predictor.kind == "kf":
+            return pred_state, {}
+        done = rec.terminated | rec.truncated
+        windows = cut_windows(rec.target_world, rec.tracker_pose, rec.local_map, done,
+                              cfg.predictor.history_len, cfg.predictor.future_len,
+                              history_world=rec.est_world, history_valid=rec.found)
+        idx = jax.random.choice(key, windows.future_mask.shape[0], (cfg.predictor_batch,), replace=False)
+        batch = jax.tree_util.tree_map(lambda x: x[idx], windows)
+        return predictor_update(pred_state, batch)
+
+    predictor_update = make_update(cfg.predictor, sys.predictor)
+
+    def update(runner: RunnerState):
+        key, k_roll, k_tr, k_tg, k_pred = jax.random.split(runner.key, 5)
+        runner, rec = jax.lax.scan(env_step, runner, jax.random.split(k_roll, cfg.rollout_steps))
+        last = observe(sys, runner.predictor.params, runner.percept, runner.env)
+        _, lv0 = sys.tracker_net.apply(runner.tracker.params, last.tracker)
+        _, lv1 = sys.target_net.apply(runner.target.params, last.target)
+        tr_batch = agent_batch(rec, lv0, 0, rec.obs.tracker, cfg.tracker_ppo)
+        tracker, tr_metrics = ppo.ppo_update(runner.tracker, tr_batch, k_tr, sys.tracker_net.apply, cfg.tracker_ppo)
+        metrics = {f"tracker/{k}": v for k, v in tr_metrics.items()}
+        target = runner.target
+        if cfg.adversarial:
+            tg_batch = agent_batch(rec, lv1, 1, rec.obs.target, cfg.target_ppo)
+            target, tg_metrics = ppo.ppo_update(runner.target, tg_batch, k_tg, sys.target_net.apply, cfg.target_ppo)
+            metrics.update({f"target/{k}": v for k, v in tg_metrics.items()})
+        predictor, p_metrics = predictor_step(runner.predictor, rec, k_pred)
+        metrics.update({f"predictor/{k}": v for k, v in p_metrics.items()})
+        done = (rec.terminated | rec.truncated).astype(jnp.float32)
+        n_done = done.sum()
+        metrics.update({
+            "episodes": n_done,
+            "episode/return_tracker": (rec.episode_return[..., 0] * done).sum() / jnp.maximum(n_done, 1),
+            "episode/return_target": (rec.episode_return[..., 1] * done).sum() / jnp.maximum(n_done, 1),
+            "episode/length": (rec.episode_length * done).sum() / jnp.maximum(n_done, 1),
+            "episode/success": (rec.truncated.astype(jnp.float32)).sum() / jnp.maximum(n_done, 1),
+            "step/reward_tracker": rec.reward[..., 0].mean(),
+            "step/found": rec.found.astype(jnp.float32).mean(),
+        })
+        runner = runner.replace(tracker=tracker, target=target, predictor=predictor, key=key,
+                                update=runner.update + 1,
+                                env_steps=runner.env_steps + jnp.float32(cfg.steps_per_update))
+        return runner, metrics
+
+    return sys, init, update
+
+
+def shard_runner(runner: RunnerState, mesh) -> RunnerState:
+    """Places the env-batched parts of ``runner`` along the mesh's ``"envs"`` axis and
+    replicates the rest (parameters, optimiser states, key)."""
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    batched = NamedSharding(mesh, P("envs"))
+    replicated = NamedSharding(mesh, P())
+    put_b = lambda t: jax.tree_util.tree_map(lambda x: jax.device_put(x, batched), t)  # noqa: E731
+    put_r = lambda t: jax.tree_util.tree_map(lambda x: jax.device_put(x, replicated), t)  # noqa: E731
+    return runner.replace(env=put_b(runner.env), percept_state=put_b(runner.percept_state),
+                          percept=put_b(runner.percept), tracker=put_r(runner.tracker),
+                          target=put_r(runner.target), predictor=put_r(runner.predictor),
+                          key=put_r(runner.key), update=put_r(runner.update), env_steps=put_r(runner.env_steps))
+
+
+def make_mesh(devices=None):
+    """A 1-D mesh over the (local or global) devices, axis name ``"envs"``."""
+    from jax.sharding import Mesh
+
+    devices = np.asarray(jax.devices() if devices is None else devices)
+    return Mesh(devices, ("envs",))

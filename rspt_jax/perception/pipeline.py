@@ -1,0 +1,118 @@
+"""The perception stage as one step: depth + hit ids + pose -> the tracker's percept.
+
+Per env and per control step (paper Fig. 2, left half):
+1. noise models (each a switch): ICL-NUIM depth noise on the depth image, Gaussian pose
+   noise on the tracker pose (the pose estimate feeds the map and all frame changes);
+2. target localisation: bbox of the target pixels (detector noise optional), CT(K, D, B)
+   to the target's relative position, visibility state Vis_t = [P01, P1_last, C_inv];
+3. structure reconstruction: log-odds scatter of the depth points into the world grid,
+   then the tracker-centric map M0_t (40 x 40 x 2);
+4. the target history: last H relative positions in the current tracker frame.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rspt_jax.perception import gridmap, history, localize, noise
+
+
+@dataclasses.dataclass(frozen=True)
+class PerceptionConfig:
+    """Configuration of the perception stage.
+
+    Attributes:
+      gridmap: occupancy grid (world grid, log-odds model, local readout).
+      localize: target localisation (detector noise, CT).
+      depth_noise: ICL-NUIM depth noise switch and parameters.
+      pose_noise: pose noise switch and parameters (sigma 0.5 m, paper).
+      history_length: H past target positions kept (10, DESIGN.md).
+    """
+
+    gridmap: gridmap.GridMapConfig = gridmap.GridMapConfig(world_cells=160)
+    localize: localize.LocalizeConfig = localize.LocalizeConfig()
+    depth_noise: noise.DepthNoiseConfig = noise.DepthNoiseConfig()
+    pose_noise: noise.PoseNoiseConfig = noise.PoseNoiseConfig()
+    history_length: int = 10
+
+
+@struct.dataclass
+class PerceptionState:
+    """Perception memory of one env (cleared at reset).
+
+    Attributes:
+      grid: the world log-odds grid.
+      vis: visibility state (positions in the frame of ``pose_est``).
+      history: ring buffer of target estimates (world frame of the pose estimates).
+      pose_est: (3,) the last tracker pose estimate [x, y, yaw].
+    """
+
+    grid: gridmap.GridMapState
+    vis: localize.VisState
+    history: history.HistoryState
+    pose_est: jax.Array
+
+
+@struct.dataclass
+class Percept:
+    """What the tracker knows after one step (one env).
+
+    Attributes:
+      local_map: (40, 40, 2) float32 M0_t [occupancy probability, observed mask].
+      vis: (5,) float32 [P01 (2), P1_last (2), C_inv].
+      history: (H, 2) float32 past target positions in the current tracker frame, oldest first.
+      history_mask: (H,) bool validity of the history rows.
+      found: () bool target detected this step.
+      pose_est: (3,) float32 the pose estimate used.
+    """
+
+    local_map: jax.Array
+    vis: jax.Array
+    history: jax.Array
+    history_mask: jax.Array
+    found: jax.Array
+    pose_est: jax.Array
+
+
+def init(cfg: PerceptionConfig, pose: jax.Array) -> PerceptionState:
+    """Empty memory at an episode start (one env); ``pose`` is the spawn pose."""
+    return PerceptionState(grid=gridmap.init_map(cfg.gridmap), vis=localize.init_vis(),
+                           history=history.init_history(cfg.history_length),
+                           pose_est=jnp.asarray(pose, jnp.float32))
+
+
+def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, key: jax.Array,
+         depth: jax.Array, hit_id: jax.Array, pose: jax.Array,
+         detection: tuple[jax.Array, jax.Array] | None = None) -> tuple[PerceptionState, Percept]:
+    """Fuses one frame (one env).
+
+    Args:
+      cfg: configuration (static).
+      K: (3, 3) camera intrinsics.
+      target_geom_id: geom id of the target's pixels.
+      state: memory from the previous step.
+      key: PRNG key for the noise models.
+      depth: (H, W) z-depth in m (0 = no hit). hit_id: (H, W) geom ids.
+      pose: (3,) the true tracker pose (the noise model turns it into the estimate).
+      detection: optional (p01 (2,), found ()) replacing the localisation, e.g. the ground
+        truth for the "RSPT with GT" variant or a real tracker's output.
+    """
+    k_depth, k_pose, k_det = jax.random.split(key, 3)
+    depth = noise.add_depth_noise(k_depth, depth, cfg.depth_noise)
+    pose_est = noise.noisy_pose(k_pose, pose, cfg.pose_noise)
+    if detection is None:
+        p01, found, _ = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize)
+    else:
+        p01, found = detection
+    vis = localize.update_vis(state.vis, p01, found, state.pose_est, pose_est)
+    grid = gridmap.update_map(state.grid, depth, pose_est, K, cfg.gridmap)
+    hist = history.push_history(state.history, p01, found, pose_est)
+    local = gridmap.local_map(grid, pose_est, cfg.gridmap)
+    hist_xy, hist_mask = history.history_readout(hist, pose_est)
+    new = PerceptionState(grid=grid, vis=vis, history=hist, pose_est=pose_est)
+    return new, Percept(local_map=local, vis=localize.vis_vector(vis), history=hist_xy,
+                        history_mask=hist_mask, found=found, pose_est=pose_est)
