@@ -256,6 +256,13 @@ def make_train(cfg: TrainConfig):
 
     ``update`` is pure; jit it (``jax.jit(update, donate_argnums=0)``).
     """
+    parts = make_train_parts(cfg)
+    return parts["system"], parts["init"], parts["update"]
+
+
+def make_train_parts(cfg: TrainConfig) -> dict:
+    """The pieces of :func:`make_train`, plus ``rollout(runner) -> (runner, StepRecord)``
+    (acting only: the benchmark's "policies" stage)."""
     sys = build_system(cfg)
     env = sys.env
     n = cfg.num_envs
@@ -270,11 +277,14 @@ def make_train(cfg: TrainConfig):
         one = jax.tree_util.tree_map(lambda x: x[:1], obs)
         tr_params = sys.tracker_net.init(k_tr, one.tracker)
         tg_params = sys.target_net.init(k_tg, one.target)
-        return RunnerState(
+        runner = RunnerState(
             env=env_state, percept_state=p_state, percept=percept,
             tracker=ppo.create_train_state(sys.tracker_net.apply, tr_params, cfg.tracker_ppo),
             target=ppo.create_train_state(sys.target_net.apply, tg_params, cfg.target_ppo),
             predictor=pred_state, key=k_run, update=jnp.int32(0), env_steps=jnp.float32(0))
+        # Eagerly, one array can sit in several leaves (e.g. a value kept in both the perception
+        # state and the percept); jit(update, donate_argnums=0) refuses to donate a buffer twice.
+        return jax.tree_util.tree_map(jnp.copy, runner)
 
     def env_step(runner: RunnerState, key):
         k_a0, k_a1, k_p = jax.random.split(key, 3)
@@ -356,7 +366,12 @@ def make_train(cfg: TrainConfig):
                                 env_steps=runner.env_steps + jnp.float32(cfg.steps_per_update))
         return runner, metrics
 
-    return sys, init, update
+    def rollout(runner: RunnerState):
+        key, k_roll = jax.random.split(runner.key)
+        runner, rec = jax.lax.scan(env_step, runner.replace(key=key), jax.random.split(k_roll, cfg.rollout_steps))
+        return runner, rec
+
+    return {"system": sys, "init": init, "update": update, "rollout": rollout}
 
 
 def shard_runner(runner: RunnerState, mesh) -> RunnerState:

@@ -15,6 +15,11 @@ Stages (each includes the ones before it):
 - ``depth``: + the tracker's depth and hit-id image by the analytic ray caster.
 - ``depth_mjx``: physics + the same image by vmapped ``mjx.ray`` (for comparison only; it
   skips cylinders, so it does less work than ``depth``).
+- ``perception``: depth + target localisation, grid-map update and readout, history.
+- ``policies``: the acting rollout of training: perception + MDN-RNN prediction + both
+  policies (adversarial target); ``--steps`` is the rollout length.
+- ``train``: the whole update of ``make_train``: rollout + GAE + PPO of both agents +
+  predictor update.
 """
 
 from __future__ import annotations
@@ -101,11 +106,41 @@ def _stage_depth_mjx(env: TrackingEnv, steps: int) -> Callable:
     return run
 
 
+def _stage_perception(env: TrackingEnv, steps: int) -> Callable:
+    from rspt_jax.perception import pipeline
+
+    pcfg = pipeline.PerceptionConfig()
+
+    def run(state: EnvState, key):
+        p = jax.vmap(lambda s: pipeline.init(pcfg, s.data.qpos[0:3]))(state)
+
+        def body(carry, k):
+            s, p, acc = carry
+            k_a, k_p = jax.random.split(k)
+            s = jax.vmap(env.step)(s, _random_actions(k_a, s.t.shape[0]))
+            done = s.done
+            s = jax.vmap(env.auto_reset)(s)
+            fresh = jax.vmap(lambda x: pipeline.init(pcfg, x.data.qpos[0:3]))(s)
+            p = jax.tree_util.tree_map(lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), fresh, p)
+            depth, ids = jax.vmap(env.render)(s)
+            p, percept = jax.vmap(lambda pp, d, i, x, kk: pipeline.step(pcfg, env.K, env.target_geom_id, pp, kk, d, i,
+                                                                       x.data.qpos[0:3]))(
+                p, depth, ids, s, jax.random.split(k_p, s.t.shape[0]))
+            return (s, p, acc + percept.local_map.mean() + percept.vis.mean()), None
+
+        (state, _, acc), _ = jax.lax.scan(body, (state, p, jnp.float32(0)), jax.random.split(key, steps))
+        return state, acc
+
+    return run
+
+
 STAGES = {
     "physics": (_stage_physics, False),
     "depth": (_stage_depth, True),
     "depth_mjx": (_stage_depth_mjx, True),
+    "perception": (_stage_perception, True),
 }
+TRAIN_STAGES = ("policies", "train")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,16 +153,20 @@ class BenchArgs:
       depth_sizes: square image sizes for stages that render depth.
       steps: env steps per timed call (one jitted scan).
       repeats: timed calls per configuration (after one warm-up).
+      max_geom_pairs: collision-pair budgets to compare (physics-only stages).
+      substeps: physics substeps per control step to compare (physics-only stages).
       family: scene family.
       seed: PRNG seed.
       json: path of the JSON output ('' = none).
     """
 
-    stages: tuple[str, ...] = ("physics", "depth")
+    stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train")
     num_envs: tuple[int, ...] = (256, 2048, 8192)
     depth_sizes: tuple[int, ...] = (32, 64)
     steps: int = 50
     repeats: int = 3
+    max_geom_pairs: tuple[int, ...] = (8,)
+    substeps: tuple[int, ...] = (1,)
     family: str = "flexible_room"
     seed: int = 0
     json: str = ""
@@ -141,10 +180,12 @@ def _peak_bytes():
     return stats.get("peak_bytes_in_use")
 
 
-def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs) -> dict:
+def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
+               max_geom_pairs: int = 8, substeps: int = 1) -> dict:
     """Compiles and times one stage; returns a result row."""
     cam = CameraConfig(height=size, width=size) if size else CameraConfig()
-    env = TrackingEnv(EnvConfig(family=args.family, camera=cam))
+    env = TrackingEnv(EnvConfig(family=args.family, camera=cam, max_geom_pairs=max_geom_pairs,
+                                substeps=substeps))
     make, _ = STAGES[stage]
     run = jax.jit(make(env, args.steps), donate_argnums=(0,))
     key = jax.random.PRNGKey(args.seed)
@@ -164,21 +205,55 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs) -> 
     sps = [num_envs * args.steps / t for t in times]
     return {
         "stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps,
+        "max_geom_pairs": max_geom_pairs, "substeps": substeps,
         "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
         "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(),
         "checksum_finite": bool(np.isfinite(float(acc))),
     }
 
 
+def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs) -> dict:
+    """Times the acting rollout ("policies") or the whole update ("train") of make_train."""
+    from rspt_jax.control.loop import TrainConfig, make_train_parts
+
+    cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
+                                    camera=CameraConfig(height=size, width=size)),
+                      num_envs=num_envs, rollout_steps=args.steps, seed=args.seed)
+    parts = make_train_parts(cfg)
+    fn = parts["rollout"] if stage == "policies" else parts["update"]
+    run = jax.jit(fn, donate_argnums=(0,))
+    runner = jax.jit(parts["init"])(jax.random.PRNGKey(args.seed))
+    t0 = time.perf_counter()
+    compiled = run.lower(runner).compile()
+    compile_s = time.perf_counter() - t0
+    runner, out = compiled(runner)
+    jax.block_until_ready(out)
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        runner, out = compiled(runner)
+        jax.block_until_ready(out)
+        times.append(time.perf_counter() - t0)
+    sps = [num_envs * args.steps / t for t in times]
+    finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
+                 if np.asarray(x).dtype.kind == "f")
+    return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": 8,
+            "substeps": 1, "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
+            "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     d = BenchArgs()
-    p.add_argument("--stages", nargs="+", default=list(d.stages), choices=list(STAGES))
+    p.add_argument("--stages", nargs="+", default=list(d.stages), choices=list(STAGES) + list(TRAIN_STAGES))
     p.add_argument("--num-envs", nargs="+", type=int, default=list(d.num_envs))
     p.add_argument("--depth-sizes", nargs="+", type=int, default=list(d.depth_sizes))
     p.add_argument("--steps", type=int, default=d.steps)
     p.add_argument("--repeats", type=int, default=d.repeats)
+    p.add_argument("--max-geom-pairs", nargs="+", type=int, default=list(d.max_geom_pairs),
+                   help="physics stage only; -1 = all candidate pairs")
+    p.add_argument("--substeps", nargs="+", type=int, default=list(d.substeps), help="physics stage only")
     p.add_argument("--family", default=d.family)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--json", default=d.json)
@@ -186,29 +261,39 @@ def main(argv=None) -> int:
     if min(ns.num_envs) < 1 or ns.steps < 1 or ns.repeats < 1:
         p.error("--num-envs, --steps and --repeats must be positive")
     args = BenchArgs(stages=tuple(ns.stages), num_envs=tuple(ns.num_envs), depth_sizes=tuple(ns.depth_sizes),
-                     steps=ns.steps, repeats=ns.repeats, family=ns.family, seed=ns.seed, json=ns.json)
+                     steps=ns.steps, repeats=ns.repeats, max_geom_pairs=tuple(ns.max_geom_pairs),
+                     substeps=tuple(ns.substeps), family=ns.family, seed=ns.seed, json=ns.json)
     dev = jax.devices()[0]
     header = {"device": getattr(dev, "device_kind", str(dev)), "platform": dev.platform,
               "jax": jax.__version__, "python": platform.python_version(),
               "date": time.strftime("%Y-%m-%d"), "command": " ".join(sys.argv)}
     print(f"# {header['device']} ({header['platform']}), jax {header['jax']}, {header['date']}")
-    print(f"{'stage':<10} {'envs':>6} {'depth':>5} {'SPS median':>12} {'min':>12} {'max':>12} {'compile s':>9} {'peak MiB':>9}")
+    print(f"{'stage':<10} {'envs':>6} {'depth':>5} {'pairs':>5} {'sub':>3} {'SPS median':>12} {'min':>12} "
+          f"{'max':>12} {'compile s':>9} {'peak MiB':>9}")
     rows = []
     for stage in args.stages:
-        sizes = args.depth_sizes if STAGES[stage][1] else (None,)
+        renders = stage in TRAIN_STAGES or STAGES[stage][1]
+        sizes = args.depth_sizes if renders else (None,)
+        physics = [(8, 1)] if renders else [(g, s) for g in args.max_geom_pairs for s in args.substeps]
         for size in sizes:
-            for n in args.num_envs:
-                try:
-                    row = time_stage(stage, n, size, args)
-                except Exception as e:  # noqa: BLE001 - report and go on (e.g. out of memory)
-                    row = {"stage": stage, "num_envs": n, "depth": size, "error": f"{type(e).__name__}: {str(e)[:200]}"}
-                    print(f"{stage:<10} {n:>6} {size or '-':>5} failed: {row['error']}", flush=True)
+            for mgp, sub in physics:
+                for n in args.num_envs:
+                    tag = f"{stage:<10} {n:>6} {size or '-':>5} {mgp:>5} {sub:>3}"
+                    try:
+                        if stage in TRAIN_STAGES:
+                            row = time_train_stage(stage, n, size, args)
+                        else:
+                            row = time_stage(stage, n, size, args, mgp, sub)
+                    except Exception as e:  # noqa: BLE001 - report and go on (e.g. out of memory)
+                        row = {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
+                               "substeps": sub, "error": f"{type(e).__name__}: {str(e)[:200]}"}
+                        print(f"{tag} failed: {row['error']}", flush=True)
+                        rows.append(row)
+                        continue
                     rows.append(row)
-                    continue
-                rows.append(row)
-                peak = f"{row['peak_bytes'] / 2**20:9.0f}" if row["peak_bytes"] else f"{'-':>9}"
-                print(f"{stage:<10} {n:>6} {size or '-':>5} {row['sps_median']:12,.0f} {row['sps_min']:12,.0f} "
-                      f"{row['sps_max']:12,.0f} {row['compile_s']:9.1f} {peak}", flush=True)
+                    peak = f"{row['peak_bytes'] / 2**20:9.0f}" if row["peak_bytes"] else f"{'-':>9}"
+                    print(f"{tag} {row['sps_median']:12,.0f} {row['sps_min']:12,.0f} "
+                          f"{row['sps_max']:12,.0f} {row['compile_s']:9.1f} {peak}", flush=True)
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"header": header, "rows": rows}, f, indent=2)

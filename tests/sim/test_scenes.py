@@ -120,20 +120,23 @@ def _same(a, b):
 
 
 def test_keys_determine_layouts():
-    fam, fn = H.sampler("flexible_room")
+    _, fn = H.sampler("flexible_room")  # the jitted sampler of the 1,000 layouts (no recompile)
     _, lay = H.family_layouts("flexible_room")
-    again = fn(H.layout_keys())  # same keys (same jitted function, no recompile)
-    assert _same(again, lay)
-    # eager, unbatched: the same key gives the same layout, another key another one
-    k0, k1 = H.layout_keys()[:2]
-    a = scenes.sample_layout(k0, fam, H.NB, H.NC)
-    b = scenes.sample_layout(k0, fam, H.NB, H.NC)
-    c = scenes.sample_layout(k1, fam, H.NB, H.NC)
-    assert _same(a, b)
-    assert not np.allclose(a.box_pos, c.box_pos) and not np.allclose(a.tracker_pose, c.tracker_pose)
-    np.testing.assert_allclose(a.box_pos, lay.box_pos[0], atol=1e-5)
-    # all 1000 spawn poses differ
+    keys = H.layout_keys()
+    assert _same(fn(keys), lay)  # same keys, same layouts
+    # a layout depends on its own key only: reorder and duplicate keys
+    perm = np.random.default_rng(0).permutation(H.NUM_LAYOUTS)
+    keys2 = keys[perm].at[1].set(keys[perm[0]])
+    lay2 = jax.tree_util.tree_map(np.asarray, fn(keys2))
+    exp = jax.tree_util.tree_map(lambda x: x[np.r_[perm[0], perm[0], perm[2:]]], lay)
+    assert _same(lay2, exp)
+    # different keys give different layouts (spawn and obstacles)
     assert len(np.unique(np.round(lay.tracker_pose, 4), axis=0)) == H.NUM_LAYOUTS
+    flat = np.concatenate([lay.box_pos.reshape(H.NUM_LAYOUTS, -1), lay.cyl_pos.reshape(H.NUM_LAYOUTS, -1)], 1)
+    assert len(np.unique(np.round(flat, 4), axis=0)) == H.NUM_LAYOUTS
+    # and another seed another set
+    other = fn(H.layout_keys(seed=1))
+    assert not np.allclose(np.asarray(other.box_pos), lay.box_pos)
 
 
 @pytest.fixture(scope="module", params=H.FAMILIES)

@@ -1,0 +1,307 @@
+"""Checkpoints of a training run (orbax): the RunnerState pytree, the config and the update count.
+
+Layout of a run directory::
+
+    runs/<name>/config.json          resolved TrainConfig (dataclasses.asdict), written at start
+    runs/<name>/checkpoints/<step>/  one orbax checkpoint per saved update (last 3 kept):
+        state/   the RunnerState arrays (StandardSave)
+        config/  the TrainConfig as json (so a checkpoint alone rebuilds the run)
+        meta/    {"update": int, "env_steps": float}
+
+:func:`restore` rebuilds the config from the checkpoint and restores into an abstract template
+(``jax.eval_shape`` of ``init``, nothing is computed), so evaluation needs only the run dir.
+
+PRNG keys may be raw ``uint32`` arrays (``jax_default_prng_impl=rbg`` or ``PRNGKey``) or typed
+key arrays (``jax.random.key``); typed keys are stored as their ``key_data``.
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import dataclasses
+import json
+import os
+import types
+import typing
+import warnings
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rspt_jax.control.loop import RunnerState, TrainConfig
+
+MAX_TO_KEEP = 3
+CKPT_DIR = "checkpoints"
+CONFIG_FILE = "config.json"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable or does not fit the config; the message says what to do."""
+
+
+# ----------------------------------------------------------------------------- config <-> json
+def config_to_dict(cfg: TrainConfig) -> dict:
+    """The resolved config as plain json-able data (``dataclasses.asdict``; tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def _build(tp: Any, value: Any, where: str) -> Any:
+    """Rebuilds a value of type hint ``tp`` from its json form."""
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return _dataclass_from_dict(tp, value, where)
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        if isinstance(value, dict):
+            for arg in typing.get_args(tp):
+                if dataclasses.is_dataclass(arg):
+                    return _dataclass_from_dict(arg, value, where)
+        if isinstance(value, list):
+            for arg in typing.get_args(tp):
+                if typing.get_origin(arg) in (tuple, list) or arg in (tuple, list):
+                    return _build(arg, value, where)
+        return value
+    if origin is tuple or tp is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_build(args[0], v, where) for v in value)
+        if args and len(args) == len(value):
+            return tuple(_build(a, v, where) for a, v in zip(args, value))
+        return tuple(value)
+    if origin is list:
+        (arg,) = typing.get_args(tp) or (Any,)
+        return [_build(arg, v, where) for v in value]
+    if origin in (collections.abc.Sequence, typing.Sequence) and isinstance(value, list):
+        (arg,) = typing.get_args(tp) or (Any,)
+        return tuple(_build(arg, v, where) for v in value)
+    if tp is float and isinstance(value, int):
+        return float(value)
+    return value
+
+
+def _dataclass_from_dict(cls: type, d: dict, where: str) -> Any:
+    if not isinstance(d, dict):
+        raise CheckpointError(f"{where}: expected an object for {cls.__name__}, got {d!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        warnings.warn(f"{where}: ignoring config keys this version does not know: {unknown}")
+    kwargs = {k: _build(hints[k], v, f"{where}.{k}") for k, v in d.items() if k in names}
+    return cls(**kwargs)
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Inverse of :func:`config_to_dict` (fields missing from ``d`` take today's defaults)."""
+    return _dataclass_from_dict(TrainConfig, d, "config")
+
+
+def save_config(run_dir: str, cfg: TrainConfig) -> str:
+    """Writes ``run_dir/config.json``; returns its path."""
+    os.makedirs(run_dir, exist_ok=True)
+    path = os.path.join(run_dir, CONFIG_FILE)
+    with open(path, "w") as f:
+        json.dump(config_to_dict(cfg), f, indent=2)
+    return path
+
+
+def load_config(run_dir: str) -> TrainConfig:
+    """The config of a run: from its latest checkpoint, else from ``config.json``."""
+    mgr = _manager(run_dir, create=False) if os.path.isdir(_ckpt_dir(run_dir)) else None
+    try:
+        step = mgr.latest_step() if mgr is not None else None
+        if step is not None:
+            try:
+                import orbax.checkpoint as ocp
+
+                out = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
+                return config_from_dict(out["config"])
+            except CheckpointError:
+                raise
+            except Exception:  # noqa: BLE001 - fall back to config.json
+                pass
+    finally:
+        if mgr is not None:
+            mgr.close()
+    path = os.path.join(run_dir, CONFIG_FILE)
+    if not os.path.exists(path):
+        raise CheckpointError(f"{run_dir} is not a run directory (no {CONFIG_FILE} and no readable checkpoint): "
+                              "pass the directory train.py created, e.g. --resume runs/<name>")
+    try:
+        with open(path) as f:
+            return config_from_dict(json.load(f))
+    except (json.JSONDecodeError, TypeError) as e:
+        raise CheckpointError(f"{path} is not a valid config ({e}); restore it from the run's checkpoint "
+                              "or start a new run") from e
+
+
+# ----------------------------------------------------------------------------- key handling
+def _is_key(x) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _to_saveable(tree):
+    return jax.tree_util.tree_map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+
+
+def _abstract_saveable(abstract):
+    def conv(x):
+        if _is_key(x):
+            x = jax.eval_shape(jax.random.key_data, x)
+        sharding = getattr(x, "sharding", None)
+        if sharding is None:
+            sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding)
+
+    return jax.tree_util.tree_map(conv, abstract)
+
+
+def _from_saveable(restored, abstract):
+    def conv(x, t):
+        if _is_key(t):
+            return jax.random.wrap_key_data(x, impl=t.dtype._impl)  # noqa: SLF001
+        return x
+
+    return jax.tree_util.tree_map(conv, restored, abstract)
+
+
+# ----------------------------------------------------------------------------- manager
+def _ckpt_dir(run_dir: str) -> str:
+    return os.path.abspath(os.path.join(run_dir, CKPT_DIR))
+
+
+def _manager(run_dir: str, create: bool = True):
+    import orbax.checkpoint as ocp
+
+    opts = ocp.CheckpointManagerOptions(max_to_keep=MAX_TO_KEEP, create=create,
+                                        enable_async_checkpointing=False)
+    return ocp.CheckpointManager(_ckpt_dir(run_dir), options=opts)
+
+
+class Checkpointer:
+    """Saves the runner state of one run (synchronously: ``update`` donates its input buffers,
+    so nothing may still read them after :meth:`save` returns). Keeps the last 3."""
+
+    def __init__(self, run_dir: str, cfg: TrainConfig):
+        self.run_dir = run_dir
+        self.cfg = cfg
+        self._mgr = _manager(run_dir)
+
+    def save(self, runner: RunnerState) -> int:
+        """Saves ``runner`` under its update count; returns that step."""
+        import orbax.checkpoint as ocp
+
+        step = int(jax.device_get(runner.update))
+        if step in (self._mgr.all_steps() or []):
+            return step
+        meta = {"update": step, "env_steps": float(jax.device_get(runner.env_steps))}
+        self._mgr.save(step, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(_to_saveable(runner)),
+            config=ocp.args.JsonSave(config_to_dict(self.cfg)),
+            meta=ocp.args.JsonSave(meta)), force=True)
+        self._mgr.wait_until_finished()
+        return step
+
+    def latest_step(self) -> int | None:
+        return self._mgr.latest_step()
+
+    def close(self) -> None:
+        self._mgr.wait_until_finished()
+        self._mgr.close()
+
+
+def latest_step(run_dir: str) -> int | None:
+    """The newest saved update of a run, or None."""
+    if not os.path.isdir(_ckpt_dir(run_dir)):
+        return None
+    mgr = _manager(run_dir, create=False)
+    try:
+        return mgr.latest_step()
+    finally:
+        mgr.close()
+
+
+def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = None,
+            init=None) -> tuple[TrainConfig, RunnerState]:
+    """Restores a run: ``(config, runner)``.
+
+    Args:
+      run_dir: the run directory (``runs/<name>``).
+      cfg: config to restore into (default: the one saved with the checkpoint). Fields that
+        change array shapes (num_envs, camera, network sizes ...) must match the saved run.
+      step: update to restore (default: the latest).
+      init: ``init(key) -> RunnerState`` of ``make_train(cfg)`` (default: built here); only
+        traced with ``jax.eval_shape``.
+
+    Raises:
+      CheckpointError: no checkpoint, an unreadable one, or one that does not fit ``cfg``.
+    """
+    import orbax.checkpoint as ocp
+
+    if not os.path.isdir(_ckpt_dir(run_dir)):
+        raise CheckpointError(
+            f"no checkpoints in {run_dir} (expected {_ckpt_dir(run_dir)}): pass the directory of a run "
+            "train.py has saved (runs/<name>), or start a new run without --resume")
+    mgr = _manager(run_dir, create=False)
+    try:
+        steps = sorted(mgr.all_steps())
+        if not steps:
+            raise CheckpointError(f"{_ckpt_dir(run_dir)} holds no complete checkpoint (the run stopped before "
+                                  "its first save?): start a new run without --resume")
+        if step is None:
+            step = steps[-1]
+        elif step not in steps:
+            raise CheckpointError(f"no checkpoint of update {step} in {run_dir}; saved updates: {steps}")
+        where = os.path.join(_ckpt_dir(run_dir), str(step))
+        if cfg is None:
+            try:
+                saved = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
+                cfg = config_from_dict(saved["config"])
+            except CheckpointError:
+                raise
+            except Exception as e:  # noqa: BLE001
+                raise CheckpointError(
+                    f"checkpoint {where} is corrupt (its config cannot be read: {type(e).__name__}: {e}). "
+                    f"Delete that directory to resume from an earlier one (saved: {steps}), "
+                    "or start a new run without --resume") from e
+        if init is None:
+            from rspt_jax.control.loop import make_train
+
+            _, init, _ = make_train(cfg)
+        abstract = jax.eval_shape(init, jax.random.PRNGKey(0))
+        try:
+            out = mgr.restore(step, args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(_abstract_saveable(abstract))))
+        except Exception as e:  # noqa: BLE001
+            raise CheckpointError(
+                f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "
+                "changed array shapes (--num-envs, camera, network sizes, method), resume with the saved config; "
+                f"if the files are damaged, delete that directory to fall back to an earlier one (saved: {steps}) "
+                "or start a new run without --resume") from e
+    finally:
+        mgr.close()
+    state = _from_saveable(out["state"], abstract)
+    return cfg, state
+
+
+# ----------------------------------------------------------------------------- guards
+@jax.jit
+def params_finite(runner: RunnerState) -> jax.Array:
+    """() bool: every parameter of tracker, target and predictor is finite (one all-reduce)."""
+    leaves = jax.tree_util.tree_leaves((runner.tracker.params, runner.target.params, runner.predictor.params))
+    ok = jnp.bool_(True)
+    for x in leaves:
+        if jnp.issubdtype(x.dtype, jnp.inexact):
+            ok = ok & jnp.all(jnp.isfinite(x))
+    return ok
+
+
+def nonfinite_metrics(metrics: dict) -> list[str]:
+    """Names of metrics (host values) that are NaN or inf."""
+    return sorted(k for k, v in metrics.items() if not np.all(np.isfinite(np.asarray(v))))
+
+
+def is_oom(err: BaseException) -> bool:
+    """True for an XLA out-of-memory error."""
+    return "RESOURCE_EXHAUSTED" in str(err) or "Out of memory" in str(err)

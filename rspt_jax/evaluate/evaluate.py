@@ -1,0 +1,669 @@
+"""Headless evaluation (paper Table 2 / Table 5): AR / EL / SR per unseen scene family.
+
+    python eval.py --checkpoint runs/<name> [runs/<other> ...]     # trained policies
+    python eval.py --method rule planner                           # VT+Rule, VT+Planner baselines
+    python eval.py --checkpoint runs/<name> --families garage scenes/families/my.toml
+    python eval.py --checkpoint runs/<name> --noise-table          # clean / depth / pose / both
+    python eval.py --checkpoint runs/<name> --render 2             # GIFs + SR plot
+
+Per scene family, ``episodes`` environments run side by side in one jitted ``lax.scan`` of
+``episode_length`` control steps against the scripted navigating target; each environment
+runs exactly one episode (:class:`~rspt_jax.evaluate.metrics.EpisodeAccumulator` records
+until its first ``done``). Seeds are fixed: family ``f`` uses ``PRNGKey(seed + i_f)`` with
+``i_f`` the family's index in :data:`FAMILY_ORDER` (families given by path: ``len(FAMILY_ORDER)``
++ their position on the command line), so every method and checkpoint meets the same
+layouts, spawns and target scripts, whichever subset of families is asked for.
+
+What drives the tracker (:class:`Method`):
+
+* ``policy`` -- a trained tracker (a checkpoint, or any ``RunnerState``): the same
+  ``loop.perceive`` / ``loop.observe`` code as training, with the run's own config where only
+  ``env.family`` and ``env.target_mode="navigate"`` are replaced (plus the noise switches);
+  greedy ``argmax`` of the logits, or sampled with ``sample=True``.
+* ``rule`` -- VT+Rule (:mod:`rspt_jax.evaluate.rule`) on the detection bbox of each frame
+  (the bbox the perception pipeline localises from: ``localize.mask_bbox_source`` with the
+  pipeline's own detector key, so detector noise is shared).
+* ``planner`` -- VT+Planner (:mod:`rspt_jax.evaluate.planner`) on the perception map and the
+  localised target of the same pipeline.
+
+Compile cost: one compile per (config, family, method kind, batch, recording): the family's
+navigation bounds are constants of ``TrackingEnv.step``. Jitted rollouts are cached per key,
+so repeated calls (tests, several checkpoints of one config) share them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from rspt_jax.control import loop, ppo
+from rspt_jax.evaluate import metrics as M
+from rspt_jax.evaluate import planner as planner_lib
+from rspt_jax.evaluate import rule as rule_lib
+from rspt_jax.perception import localize
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.predict import density_on_grid
+from rspt_jax.sim import actions, scenes
+
+KINDS = ("policy", "rule", "planner")
+BASELINES = ("rule", "planner")
+BASELINE_LABELS = {"rule": "VT+Rule", "planner": "VT+Planner"}
+FAMILY_ORDER = tuple(scenes.UNSEEN_FAMILIES) + (scenes.TRAIN_FAMILY,)
+NOISE_ROWS = (("clean", False, False), ("depth", True, False), ("pose", False, True), ("depth+pose", True, True))
+
+
+# ----------------------------------------------------------------------------- what is evaluated
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """One row of the table: what drives the tracker, with the config it runs under.
+
+    Attributes:
+      kind: "policy" | "rule" | "planner".
+      label: row name.
+      cfg: base TrainConfig (a checkpoint's own, or the default for baselines); the family,
+        target mode and noise switches are replaced per evaluation.
+      tracker_params / predictor_params: the trained parameters (``policy`` only).
+      sample: sample the policy's actions instead of taking the argmax.
+    """
+
+    kind: str
+    label: str
+    cfg: loop.TrainConfig
+    tracker_params: Any = None
+    predictor_params: Any = None
+    sample: bool = False
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"method kind must be one of {KINDS}, got {self.kind!r}")
+        if self.kind == "policy" and self.tracker_params is None:
+            raise ValueError("a policy method needs tracker_params")
+
+    @property
+    def has_predictor(self) -> bool:
+        return self.kind == "policy" and self.cfg.use_pred
+
+
+def baseline(kind: str, cfg: loop.TrainConfig | None = None, label: str | None = None) -> Method:
+    """VT+Rule / VT+Planner under ``cfg`` (default: ``TrainConfig()``, 64x64 camera)."""
+    if kind not in BASELINES:
+        raise ValueError(f"baseline must be one of {BASELINES}, got {kind!r}")
+    return Method(kind=kind, label=label or BASELINE_LABELS[kind], cfg=cfg or loop.TrainConfig())
+
+
+def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | None = None,
+                sample: bool = False) -> Method:
+    """The trained tracker of a ``RunnerState`` (checkpoint or fresh ``init``)."""
+    return Method(kind="policy", label=label or cfg.method, cfg=cfg, tracker_params=runner.tracker.params,
+                  predictor_params=runner.predictor.params, sample=sample)
+
+
+def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt") -> loop.TrainConfig:
+    """CPU-sized config for tests and smoke runs: tiny camera and networks, short episodes,
+    scripted target, 2 envs (only ``make_train``'s init uses ``num_envs``)."""
+    from rspt_jax.control.networks import TargetNetConfig, TrackerNetConfig
+    from rspt_jax.predict import PredictorConfig
+    from rspt_jax.sim.camera import CameraConfig
+
+    base = loop.TrainConfig()
+    env = dataclasses.replace(base.env, camera=CameraConfig(height=camera, width=camera),
+                              episode_length=episode_length, target_mode="navigate")
+    return dataclasses.replace(
+        base, env=env, method=method, adversarial=False, num_envs=2, rollout_steps=4, predictor_batch=8,
+        tracker_net=TrackerNetConfig(conv_features=(4,), map_features=16, rnn_features=8, mlp_features=(32,)),
+        target_net=TargetNetConfig(conv_features=(4,), map_features=16, mlp_features=(32,)),
+        predictor=PredictorConfig(num_components=2, map_channels=(4,), map_features=16, traj_hidden=8,
+                                  decoder_hidden=16))
+
+
+def eval_config(cfg: loop.TrainConfig, family: str, depth_noise: bool | None = None,
+                pose_noise: bool | None = None, episode_length: int | None = None) -> loop.TrainConfig:
+    """``cfg`` with the env replaced for evaluation: ``family``, scripted navigating target,
+    and (where given) the depth / pose noise switches and the episode length."""
+    env = dataclasses.replace(cfg.env, family=family, target_mode="navigate")
+    if episode_length is not None:
+        env = dataclasses.replace(env, episode_length=int(episode_length))
+    p = cfg.perception
+    if depth_noise is not None:
+        p = dataclasses.replace(p, depth_noise=dataclasses.replace(p.depth_noise, enabled=bool(depth_noise)))
+    if pose_noise is not None:
+        p = dataclasses.replace(p, pose_noise=dataclasses.replace(p.pose_noise, enabled=bool(pose_noise)))
+    return dataclasses.replace(cfg, env=env, perception=p, adversarial=False)
+
+
+def noise_reaches(method: Method) -> dict[str, bool]:
+    """Which noise switches can change what the method sees: {"depth": .., "pose": ..}.
+
+    VT+Rule reads only the bbox (from the hit-id mask): neither noise reaches it. A policy
+    reads depth through localisation (unless ``gt_target``), the map and the map-based
+    predictors; pose noise always reaches it (Vis_t's last position, history, map frames).
+    """
+    if method.kind == "rule":
+        return {"depth": False, "pose": False}
+    if method.kind == "planner":
+        return {"depth": True, "pose": True}
+    c = method.cfg
+    depth = (not c.gt_target) or c.use_map or (c.use_pred and c.predictor.kind != "kf")
+    return {"depth": bool(depth), "pose": True}
+
+
+def family_index(family: str, families: Sequence[str]) -> int:
+    """Seed offset of a family (see the module docstring)."""
+    if family in FAMILY_ORDER:
+        return FAMILY_ORDER.index(family)
+    return len(FAMILY_ORDER) + list(families).index(family)
+
+
+def family_label(family: str) -> str:
+    """Column name: the family name, or a path's file stem."""
+    return os.path.splitext(os.path.basename(family))[0] if family.endswith(".toml") else family
+
+
+# ----------------------------------------------------------------------------- the rollout
+@struct.dataclass
+class Trace:
+    """Per-step record of the first ``record`` envs, leaves (T, R, ...), taken at the
+    observation each action was chosen from.
+
+    Attributes:
+      tracker_pose / target_pose: (T, R, 3) true poses.
+      local_map: (T, R, 40, 40, 2) the tracker's map. history: (T, R, H, 2); history_mask: (T, R, H).
+      target_est: (T, R, 2) localised target, ego frame (zeros when not found). found: (T, R).
+      bbox: (T, R, 4) detection bbox. det_found: (T, R) detector's found flag.
+      action: (T, R) tracker action. reward: (T, R) r0 of the step. done: (T, R).
+      density: (T, R, 40, 40) predicted target density (zeros without a predictor).
+      depth / hit_id: (T, R, H, W) the rendered frames (noise-free: the noise models act inside
+        the pipeline).
+    """
+
+    tracker_pose: jax.Array
+    target_pose: jax.Array
+    local_map: jax.Array
+    history: jax.Array
+    history_mask: jax.Array
+    target_est: jax.Array
+    found: jax.Array
+    bbox: jax.Array
+    det_found: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    done: jax.Array
+    density: jax.Array
+    depth: jax.Array
+    hit_id: jax.Array
+
+
+@struct.dataclass
+class RolloutOut:
+    """Result of one batched evaluation rollout.
+
+    Attributes:
+      acc: per-env statistics of each env's first episode.
+      final: env states after the last step.
+      trace: :class:`Trace` of the first ``record`` envs (None when ``record == 0``).
+    """
+
+    acc: M.EpisodeAccumulator
+    final: Any
+    trace: Any
+
+
+def rule_config(cfg: loop.TrainConfig) -> rule_lib.RuleConfig:
+    cam = cfg.env.camera
+    return rule_lib.RuleConfig(image_width=cam.width, image_height=cam.height, hfov_deg=cam.hfov_deg,
+                               expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
+
+
+def planner_config(cfg: loop.TrainConfig) -> planner_lib.PlannerConfig:
+    g = cfg.perception.gridmap
+    return planner_lib.PlannerConfig(cell_size=g.local_cell_m, map_extent=g.local_cells * g.local_cell_m / 2,
+                                     expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
+
+
+def _detection(sys: loop.System, env_state, key):
+    """The detection the pipeline localises from (same key as inside ``perception.step``)."""
+    depth, hit_id = sys.env.render(env_state)
+    _, _, k_det = jax.random.split(key, 3)
+    det = localize.mask_bbox_source(k_det, depth, hit_id, sys.env.target_geom_id, sys.cfg.perception.localize.detector)
+    return det, depth, hit_id
+
+
+def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, sample: bool = False,
+                 target_action: int = actions.STOP):
+    """``rollout(params, env_state0 (N,), key) -> RolloutOut`` (pure; jit it).
+
+    ``params`` = ``(tracker_params, predictor_params)`` for ``policy``, ignored otherwise.
+    The target's action is always ``target_action`` (used only when ``env.target_mode == "policy"``).
+    With ``record > 0`` the first ``record`` envs are traced step by step, frames included.
+    """
+    cfg, env = sys.cfg, sys.env
+    rcfg, pcfg = rule_config(cfg), planner_config(cfg)
+    use_pred = kind == "policy" and cfg.use_pred
+    need_det = kind == "rule" or record > 0
+
+    def sense(p_state, env_state, key):
+        n = env_state.t.shape[0]
+        keys = jax.random.split(key, n)
+        p_state, percept = jax.vmap(lambda p, s, k: loop.perceive(sys, p, s, k))(p_state, env_state, keys)
+        if need_det:
+            det, depth, hit_id = jax.vmap(lambda s, k: _detection(sys, s, k))(env_state, keys)
+        else:
+            det = depth = hit_id = None
+        return p_state, percept, (det, depth, hit_id)
+
+    def act(params, ctrl, percept, det, env_state, key):
+        if kind == "policy":
+            tr_params, pred_params = params
+            obs = loop.observe(sys, pred_params, percept, env_state)
+            logits, _ = sys.tracker_net.apply(tr_params, obs.tracker)
+            a = ppo.sample_action(key, logits)[0] if sample else jnp.argmax(logits, -1)
+            return ctrl, a.astype(jnp.int32)
+        if kind == "rule":
+            return jax.vmap(lambda s, b, f: rule_lib.rule_action(s, b, f, rcfg))(ctrl, det.bbox, det.found)
+        return jax.vmap(lambda s, m, t, f: planner_lib.planner_step(s, m, t, f, pcfg))(
+            ctrl, percept.local_map, percept.vis[:, :2], percept.found)
+
+    def density(params, percept):
+        if not use_pred:
+            return jnp.zeros((record,) + percept.local_map.shape[1:3], jnp.float32)
+        sl = jax.tree_util.tree_map(lambda x: x[:record], percept)
+        gmm = sys.predictor.predict(params[1], sl.local_map, sl.history, sl.history_mask)
+        g = cfg.perception.gridmap
+        return density_on_grid(gmm, None, g.local_cells, g.local_cell_m, -g.local_cells * g.local_cell_m / 2)
+
+    def rollout(params, env_state0, key) -> RolloutOut:
+        n = env_state0.t.shape[0]
+        k_p0, k_run = jax.random.split(key)
+        p0 = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(env_state0)
+        p_state, percept, sensed = sense(p0, env_state0, k_p0)
+        ctrl0 = jax.vmap(lambda _: rule_lib.rule_init())(jnp.arange(n)) if kind == "rule" else \
+            jax.vmap(lambda _: planner_lib.planner_init(pcfg))(jnp.arange(n)) if kind == "planner" else jnp.zeros(n)
+
+        def step(carry, key):
+            es, p_state, percept, sensed, ctrl, acc = carry
+            k_act, k_p = jax.random.split(key)
+            det, depth, hit_id = sensed
+            ctrl, a0 = act(params, ctrl, percept, det, es, k_act)
+            action = jnp.stack([a0, jnp.full_like(a0, target_action)], -1)
+            stepped = jax.vmap(env.step)(es, action)
+            r0 = stepped.reward[:, 0]
+            acc = M.accumulator_update(acc, r0, stepped.done)
+            rec = None
+            if record:
+                R = slice(0, record)
+                rec = Trace(
+                    tracker_pose=es.data.qpos[R, 0:3], target_pose=es.data.qpos[R, 3:6],
+                    local_map=percept.local_map[R], history=percept.history[R],
+                    history_mask=percept.history_mask[R], target_est=percept.vis[R, :2], found=percept.found[R],
+                    bbox=det.bbox[R], det_found=det.found[R], action=a0[R], reward=r0[R], done=stepped.done[R],
+                    density=density(params, percept),
+                    depth=depth[R], hit_id=hit_id[R])
+            p_state, percept, sensed = sense(p_state, stepped, k_p)
+            return (stepped, p_state, percept, sensed, ctrl, acc), rec
+
+        carry0 = (env_state0, p_state, percept, sensed, ctrl0, M.accumulator_init(n))
+        (final, *_, acc), trace = jax.lax.scan(step, carry0, jax.random.split(k_run, num_steps))
+        return RolloutOut(acc=acc, final=final, trace=trace)
+
+    return rollout
+
+
+_CACHE: dict = {}
+
+
+def _config_key(cfg) -> str:
+    """Configs equal up to tuple / list (a config read back from json) share a key."""
+    return json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=repr)
+
+
+def compiled(cfg: loop.TrainConfig, kind: str, record: int = 0, sample: bool = False,
+             target_action: int = actions.STOP):
+    """``(system, jitted reset(keys), jitted rollout)`` for an eval config, cached (shared
+    by every call with the same config and options)."""
+    key = (_config_key(cfg), kind, record, sample, target_action)
+    if key not in _CACHE:
+        sys = loop.build_system(cfg)
+        _CACHE[key] = (sys, _reset_fn(sys.env, cfg),
+                       jax.jit(make_rollout(sys, kind, cfg.env.episode_length, record, sample, target_action)))
+    return _CACHE[key]
+
+
+def _reset_fn(env, cfg):
+    k = ("reset", _config_key(cfg.env))
+    if k not in _CACHE:
+        _CACHE[k] = jax.jit(jax.vmap(env.reset))
+    return _CACHE[k]
+
+
+@dataclasses.dataclass
+class FamilyResult:
+    """One (method, family) evaluation.
+
+    Attributes:
+      stats: per-episode AR / EL / success. summary: the table cell.
+      trace: per-step record of the first ``record`` episodes (host NumPy) or None.
+      layouts: the recorded episodes' layouts (host) or None. arena: the family's arena size.
+      seconds: wall time (compile included on first use).
+    """
+
+    stats: M.EpisodeStats
+    summary: M.Summary
+    trace: Any = None
+    layouts: Any = None
+    arena: tuple = (26.0, 26.0)
+    seconds: float = 0.0
+    final: Any = None
+    target_geom_id: int = -1
+
+
+def evaluate_family(method: Method, family: str, episodes: int, seed_index: int, *, depth_noise: bool = False,
+                    pose_noise: bool = False, episode_length: int | None = None, record: int = 0,
+                    env_state0=None, target_mode: str = "navigate",
+                    target_action: int = actions.STOP) -> FamilyResult:
+    """Runs ``episodes`` episodes of one family (one jitted scan) and summarises them.
+
+    ``seed_index`` is the integer seed of the family (``seed + family_index``); ``env_state0``
+    replaces the sampled start states (e.g. hand-made layouts; its batch size then rules);
+    ``target_mode`` / ``target_action`` change the target (tests: a target standing still).
+    """
+    t0 = time.perf_counter()
+    cfg = eval_config(method.cfg, family, depth_noise, pose_noise, episode_length)
+    if target_mode != "navigate":
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, target_mode=target_mode))
+    record = min(record, episodes if env_state0 is None else int(env_state0.t.shape[0]))
+    sys, reset, rollout = compiled(cfg, method.kind, record, method.sample, target_action)
+    k_reset, k_roll = jax.random.split(jax.random.PRNGKey(seed_index))
+    if env_state0 is None:
+        env_state0 = reset(jax.random.split(k_reset, episodes))
+    params = (method.tracker_params, method.predictor_params) if method.kind == "policy" else None
+    out = rollout(params, env_state0, k_roll)
+    stats = M.accumulator_stats(jax.device_get(out.acc), max_length=cfg.env.episode_length)
+    res = FamilyResult(stats=stats, summary=M.summarize(stats), arena=tuple(sys.env.family.arena),
+                       target_geom_id=sys.env.target_geom_id)
+    if record:
+        res.trace = jax.device_get(out.trace)
+        res.layouts = jax.device_get(jax.tree_util.tree_map(lambda x: x[:record], env_state0.layout))
+    res.final = out.final
+    res.seconds = time.perf_counter() - t0
+    return res
+
+
+def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_FAMILIES, episodes: int = 50,
+             seed: int = 0, *, depth_noise: bool = False, pose_noise: bool = False,
+             episode_length: int | None = None, record: int = 0, log=None):
+    """Table ``label -> family label -> Summary`` and the per-family results.
+
+    Returns:
+      ``(table, results)`` with ``results[label][family_label]`` a :class:`FamilyResult`.
+    """
+    table: dict[str, dict[str, M.Summary]] = {}
+    results: dict[str, dict[str, FamilyResult]] = {}
+    for m in methods:
+        table[m.label], results[m.label] = {}, {}
+        for fam in families:
+            r = evaluate_family(m, fam, episodes, seed + family_index(fam, families), depth_noise=depth_noise,
+                                pose_noise=pose_noise, episode_length=episode_length, record=record)
+            table[m.label][family_label(fam)] = r.summary
+            results[m.label][family_label(fam)] = r
+            if log is not None:
+                log(f"  {m.label:<24} {family_label(fam):<14} {M.format_cell(r.summary):>16}  ({r.seconds:.0f} s)")
+    return table, results
+
+
+# ----------------------------------------------------------------------------- outputs
+def write_tables(table, out_dir: str, name: str = "eval") -> list[str]:
+    """Writes ``name``.md / .csv (wide) / _long.csv / .json into ``out_dir``; returns the paths."""
+    os.makedirs(out_dir, exist_ok=True)
+    paths = []
+    for suffix, text in ((".md", M.to_markdown(table)), (".csv", M.to_csv(table)),
+                         ("_long.csv", M.to_csv(table, long=True)), (".json", M.to_json(table))):
+        p = os.path.join(out_dir, name + suffix)
+        with open(p, "w") as f:
+            f.write(text)
+        paths.append(p)
+    return paths
+
+
+def plot_sr(table, path: str) -> str:
+    """Bar chart of SR per family (and Mean), one bar group per family, one colour per method."""
+    from rspt_jax.evaluate import viz  # noqa: F401  (sets the Agg backend)
+    import matplotlib.pyplot as plt
+
+    fams = M.table_families(table)
+    cols = fams + [M.MEAN_COLUMN]
+    methods = list(table)
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(cols), 3.2))
+    x = np.arange(len(cols))
+    for i, m in enumerate(methods):
+        cells = M._row(table[m], fams, True)  # noqa: SLF001 - same Mean rule as the tables
+        ax.bar(x + (i - (len(methods) - 1) / 2) * width, [c.sr if c else 0.0 for c in cells], width, label=m)
+    ax.set_xticks(x)
+    ax.set_xticklabels(cols, rotation=20, fontsize=8)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("SR")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def render_gifs(res: FamilyResult, out_dir: str, tag: str, fan_radius: float = 7.5, fan_half_deg: float = 45.0,
+                stride: int = 2, fps: float = 5.0) -> list[str]:
+    """One GIF per recorded episode: top-down with the target's trail, the depth frame and the
+    tracker map (history, localised target, predicted density when there is one)."""
+    import imageio.v2 as imageio
+    import matplotlib.pyplot as plt
+
+    from rspt_jax.evaluate import viz
+
+    tr = res.trace
+    paths = []
+    os.makedirs(out_dir, exist_ok=True)
+    for e in range(tr.action.shape[1]):
+        done = np.asarray(tr.done[:, e])
+        end = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
+        layout = jax.tree_util.tree_map(lambda x: x[e], res.layouts)
+        frames = []
+        for t in list(range(0, end, stride)) + ([end - 1] if (end - 1) % stride else []):
+            fig, (a0, ad, a1) = plt.subplots(1, 3, figsize=(9.6, 3.2))
+            viz.draw_topdown(a0, layout, tr.tracker_pose[t, e], tr.target_pose[t, e], res.arena, fan_radius,
+                             fan_half_deg, trail=tr.target_pose[: t + 1, e, :2])
+            a0.set_title(f"{tag}  t={t}", fontsize=8)
+            viz.draw_depth(ad, tr.depth[t, e], tr.hit_id[t, e], res.target_geom_id)
+            ad.set_title("depth (target outlined)", fontsize=8)
+            dens = tr.density[t, e] if np.any(tr.density[t, e]) else None
+            viz.draw_local_map(a1, tr.local_map[t, e], tr.target_est[t, e] if tr.found[t, e] else None,
+                               tr.history[t, e], tr.history_mask[t, e], dens)
+            a1.set_title(f"{actions.ACTION_NAMES[int(tr.action[t, e])]}  r={float(tr.reward[t, e]):.2f}", fontsize=8)
+            fig.tight_layout()
+            fig.canvas.draw()
+            frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+            plt.close(fig)
+        p = os.path.join(out_dir, f"{tag}_ep{e}.gif")
+        imageio.mimsave(p, frames, duration=1.0 / fps, loop=0)
+        paths.append(p)
+    return paths
+
+
+# ----------------------------------------------------------------------------- command line
+class UsageError(ValueError):
+    """A bad command line: exit 2 with one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{message} (see python eval.py --help)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="eval.py", description="Headless evaluation on the unseen scene families (AR/EL/SR).")
+    p.add_argument("--checkpoint", nargs="+", default=[], metavar="RUN_DIR",
+                   help="run directories written by train.py (runs/<name>); one table row each")
+    p.add_argument("--method", nargs="+", default=[], metavar="M",
+                   help="baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with "
+                        f"--checkpoint an optional check of the run's method ({', '.join(loop.METHODS)})")
+    p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES), metavar="F",
+                   help="family names or paths of family .toml files (default: the six unseen)")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per family (envs run side by side)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i)")
+    p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
+    p.add_argument("--depth-noise", action="store_true", help="ICL-NUIM depth noise on")
+    p.add_argument("--pose-noise", action="store_true", help="Gaussian pose noise on")
+    p.add_argument("--noise-table", action="store_true", help="rows clean / depth / pose / depth+pose (Table 5)")
+    p.add_argument("--sample", action="store_true", help="sample the policy's actions (default greedy argmax)")
+    p.add_argument("--render", type=int, default=0, metavar="N", help="GIFs of N episodes per family + SR plot")
+    p.add_argument("--camera", type=int, default=None, metavar="PX",
+                   help="baselines only: square camera size (default 64)")
+    p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/eval, or runs/eval for baselines)")
+    return p
+
+
+def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -> None:
+    seen = set()
+    for cfg in cfgs:
+        slots = {"box": cfg.env.num_box_slots, "cylinder": cfg.env.num_cylinder_slots}
+        for fam in families:
+            if (fam, repr(slots)) not in seen:
+                scenes.load_family(fam, slots)  # FamilyError names the file / field / known families
+                seen.add((fam, repr(slots)))
+    labels = [family_label(f) for f in families]
+    if len(set(labels)) != len(labels):
+        raise UsageError(f"--families has duplicate names {labels}: give each family once")
+
+
+def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) -> None:
+    reach = noise_reaches(m)
+    asked = [n for n, on in (("depth", depth or table), ("pose", pose or table)) if on]
+    dead = [n for n in asked if not reach[n]]
+    if dead:
+        flag = "--noise-table" if table else " ".join(f"--{n}-noise" for n in dead)
+        why = ("VT+Rule steers on the bbox of the target mask only" if m.kind == "rule"
+               else f"{where} sees the ground-truth target and no depth-based map or predictor")
+        raise UsageError(f"{flag} cannot change {m.label}: {why}; drop {flag} for it"
+                         + (" or evaluate --method planner / a checkpoint" if m.kind == "rule" else ""))
+
+
+def load_methods(ns) -> list[Method]:
+    """Checks the command line (cheap, nothing compiled) and loads the checkpoints."""
+    from rspt_jax.control import checkpoint as ckpt
+
+    if ns.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {ns.episodes}")
+    if ns.render < 0:
+        raise UsageError(f"--render must be >= 0, got {ns.render}")
+    if ns.episode_length is not None and ns.episode_length < 1:
+        raise UsageError(f"--episode-length must be >= 1, got {ns.episode_length}")
+    if ns.noise_table and (ns.depth_noise or ns.pose_noise):
+        raise UsageError("--noise-table runs all four noise rows: drop --depth-noise / --pose-noise")
+    bad = [m for m in ns.method if m not in BASELINES + loop.METHODS]
+    if bad:
+        raise UsageError(f"unknown --method {bad[0]!r}: use rule or planner (baselines), or omit it with --checkpoint")
+    if not ns.checkpoint and not ns.method:
+        raise UsageError("nothing to evaluate: pass --checkpoint runs/<name> (a trained run) or --method rule planner")
+    methods: list[Method] = []
+    if ns.checkpoint:
+        base = [m for m in ns.method if m in BASELINES]
+        if base:
+            raise UsageError(f"--method {base[0]} is a baseline and takes no --checkpoint: evaluate it in a separate "
+                             "call without --checkpoint, or drop --method to evaluate the checkpoint's policy")
+        if ns.camera is not None:
+            raise UsageError("--camera applies to baselines only: a checkpoint runs with its training camera")
+        cfgs = []
+        for run_dir in ns.checkpoint:
+            run_dir = run_dir.rstrip("/")
+            if not os.path.isdir(run_dir):
+                raise UsageError(f"checkpoint {run_dir} does not exist: pass a run directory written by train.py "
+                                 "(runs/<name>)")
+            if ckpt.latest_step(run_dir) is None:
+                raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step>): train it first "
+                                 f"(python train.py --resume {run_dir}) or pass another run directory")
+            cfg = ckpt.load_config(run_dir)
+            if ns.method and cfg.method not in ns.method:
+                raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
+                                 "drop --method or pass a checkpoint of that method")
+            cfgs.append((run_dir, cfg))
+        labels = [os.path.basename(d) for d, _ in cfgs]
+        if len(set(labels)) != len(labels):
+            labels = [d for d, _ in cfgs]
+        for (run_dir, cfg), label in zip(cfgs, labels):
+            stub = Method(kind="policy", label=label, cfg=cfg, tracker_params={}, sample=ns.sample)
+            _check_noise(stub, ns.depth_noise, ns.pose_noise, ns.noise_table, run_dir)
+        _check_families(ns.families, [c for _, c in cfgs])
+        for (run_dir, cfg), label in zip(cfgs, labels):
+            _, runner = ckpt.restore(run_dir)
+            methods.append(from_runner(cfg, runner, label=label, sample=ns.sample))
+            del runner
+    else:
+        if ns.sample:
+            raise UsageError("--sample applies to trained policies: pass --checkpoint, or drop --sample")
+        cfg = loop.TrainConfig()
+        if ns.camera is not None:
+            if ns.camera < 4:
+                raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
+            cam = dataclasses.replace(cfg.env.camera, height=ns.camera, width=ns.camera)
+            cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
+        for kind in dict.fromkeys(ns.method):
+            m = baseline(kind, cfg)
+            _check_noise(m, ns.depth_noise, ns.pose_noise, ns.noise_table, m.label)
+            methods.append(m)
+        _check_families(ns.families, [cfg])
+    return methods
+
+
+def run(ns, methods: Sequence[Method], log=print) -> dict:
+    """Evaluates, prints the table(s) and writes the outputs; returns the table."""
+    out = ns.out or (os.path.join(ns.checkpoint[0].rstrip("/"), "eval") if ns.checkpoint
+                     else os.path.join("runs", "eval"))
+    rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
+    name = "eval_noise" if ns.noise_table else "eval" + "".join(
+        s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
+    table: dict = {}
+    all_results: dict = {}
+    log(f"evaluating {len(methods)} method(s) x {len(ns.families)} famil{'y' if len(ns.families) == 1 else 'ies'} x "
+        f"{ns.episodes} episodes (first use of each config compiles; that takes a while)")
+    for row, depth, pose in rows:
+        ms = [dataclasses.replace(m, label=f"{m.label} ({row})") if row else m for m in methods]
+        t, res = evaluate(ms, ns.families, ns.episodes, ns.seed, depth_noise=depth, pose_noise=pose,
+                          episode_length=ns.episode_length, record=ns.render, log=log)
+        table.update(t)
+        all_results.update(res)
+    log("")
+    log(M.to_markdown(table))
+    paths = write_tables(table, out, name)
+    if ns.render:
+        paths.append(plot_sr(table, os.path.join(out, name + "_sr.png")))
+        for label, fams in all_results.items():
+            m = next(m for m in methods if label.startswith(m.label))
+            for fam, res in fams.items():
+                tag = "".join(c if c.isalnum() or c in "-_." else "_" for c in f"{label}_{fam}")
+                paths += render_gifs(res, os.path.join(out, "gifs"), tag, m.cfg.env.fan_radius,
+                                     m.cfg.env.fan_half_angle_deg)
+    log("wrote " + ", ".join(paths[:5]) + (f" and {len(paths) - 5} more in {out}" if len(paths) > 5 else ""))
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from rspt_jax.control.checkpoint import CheckpointError
+
+    try:
+        ns = build_parser().parse_args(argv)
+        methods = load_methods(ns)
+    except (UsageError, CheckpointError, scenes.FamilyError) as e:
+        print(f"eval.py: error: {e}", file=sys.stderr)
+        return 2
+    run(ns, methods)
+    return 0

@@ -1,0 +1,158 @@
+"""Pictures: scene galleries, top-down views, depth images and tracker-centric map frames.
+
+    python -m rspt_jax.evaluate.viz scenes --out docs/scenes.png       # one row per family
+    python -m rspt_jax.evaluate.viz rollout --out docs/rollout.gif      # map frames (paper Fig. 4)
+
+Drawing functions take plain NumPy arrays of one env, so eval and tests can reuse them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib import patches, transforms  # noqa: E402
+
+
+def draw_topdown(ax, layout, tracker_pose, target_pose, arena, fan_radius=7.5, fan_half_deg=45.0,
+                 trail=None):
+    """Top-down view of one env: obstacles, walls, both agents and the camera fan."""
+    lay = {k: np.asarray(getattr(layout, k)) for k in ("box_pos", "box_half", "box_yaw", "box_active",
+                                                       "cyl_pos", "cyl_size", "cyl_active")}
+    for p, h, yaw, a in zip(lay["box_pos"], lay["box_half"], lay["box_yaw"], lay["box_active"]):
+        if not a:
+            continue
+        rect = patches.Rectangle((-h[0], -h[1]), 2 * h[0], 2 * h[1], facecolor="0.35", edgecolor="0.1", lw=0.5)
+        rect.set_transform(transforms.Affine2D().rotate(yaw).translate(p[0], p[1]) + ax.transData)
+        ax.add_patch(rect)
+    for p, s, a in zip(lay["cyl_pos"], lay["cyl_size"], lay["cyl_active"]):
+        if a:
+            ax.add_patch(patches.Circle((p[0], p[1]), s[0], facecolor="0.5", edgecolor="0.1", lw=0.5))
+    tp, gp = np.asarray(tracker_pose), np.asarray(target_pose)
+    ax.add_patch(patches.Wedge((tp[0], tp[1]), fan_radius, np.rad2deg(tp[2]) - fan_half_deg,
+                               np.rad2deg(tp[2]) + fan_half_deg, facecolor=(0.2, 0.5, 1.0, 0.15),
+                               edgecolor=(0.2, 0.5, 1.0, 0.6), lw=0.8))
+    if trail is not None and len(trail) > 1:
+        tr = np.asarray(trail)
+        ax.plot(tr[:, 0], tr[:, 1], color="tab:red", lw=1, alpha=0.7)
+    for p, color in ((tp, "tab:blue"), (gp, "tab:red")):
+        ax.add_patch(patches.Circle((p[0], p[1]), 0.3, color=color, zorder=5))
+        ax.arrow(p[0], p[1], 0.6 * np.cos(p[2]), 0.6 * np.sin(p[2]), width=0.06, color=color, zorder=6)
+    hx, hy = arena[0] / 2, arena[1] / 2
+    ax.set_xlim(-hx - 1, hx + 1)
+    ax.set_ylim(-hy - 1, hy + 1)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def draw_depth(ax, depth, hit_id=None, target_geom_id=None, max_range=10.0):
+    """Depth image (no hit = black), with the target's pixel mask outlined in red."""
+    d = np.asarray(depth)
+    shown = np.where(d > 0, d, np.nan)
+    cmap = matplotlib.colormaps["viridis_r"].copy()
+    cmap.set_bad("black")
+    ax.imshow(shown, cmap=cmap, vmin=0, vmax=max_range, interpolation="nearest")
+    if hit_id is not None and target_geom_id is not None:
+        mask = np.asarray(hit_id) == target_geom_id
+        if mask.any():
+            ax.contour(mask.astype(float), levels=[0.5], colors="red", linewidths=1.0)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def map_rgb(local_map):
+    """RGB image of a tracker map (40, 40, 2): obstacles white, free black, unexplored gray.
+
+    The image is oriented with the tracker's heading up: row = -ego x, column = -ego y.
+    """
+    m = np.asarray(local_map)
+    occ, seen = m[..., 0], m[..., 1] > 0
+    img = np.where(seen[..., None], np.repeat(occ[..., None], 3, -1), 0.5)
+    return np.flip(img, axis=(0, 1)).copy()
+
+
+def _ego_to_img(xy, cells=40, cell_m=0.5):
+    """Ego (x fwd, y left) metres -> image (col, row) of :func:`map_rgb`."""
+    i = (np.asarray(xy)[..., 0] + cells * cell_m / 2) / cell_m - 0.5
+    j = (np.asarray(xy)[..., 1] + cells * cell_m / 2) / cell_m - 0.5
+    return np.stack([cells - 1 - j, cells - 1 - i], -1)
+
+
+def draw_local_map(ax, local_map, target_xy=None, history=None, history_mask=None, density=None):
+    """Paper Fig. 4 style: map, tracker (blue) at the centre, target (red), history line,
+    predicted density (green)."""
+    ax.imshow(map_rgb(local_map), interpolation="nearest")
+    if density is not None:
+        dens = np.flip(np.asarray(density), axis=(0, 1))
+        dens = dens / max(dens.max(), 1e-9)
+        green = np.zeros(dens.shape + (4,))
+        green[..., 1] = 0.9
+        green[..., 3] = 0.75 * dens
+        ax.imshow(green, interpolation="nearest")
+    c = _ego_to_img(np.zeros(2))
+    ax.plot(c[0], c[1], "o", color="tab:blue", ms=6)
+    if history is not None:
+        h = np.asarray(history)[np.asarray(history_mask, bool)]
+        if len(h):
+            pts = _ego_to_img(h)
+            ax.plot(pts[:, 0], pts[:, 1], "-", color="orange", lw=1.5)
+    if target_xy is not None:
+        t = _ego_to_img(target_xy)
+        ax.plot(t[0], t[1], "o", color="tab:red", ms=6)
+    ax.set_xlim(-0.5, 39.5)
+    ax.set_ylim(39.5, -0.5)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+def scene_gallery(out: str, families=None, seed: int = 0, size: int = 64) -> str:
+    """One row per family: a sampled layout top-down and the tracker's depth image."""
+    import jax
+
+    from rspt_jax.sim import scenes
+    from rspt_jax.sim.camera import CameraConfig
+    from rspt_jax.sim.env import EnvConfig, TrackingEnv
+
+    families = families or scenes.available_families()
+    fig, axes = plt.subplots(len(families), 2, figsize=(6.4, 3.0 * len(families)),
+                             gridspec_kw={"width_ratios": [1.4, 1]})
+    axes = np.atleast_2d(axes)
+    for row, fam in enumerate(families):
+        env = TrackingEnv(EnvConfig(family=fam, camera=CameraConfig(height=size, width=size)))
+        state = jax.jit(env.reset)(jax.random.PRNGKey(seed + row))
+        depth, ids = jax.jit(env.render)(state)
+        draw_topdown(axes[row, 0], state.layout, state.tracker_pose, state.target_pose, env.family.arena,
+                     env.cfg.fan_radius, env.cfg.fan_half_angle_deg)
+        axes[row, 0].set_title(f"{fam} ({env.family.split})", fontsize=9)
+        draw_depth(axes[row, 1], depth, ids, env.target_geom_id, env.cfg.camera.max_range)
+        axes[row, 1].set_title("tracker depth (target outlined)", fontsize=8)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description="rspt_jax pictures")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("scenes", help="gallery: one sampled layout + depth image per family")
+    s.add_argument("--out", default="docs/scenes.png")
+    s.add_argument("--families", nargs="*", default=None)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--size", type=int, default=64)
+    ns = p.parse_args(argv)
+    if ns.cmd == "scenes":
+        print(scene_gallery(ns.out, ns.families, ns.seed, ns.size))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

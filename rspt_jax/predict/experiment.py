@@ -1,0 +1,404 @@
+"""Trajectory-prediction experiment: MDN-RNN vs constant-velocity KF vs regression.
+
+    python -m rspt_jax.predict.experiment [--num-envs 32 --steps 400 --train-updates 1500
+        --batch 256 --families urban_city garage ... --plot docs/prediction.png]
+
+1. Rollouts with the scripted *navigating* target, the tracker driven by a scripted
+   ground-truth follower (:func:`follower_action`) so the target stays mostly in view; the
+   perception stage runs clean (no depth / pose / detector noise, the
+   :class:`~rspt_jax.perception.pipeline.PerceptionConfig` defaults). One jitted
+   ``lax.scan`` of ``--steps`` steps over ``--num-envs`` envs per scene family: the
+   training family (``flexible_room``) and each held-out unseen family.
+2. Windows by :func:`~rspt_jax.predict.trainer.cut_windows` with the *localised* history
+   (``est_world``, valid where the target was detected) and the ground-truth future; kept
+   when >= 2 history rows are valid and all F future rows are.
+3. MDN-RNN and regression trained by NLL on the training-family windows (random
+   minibatches, jitted update); the KF has no parameters.
+4. Held-out metrics per unseen family: NLL (masked mean, nats per future step), ADE / FDE of
+   the mode (MDN: heaviest component per step; KF / regression: their single mean), and
+   minADE_5 / minFDE_5 over 5 trajectories *sampled* from each predictor's distribution by
+   :func:`~rspt_jax.predict.gmm.sample` (the same rule for all three methods; the JSON also
+   has the MDN's best-of-its-5-component-means as ``min_fde_comp``).
+5. Markdown tables on stdout, ``metrics.json`` in ``--out-dir``, optionally a figure of
+   held-out frames (map, history, true future and predicted density of MDN and KF).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import os
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rspt_jax.control import loop
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.predict import gmm as gmm_lib
+from rspt_jax.predict import (PredictionBatch, PredictorConfig, cut_windows, init_train_state,
+                              make_predictor, make_update)
+from rspt_jax.sim import actions as A
+from rspt_jax.sim import groundtruth, scenes
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import EnvConfig, TrackingEnv
+
+UNSEEN_FAMILIES = ("urban_city", "urban_road", "garage", "garage_plus", "garden", "snow_forest")
+METHODS = ("mdn", "kf", "regression")
+METRICS = ("nll", "ade", "fde", "min_ade", "min_fde")
+NUM_SAMPLES = 5
+
+
+# ----------------------------------------------------------------------------- follower
+def follower_action(rel_xy: jax.Array, near: float = 1.5, far: float = 2.5,
+                    aligned_deg: float = 15.0, arc_deg: float = 60.0) -> jax.Array:
+    """Scripted ground-truth follower: target position in the tracker frame -> action.
+
+    ``rel_xy`` (..., 2) is (x forward, y left), metres. With rho the distance and theta the
+    bearing (+ = left):
+      - |theta| <= aligned_deg: forward if rho > far, backward if rho < near, else stop;
+      - otherwise turn towards the target: left-/right-forward when rho > far and
+        |theta| <= arc_deg (turning while closing in), else turn-left / turn-right in place.
+    Returns int32 (...,) indices of :data:`rspt_jax.sim.actions.ACTION_TABLE`.
+    """
+    rel_xy = jnp.asarray(rel_xy, jnp.float32)
+    rho = jnp.linalg.norm(rel_xy, axis=-1)
+    theta = jnp.rad2deg(jnp.arctan2(rel_xy[..., 1], rel_xy[..., 0]))
+    aligned = jnp.abs(theta) <= aligned_deg
+    left = theta > 0
+    straight = jnp.where(rho > far, A.FORWARD, jnp.where(rho < near, A.BACKWARD, A.STOP))
+    arc = (rho > far) & (jnp.abs(theta) <= arc_deg)
+    turn = jnp.where(left, jnp.where(arc, A.LEFT_FORWARD, A.TURN_LEFT),
+                     jnp.where(arc, A.RIGHT_FORWARD, A.TURN_RIGHT))
+    return jnp.where(aligned, straight, turn).astype(jnp.int32)
+
+
+# ----------------------------------------------------------------------------- rollouts
+@dataclasses.dataclass(frozen=True)
+class ExperimentConfig:
+    """Sizes of one experiment run (see the CLI flags)."""
+
+    num_envs: int = 32
+    steps: int = 400
+    train_updates: int = 1500
+    batch: int = 256
+    camera: int = 32
+    train_family: str = scenes.TRAIN_FAMILY
+    families: tuple[str, ...] = UNSEEN_FAMILIES
+    history_len: int = 10
+    future_len: int = 10
+    kf_meas_std: float = 0.3
+    kf_accel_std: float = 1.0
+    learning_rate: float = 3e-4
+    seed: int = 0
+    eval_chunk: int = 1024
+    log_every: int = 250
+
+
+def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: int, steps: int):
+    """``collect(key) -> record`` (jitted): dict of (T, N, ...) arrays of one rollout.
+
+    Record keys: target_world (T,N,2), tracker_pose (T,N,3), est_world (T,N,2), found (T,N),
+    local_map (T,N,40,40,2), done (T,N), visible (T,N) (target inside the fan after the step).
+    The stepping mirrors ``rspt_jax.control.loop`` (``make_train``'s ``env_step``), with the
+    follower in place of the tracker policy and the env's scripted target.
+    """
+    # loop.perceive only reads sys.env and sys.cfg.{perception, gt_target}.
+    sys_ = loop.System(cfg=loop.TrainConfig(env=env.cfg, perception=pcfg, adversarial=False),
+                       env=env, predictor=None, tracker_net=None, target_net=None)
+    n = num_envs
+
+    def perceive(p_state, env_state, key):
+        return jax.vmap(lambda p, s, k: loop.perceive(sys_, p, s, k))(p_state, env_state,
+                                                                     jax.random.split(key, n))
+
+    def p_init(env_state):
+        return jax.vmap(lambda s: perception.init(pcfg, s.data.qpos[0:3]))(env_state)
+
+    def step(carry, key):
+        es, p_state, pc = carry
+        tq, gq = es.data.qpos[:, 0:3], es.data.qpos[:, 3:6]
+        rel = jax.vmap(lambda p, g: groundtruth.relative_pose(p, g)[:2])(tq, gq)
+        a0 = follower_action(rel)
+        action = jnp.stack([a0, jnp.full_like(a0, A.STOP)], -1)
+        pe = pc.pose_est
+        c, s = jnp.cos(pe[:, 2]), jnp.sin(pe[:, 2])
+        est_world = jnp.stack([pe[:, 0] + c * pc.vis[:, 0] - s * pc.vis[:, 1],
+                               pe[:, 1] + s * pc.vis[:, 0] + c * pc.vis[:, 1]], -1)
+        stepped = jax.vmap(env.step)(es, action)
+        rec = {"target_world": gq[:, :2], "tracker_pose": tq, "est_world": est_world,
+               "found": pc.found, "local_map": pc.local_map, "done": stepped.done,
+               "visible": stepped.visible}
+        done = stepped.done
+        reset = jax.vmap(env.auto_reset)(stepped)
+        p_state = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), p_init(reset), p_state)
+        p_state, pc = perceive(p_state, reset, key)
+        return (reset, p_state, pc), rec
+
+    @jax.jit
+    def collect(key):
+        k_env, k_p, k_roll = jax.random.split(key, 3)
+        es = jax.vmap(env.reset)(jax.random.split(k_env, n))
+        p_state, pc = perceive(p_init(es), es, k_p)
+        _, rec = jax.lax.scan(step, (es, p_state, pc), jax.random.split(k_roll, steps))
+        return rec
+
+    return collect
+
+
+def windows_of(rec: dict, history_len: int, future_len: int) -> tuple[PredictionBatch, dict]:
+    """Kept windows (>= 2 valid history rows, all F future rows valid) and rollout stats."""
+    w = cut_windows(rec["target_world"], rec["tracker_pose"], rec["local_map"], rec["done"],
+                    history_len, future_len, history_world=rec["est_world"],
+                    history_valid=rec["found"])
+    keep = (np.asarray(w.history_mask).sum(-1) >= 2) & np.asarray(w.future_mask).all(-1)
+    idx = np.nonzero(keep)[0]
+    kept = jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x)[idx]), w)
+    stats = {"windows": int(keep.size), "kept": int(idx.size),
+             "found_rate": float(np.mean(rec["found"])), "visible_rate": float(np.mean(rec["visible"])),
+             "episodes_ended": int(np.sum(rec["done"]))}
+    return kept, stats
+
+
+# ----------------------------------------------------------------------------- train / eval
+def predictor_config(cfg: ExperimentConfig, kind: str) -> PredictorConfig:
+    return PredictorConfig(kind=kind, history_len=cfg.history_len, future_len=cfg.future_len,
+                           kf_meas_std=cfg.kf_meas_std, kf_accel_std=cfg.kf_accel_std,
+                           learning_rate=cfg.learning_rate)
+
+
+def train_predictor(cfg: ExperimentConfig, kind: str, data: PredictionBatch, key, log=print):
+    """Trains ``kind`` ("mdn" / "regression") on ``data``; returns (params, history list)."""
+    pcfg = predictor_config(cfg, kind)
+    predictor = make_predictor(pcfg)
+    k_init, k_train = jax.random.split(key)
+    state = init_train_state(pcfg, predictor, k_init)
+    update = make_update(pcfg, predictor)
+    n_data = data.future.shape[0]
+    chunk = max(1, min(cfg.log_every, cfg.train_updates))
+
+    @functools.partial(jax.jit, static_argnums=3)
+    def run_chunk(state, key, data_, length):
+        def one(state, key):
+            idx = jax.random.randint(key, (cfg.batch,), 0, n_data)
+            return update(state, jax.tree_util.tree_map(lambda x: x[idx], data_))
+
+        state, m = jax.lax.scan(one, state, jax.random.split(key, length))
+        return state, jax.tree_util.tree_map(jnp.mean, m)
+
+    hist, done_updates, t0 = [], 0, time.time()
+    while done_updates < cfg.train_updates:
+        k_train, k = jax.random.split(k_train)
+        length = min(chunk, cfg.train_updates - done_updates)
+        state, m = run_chunk(state, k, data, length)
+        done_updates += length
+        m = {k_: float(v) for k_, v in m.items()}
+        m["update"] = done_updates
+        hist.append(m)
+        log(f"  [{kind}] update {done_updates}/{cfg.train_updates}: train nll {m['nll']:.3f} "
+            f"fde {m['fde']:.2f} ({time.time() - t0:.0f}s)")
+    return state.params, hist
+
+
+def make_evaluate(cfg: ExperimentConfig, kind: str):
+    """``evaluate(params, windows, key) -> metrics dict`` over all windows, chunked."""
+    pcfg = predictor_config(cfg, kind)
+    predictor = make_predictor(pcfg)
+    ch = cfg.eval_chunk
+
+    @jax.jit
+    def chunk_metrics(params, b: PredictionBatch, key):
+        g = predictor.predict(params, b.map, b.history, b.history_mask)
+        ade, fde = gmm_lib.ade_fde(gmm_lib.mode(g), b.future, b.future_mask)
+        samples = gmm_lib.sample(key, g, NUM_SAMPLES)
+        min_ade, min_fde = gmm_lib.best_of_k_ade_fde(samples, b.future, b.future_mask)
+        _, min_fde_comp = gmm_lib.best_of_k_ade_fde(gmm_lib.component_trajectories(g), b.future,
+                                                    b.future_mask)
+        weight = jnp.sum(b.future_mask[:, -1])
+        return {"nll": gmm_lib.nll(g, b.future, b.future_mask), "ade": ade, "fde": fde,
+                "min_ade": min_ade, "min_fde": min_fde, "min_fde_comp": min_fde_comp}, weight
+
+    def evaluate(params, windows: PredictionBatch, key) -> dict[str, float]:
+        n = windows.future.shape[0]
+        pad = (-n) % ch
+        padded = jax.tree_util.tree_map(
+            lambda x: jnp.concatenate([x, jnp.zeros((pad,) + x.shape[1:], x.dtype)]), windows)
+        sums, total = {}, 0.0
+        for i, k in zip(range(0, n + pad, ch), jax.random.split(key, (n + pad) // ch)):
+            b = jax.tree_util.tree_map(lambda x: x[i:i + ch], padded)
+            m, w = chunk_metrics(params, b, k)
+            w = float(w)
+            for name, v in m.items():
+                sums[name] = sums.get(name, 0.0) + float(v) * w
+            total += w
+        return {name: v / max(total, 1.0) for name, v in sums.items()} | {"n": int(n)}
+
+    return evaluate
+
+
+# ----------------------------------------------------------------------------- plot
+def plot_frames(path: str, windows: PredictionBatch, params_mdn, cfg: ExperimentConfig,
+                family: str, n_frames: int = 4, seed: int = 0) -> str:
+    """Held-out frames: map + history (orange) + true future (red) + predicted density
+    (green, mean over the F steps) of the MDN (top row) and the KF (bottom row)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rspt_jax.evaluate import viz
+
+    fut = np.asarray(windows.future)
+    hmask = np.asarray(windows.history_mask)
+    travel = np.linalg.norm(fut[:, -1] - fut[:, 0], axis=-1)
+    cand = np.nonzero((hmask.sum(-1) >= cfg.history_len - 2) & (travel > 0.6))[0]
+    if cand.size < n_frames:
+        cand = np.arange(fut.shape[0])
+    rng = np.random.default_rng(seed)
+    pick = np.sort(rng.choice(cand, size=min(n_frames, cand.size), replace=False))
+    b = jax.tree_util.tree_map(lambda x: x[pick], windows)
+    mdn = make_predictor(predictor_config(cfg, "mdn"))
+    kf = make_predictor(predictor_config(cfg, "kf"))
+    gm = mdn.predict(params_mdn, b.map, b.history, b.history_mask)
+    gk = kf.predict({}, b.map, b.history, b.history_mask)
+    dens = {"MDN-RNN": np.asarray(gmm_lib.density_on_grid(gm)),
+            "KF": np.asarray(gmm_lib.density_on_grid(gk))}
+    nll_each = {"MDN-RNN": -np.asarray(gmm_lib.log_prob(gm, b.future)).mean(-1),
+                "KF": -np.asarray(gmm_lib.log_prob(gk, b.future)).mean(-1)}
+    fig, axes = plt.subplots(2, len(pick), figsize=(2.6 * len(pick), 5.6), squeeze=False)
+    for r, name in enumerate(dens):
+        for c in range(len(pick)):
+            ax = axes[r, c]
+            h, m = np.asarray(b.history[c]), np.asarray(b.history_mask[c])
+            viz.draw_local_map(ax, b.map[c], target_xy=h[m][-1], history=h, history_mask=m,
+                               density=dens[name][c])
+            f = viz._ego_to_img(np.asarray(b.future[c]))
+            ax.plot(f[:, 0], f[:, 1], "--", color="tab:red", lw=1.2)
+            ax.plot(f[-1, 0], f[-1, 1], "x", color="tab:red", ms=6)
+            ax.set_title(f"{name}  NLL {nll_each[name][c]:.2f}", fontsize=8)
+    fig.suptitle(f"held-out {family}: history (orange), true future (red dashed), predicted "
+                 f"density (green)", fontsize=9)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+# ----------------------------------------------------------------------------- driver
+def markdown_tables(results: dict[str, Any], families) -> str:
+    names = {"mdn": "MDN-RNN", "kf": "KF (const. vel.)", "regression": "Regression"}
+    lines = ["| method | NLL | ADE | FDE | minADE_5 | minFDE_5 |", "|---|---|---|---|---|---|"]
+    for m in METHODS:
+        a = results["average"][m]
+        lines.append(f"| {names[m]} | " + " | ".join(f"{a[k]:.3f}" for k in METRICS) + " |")
+    lines += ["", "| family | " + " | ".join(f"{names[m]} NLL / minFDE_5" for m in METHODS) + " |",
+              "|---|" + "---|" * len(METHODS)]
+    for fam in families:
+        r = results["families"][fam]
+        lines.append(f"| {fam} (n={r['mdn']['n']}) | "
+                     + " | ".join(f"{r[m]['nll']:.3f} / {r[m]['min_fde']:.3f}" for m in METHODS) + " |")
+    return "\n".join(lines)
+
+
+def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = None,
+        log=print) -> dict[str, Any]:
+    """The whole experiment; returns the results dict (also written as JSON to out_dir)."""
+    t_start = time.time()
+    key = jax.random.PRNGKey(cfg.seed)
+    pcfg = perception.PerceptionConfig(history_length=cfg.history_len)
+    cam = CameraConfig(height=cfg.camera, width=cfg.camera)
+
+    def rollout(family, k):
+        t0 = time.time()
+        env = TrackingEnv(EnvConfig(family=family, target_mode="navigate", camera=cam))
+        rec = make_collect(env, pcfg, cfg.num_envs, cfg.steps)(k)
+        rec = jax.tree_util.tree_map(np.asarray, rec)
+        w, stats = windows_of(rec, cfg.history_len, cfg.future_len)
+        stats["seconds"] = round(time.time() - t0, 1)
+        log(f"rollout {family}: {stats}")
+        return w, stats
+
+    k_train_roll, k_eval_roll, k_fit, k_eval = jax.random.split(key, 4)
+    train_w, train_stats = rollout(cfg.train_family, k_train_roll)
+    if train_w.future.shape[0] == 0:
+        raise RuntimeError("no training windows kept: more steps or envs needed")
+    params = {"kf": {}}
+    train_hist = {}
+    for kind, k in zip(("mdn", "regression"), jax.random.split(k_fit)):
+        t0 = time.time()
+        params[kind], train_hist[kind] = train_predictor(cfg, kind, train_w, k, log=log)
+        train_hist[kind + "_seconds"] = round(time.time() - t0, 1)
+    evaluators = {m: make_evaluate(cfg, m) for m in METHODS}
+    results: dict[str, Any] = {"families": {}, "rollouts": {cfg.train_family: train_stats}}
+    results["train_fit"] = {m: evaluators[m](params[m], train_w, k_eval) for m in METHODS}
+    del train_w
+    plot_data = None
+    for fam, k in zip(cfg.families, jax.random.split(k_eval_roll, len(cfg.families))):
+        w, stats = rollout(fam, k)
+        results["rollouts"][fam] = stats
+        results["families"][fam] = {m: evaluators[m](params[m], w, k_eval) for m in METHODS}
+        if plot and plot_data is None:
+            plot_data = (w, fam)
+    results["average"] = {m: {k_: float(np.mean([results["families"][f][m][k_] for f in cfg.families]))
+                              for k_ in METRICS + ("min_fde_comp",)} for m in METHODS}
+    results["config"] = dataclasses.asdict(cfg)
+    results["train_history"] = train_hist
+    results["metric_notes"] = (
+        "nll: masked mean negative log-likelihood per future step (nats, positions in metres); "
+        "ade/fde: mode (MDN heaviest component per step; KF/regression mean); min_ade/min_fde: "
+        f"best of {NUM_SAMPLES} trajectories sampled per step from each predictor's GMM; "
+        "min_fde_comp: best of the MDN's K component means (= fde for K=1). Averages are "
+        "unweighted means over the unseen families.")
+    if plot and plot_data is not None:
+        results["plot"] = plot_frames(plot, plot_data[0], params["mdn"], cfg, plot_data[1], seed=cfg.seed)
+    results["seconds"] = round(time.time() - t_start, 1)
+    results["markdown"] = markdown_tables(results, cfg.families)
+    if out_dir:
+        os.makedirs(out_dir, exist_ok=True)
+        with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
+            json.dump(results, fh, indent=1)
+    return results
+
+
+def main(argv=None) -> int:
+    d = ExperimentConfig()
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--num-envs", type=int, default=d.num_envs)
+    p.add_argument("--steps", type=int, default=d.steps, help="rollout steps per family")
+    p.add_argument("--train-updates", type=int, default=d.train_updates)
+    p.add_argument("--batch", type=int, default=d.batch, help="windows per predictor update")
+    p.add_argument("--camera", type=int, default=d.camera, help="depth image side, pixels")
+    p.add_argument("--train-family", default=d.train_family)
+    p.add_argument("--families", nargs="+", default=list(d.families), help="held-out families")
+    p.add_argument("--history-len", type=int, default=d.history_len)
+    p.add_argument("--future-len", type=int, default=d.future_len)
+    p.add_argument("--kf-meas-std", type=float, default=d.kf_meas_std)
+    p.add_argument("--kf-accel-std", type=float, default=d.kf_accel_std)
+    p.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--log-every", type=int, default=d.log_every, help="updates per training log line")
+    p.add_argument("--out-dir", default="runs/prediction/")
+    p.add_argument("--plot", default=None, help="write held-out frames (MDN vs KF) here")
+    ns = p.parse_args(argv)
+    cfg = ExperimentConfig(num_envs=ns.num_envs, steps=ns.steps, train_updates=ns.train_updates,
+                           batch=ns.batch, camera=ns.camera, train_family=ns.train_family,
+                           families=tuple(ns.families), history_len=ns.history_len,
+                           future_len=ns.future_len, kf_meas_std=ns.kf_meas_std,
+                           kf_accel_std=ns.kf_accel_std, learning_rate=ns.learning_rate,
+                           seed=ns.seed, log_every=ns.log_every)
+    res = run(cfg, out_dir=ns.out_dir, plot=ns.plot, log=lambda s: print(s, flush=True))
+    print(res["markdown"])
+    print(f"\nwrote {os.path.join(ns.out_dir, 'metrics.json')} ({res['seconds']} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,198 @@
+"""Checkpoints: save -> resume is bit-identical to an uninterrupted run; clear errors; CLI checks.
+
+One jitted ``update`` is compiled per module (module fixture). Its config is the one of
+tests/control/test_train_loop.py, so with the persistent compilation cache (conftest) the second
+module loads the program instead of compiling it again; keep the two in step.
+"""
+
+import dataclasses
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control.cli import small_config
+from rspt_jax.control.loop import TrainConfig, make_train
+from rspt_jax.control.ppo import PPOConfig
+from rspt_jax.predict import PredictorConfig
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import EnvConfig
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+def tiny_config() -> TrainConfig:
+    # == test_train_loop.learn_config() (shared compiled program)
+    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=2, num_minibatches=2)
+    return TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
+                       method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
+                       num_envs=16, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,
+                       seed=0)
+
+
+@pytest.fixture(scope="module")
+def trained():
+    cfg = tiny_config()
+    _, init, update = make_train(cfg)
+    return cfg, init, jax.jit(update, donate_argnums=0)
+
+
+def _host(tree):
+    return jax.tree_util.tree_map(np.asarray, jax.device_get(tree))
+
+
+def test_config_json_round_trip():
+    cfg = dataclasses.replace(small_config(), method="vist_pt", seed=7,
+                              env=dataclasses.replace(EnvConfig(), family="garage", nav_speed=(0.3, 0.9)))
+    back = ckpt.config_from_dict(json.loads(json.dumps(ckpt.config_to_dict(cfg))))
+    assert back == cfg
+    assert isinstance(back.env.nav_speed, tuple) and isinstance(back.env.camera, CameraConfig)
+
+
+def test_resume_is_identical(trained, tmp_path):
+    cfg, init, step = trained
+    runner = init(jax.random.PRNGKey(3))
+    for _ in range(2):
+        runner, _ = step(runner)
+    run_dir = str(tmp_path / "run")
+    saver = ckpt.Checkpointer(run_dir, cfg)
+    assert saver.save(runner) == 2
+    saver.close()
+
+    # uninterrupted: one more update of the live state
+    cont, m_cont = step(runner)
+    cont, m_cont = _host(cont), jax.device_get(m_cont)
+
+    # resumed: config from the checkpoint, state into an abstract template
+    cfg2, restored = ckpt.restore(run_dir)
+    assert cfg2 == cfg
+    assert int(restored.update) == 2
+    res, m_res = step(restored)
+    res, m_res = _host(res), jax.device_get(m_res)
+
+    assert jax.tree_util.tree_structure(res) == jax.tree_util.tree_structure(cont)
+    for a, b in zip(jax.tree_util.tree_leaves(cont.tracker), jax.tree_util.tree_leaves(res.tracker)):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(jax.tree_util.tree_leaves(cont), jax.tree_util.tree_leaves(res)):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6)
+    assert set(m_res) == set(m_cont)
+    for k in m_cont:
+        np.testing.assert_allclose(m_res[k], m_cont[k], rtol=1e-6, atol=1e-6, err_msg=k)
+    # the update did something (a resume into a zero/fresh state would fail the comparisons above)
+    assert int(res.update) == 3 and float(m_res["tracker/grad_norm"]) > 0
+
+    # keeps the last 3
+    saver = ckpt.Checkpointer(run_dir, cfg)
+    r = restored
+    for _ in range(3):
+        r = r.replace(update=r.update + 1)
+        saver.save(r)
+    saver.close()
+    assert sorted(int(d) for d in os.listdir(os.path.join(run_dir, "checkpoints")) if d.isdigit()) == [3, 4, 5]
+
+
+def test_missing_checkpoint_message(tmp_path):
+    with pytest.raises(ckpt.CheckpointError, match="no checkpoints in .*start a new run without --resume"):
+        ckpt.restore(str(tmp_path / "nowhere"))
+    with pytest.raises(ckpt.CheckpointError, match="not a run directory"):
+        ckpt.load_config(str(tmp_path / "nowhere"))
+
+
+def test_corrupt_checkpoint_message(trained, tmp_path):
+    cfg, init, _ = trained
+    runner = jax.tree_util.tree_map(np.asarray, init(jax.random.PRNGKey(0)))
+    runner = runner.replace(update=np.int32(1))
+    run_dir = str(tmp_path / "run")
+    saver = ckpt.Checkpointer(run_dir, cfg)
+    saver.save(runner)
+    saver.close()
+    state_dir = os.path.join(run_dir, "checkpoints", "1", "state")
+    assert os.path.isdir(state_dir)
+    # damage the array data (keep the directory so orbax still lists the step)
+    for root, _, files in os.walk(state_dir):
+        for f in files:
+            with open(os.path.join(root, f), "wb") as fh:
+                fh.write(b"garbage")
+    with pytest.raises(ckpt.CheckpointError, match=r"could not be restored.*delete that directory"):
+        ckpt.restore(run_dir, cfg=cfg, init=init)
+    # a removed config item: the checkpoint is reported corrupt too
+    shutil.rmtree(os.path.join(run_dir, "checkpoints", "1", "config"))
+    with pytest.raises(ckpt.CheckpointError, match="corrupt"):
+        ckpt.restore(run_dir)
+
+
+def test_typed_prng_keys_round_trip(tmp_path):
+    """Typed key arrays (jax.random.key) are stored as key data and come back typed."""
+    import orbax.checkpoint as ocp
+
+    tree = {"key": jax.random.key(1), "raw": jax.random.PRNGKey(2), "x": np.arange(3.0)}
+    saveable = ckpt._to_saveable(tree)
+    mgr = ocp.StandardCheckpointer()
+    path = tmp_path / "k"
+    mgr.save(path, saveable)
+    mgr.wait_until_finished()
+    abstract = jax.eval_shape(lambda: tree)
+    back = ckpt._from_saveable(mgr.restore(path, ckpt._abstract_saveable(abstract)), abstract)
+    assert jax.dtypes.issubdtype(back["key"].dtype, jax.dtypes.prng_key)
+    np.testing.assert_array_equal(jax.random.key_data(back["key"]), jax.random.key_data(tree["key"]))
+    np.testing.assert_array_equal(back["raw"], tree["raw"])
+
+
+def _train_py(*args, timeout=120):
+    env = dict(os.environ, JAX_PLATFORMS="cpu", RSPT_NO_JAX_CACHE="1")
+    return subprocess.run([sys.executable, os.path.join(REPO, "train.py"), *args], capture_output=True,
+                          text=True, timeout=timeout, cwd=REPO, env=env)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--num-envs", "5", "--rollout-steps", "3"], "--tracker-ppo.num-minibatches"),
+    (["--env.family", "no_such_family"], "Known families"),
+])
+def test_cli_rejects_bad_flags_before_compiling(flags, message, tmp_path):
+    out = _train_py(*flags, "--runs-dir", str(tmp_path))
+    assert out.returncode == 2, out.stderr[-2000:]
+    lines = [ln for ln in out.stderr.splitlines() if ln.startswith("train.py: error:")]
+    assert len(lines) == 1 and message in lines[0], out.stderr[-2000:]
+    assert "Traceback" not in out.stderr
+    assert not os.listdir(tmp_path)  # nothing written, nothing compiled
+
+
+def _main():
+    spec = importlib.util.spec_from_file_location("train_script", os.path.join(REPO, "train.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.main
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--method", "rsptt"], "--method must be one of"),
+    (["--adversarial", "--env.target-mode", "navigate"], "--no-adversarial"),
+    (["--small", "--predictor-batch", "1000"], "--predictor-batch 1000 exceeds"),
+    (["--resume", "/nonexistent/run"], "not a run directory"),
+    (["--checkpoint-every", "0"], "--checkpoint-every"),
+])
+def test_cli_messages_in_process(flags, message, capsys):
+    assert _main()(flags) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("train.py: error:") == 1, err
+
+
+def test_small_preset_and_overrides():
+    from rspt_jax.control import cli
+
+    cfg, run = cli.parse(["--small", "--seed", "3", "--env.family", "garage", "--tracker-ppo.lr", "1e-4",
+                          "--perception.pose-noise.enabled", "--max-updates", "2"])
+    assert (cfg.num_envs, cfg.rollout_steps, cfg.env.camera.height, cfg.seed) == (16, 16, 32, 3)
+    assert cfg.env.family == "garage" and cfg.tracker_ppo.lr == 1e-4 and cfg.perception.pose_noise.enabled
+    assert run.small and run.max_updates == 2
+    assert 15_000 <= cfg.total_env_steps <= 25_000
+    cli.check(cfg, run, 1)
+    default, _ = cli.parse([])
+    assert default == TrainConfig() and default.num_envs == 2048

@@ -1,0 +1,72 @@
+"""The env batch sharded over 2 (forced host) devices trains like 1 device, within float tolerance.
+
+Runs in a subprocess: the device count is fixed when JAX starts
+(``XLA_FLAGS=--xla_force_host_platform_device_count=2``). Same key, 2 updates unsharded and
+sharded (``shard_runner(init(key), make_mesh())``); parameters, env state and metrics must agree.
+"""
+
+import os
+import subprocess
+import sys
+
+SCRIPT = r'''
+import os, sys, time
+import jax
+impl = os.environ.get("PRNG", "rbg")
+jax.config.update("jax_default_prng_impl", impl)
+cache = os.environ.get("RSPT_JAX_CACHE")
+if cache:
+    jax.config.update("jax_compilation_cache_dir", cache)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+import numpy as np
+from rspt_jax.control.loop import TrainConfig, make_train, shard_runner, make_mesh
+from rspt_jax.control.ppo import PPOConfig
+from rspt_jax.sim.env import EnvConfig
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.predict import PredictorConfig
+assert jax.device_count() == 2, jax.devices()
+p = PPOConfig(num_epochs=1, num_minibatches=2)
+cfg = TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
+                  method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
+                  num_envs=4, rollout_steps=4, predictor_batch=4, tracker_ppo=p, target_ppo=p)
+_, init, update = make_train(cfg)
+step = jax.jit(update)
+def run(r, n=2):
+    ms = []
+    for _ in range(n):
+        r, m = step(r); ms.append(jax.device_get(m))
+    return jax.device_get(r), ms
+t = time.time()
+r1, m1 = run(init(jax.random.PRNGKey(0)))
+t1 = time.time()
+rs = shard_runner(init(jax.random.PRNGKey(0)), make_mesh())
+r2, m2 = run(rs)
+t2 = time.time()
+print(f"unsharded {t1-t:.0f}s sharded {t2-t1:.0f}s", file=sys.stderr)
+# the sharded run really was partitioned over both devices
+sh = rs.env.data.qpos.sharding
+assert len(sh.device_set) == 2 and not sh.is_fully_replicated, sh
+worst = 0.0
+for name, a, b in [("tracker", r1.tracker.params, r2.tracker.params), ("env.qpos", r1.env.data.qpos, r2.env.data.qpos)]:
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-4, atol=1e-4, err_msg=name)
+        worst = max(worst, float(np.max(np.abs(np.asarray(x, np.float64) - np.asarray(y, np.float64)))))
+for a, b in zip(m1, m2):
+    for k in a:
+        np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-4, err_msg=k)
+changed = max(float(np.max(np.abs(np.asarray(x) - np.asarray(y)))) for x, y in zip(
+    jax.tree_util.tree_leaves(r1.tracker.params), jax.tree_util.tree_leaves(jax.device_get(init(jax.random.PRNGKey(0)).tracker.params))))
+assert changed > 1e-5, "training did not change the parameters"
+print("OK", worst, changed)
+'''
+
+
+def test_two_device_sharded_run_matches_one_device():
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip())
+    # the persistent compilation cache of conftest, shared with the subprocess
+    env.setdefault("RSPT_JAX_CACHE", os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".jax_cache")))
+    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=1200)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-5000:]
+    assert "OK" in out.stdout, out.stdout
