@@ -21,36 +21,12 @@ relies on this.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-
-@dataclasses.dataclass(frozen=True)
-class CameraConfig:
-    """Depth camera on the tracker.
-
-    Attributes:
-        height: image rows Hc. Default 64 (DESIGN.md constants table).
-        width: image columns Wc. Default 64 (DESIGN.md).
-        hfov_deg: horizontal field of view in degrees. Default 90 (DESIGN.md).
-        mount_height: optical centre height above the floor, metres. Default 0.8 (DESIGN.md).
-        max_range: ray length beyond which a pixel reads "no hit" (depth 0), metres.
-            Default 10 (DESIGN.md; the paper's map covers +-10 m).
-    """
-
-    height: int = 64
-    width: int = 64
-    hfov_deg: float = 90.0
-    mount_height: float = 0.8
-    max_range: float = 10.0
-
-    def intrinsics(self) -> jax.Array:
-        """The (3, 3) float32 intrinsic matrix of this camera."""
-        return intrinsics(self.height, self.width, self.hfov_deg)
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.camera import intrinsics as sim_intrinsics
 
 
 def intrinsics(height: int, width: int, hfov_deg: float) -> jax.Array:
@@ -61,9 +37,7 @@ def intrinsics(height: int, width: int, hfov_deg: float) -> jax.Array:
         width: image columns.
         hfov_deg: horizontal field of view, degrees.
     """
-    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
-    k = np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]], np.float32)
-    return jnp.asarray(k)
+    return jnp.asarray(sim_intrinsics(CameraConfig(height=height, width=width, hfov_deg=hfov_deg)))
 
 
 def pixel_centres(height: int, width: int) -> tuple[jax.Array, jax.Array]:

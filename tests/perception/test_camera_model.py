@@ -16,7 +16,7 @@ K = cm.intrinsics(64, 64, 90.0)
 
 def test_intrinsics_values():
     np.testing.assert_allclose(np.asarray(K), [[32, 0, 32], [0, 32, 32], [0, 0, 1]], rtol=1e-6)
-    k2 = cm.CameraConfig(height=48, width=80, hfov_deg=60.0).intrinsics()
+    k2 = cm.intrinsics(48, 80, 60.0)
     f = 40 / math.tan(math.radians(30))
     np.testing.assert_allclose(np.asarray(k2), [[f, 0, 40], [0, f, 24], [0, 0, 1]], rtol=1e-6)
 
