@@ -83,7 +83,7 @@ def train(cfg, run) -> int:
             _, runner = ckpt.restore(run_dir, cfg=cfg, init=init)
             print(f"resumed {run_dir} at update {int(runner.update)}")
         else:
-            runner = init(jax.random.PRNGKey(cfg.seed))
+            runner = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
     except ckpt.CheckpointError as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2

@@ -21,6 +21,7 @@ import collections.abc
 import dataclasses
 import json
 import os
+import re
 import types
 import typing
 import warnings
@@ -136,34 +137,58 @@ def load_config(run_dir: str) -> TrainConfig:
                               "or start a new run") from e
 
 
-# ----------------------------------------------------------------------------- key handling
+# ----------------------------------------------------------------------------- tree <-> stored dict
+# Stored as a flat {readable leaf path: array} dict: orbax refuses zero-size arrays (MJX data has
+# some, e.g. ``act``), so those are left out and rebuilt from the template; typed PRNG keys are
+# stored as their uint32 key data.
 def _is_key(x) -> bool:
     return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
 
 
-def _to_saveable(tree):
-    return jax.tree_util.tree_map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+def _leaf_names(tree) -> list[str]:
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+    names = [re.sub(r"[^A-Za-z0-9_]+", "_", p).strip("_") or "leaf" for p in paths]
+    if len(set(names)) != len(names):  # never expected; fall back to positions
+        names = [f"leaf{i:05d}_{n}" for i, n in enumerate(names)]
+    return names
 
 
-def _abstract_saveable(abstract):
-    def conv(x):
+def _to_saveable(tree) -> dict:
+    leaves = jax.tree_util.tree_leaves(tree)
+    out = {}
+    for name, x in zip(_leaf_names(tree), leaves):
+        if _is_key(x):
+            x = jax.random.key_data(x)
+        if np.prod(np.shape(x)) > 0:
+            out[name] = x
+    return out
+
+
+def _abstract_saveable(abstract) -> dict:
+    out = {}
+    for name, x in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
         if _is_key(x):
             x = jax.eval_shape(jax.random.key_data, x)
-        sharding = getattr(x, "sharding", None)
-        if sharding is None:
-            sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
-        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding)
+        if np.prod(x.shape) > 0:
+            sharding = getattr(x, "sharding", None)
+            if sharding is None:
+                sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+            out[name] = jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding)
+    return out
 
-    return jax.tree_util.tree_map(conv, abstract)
 
-
-def _from_saveable(restored, abstract):
-    def conv(x, t):
+def _from_saveable(restored: dict, abstract):
+    leaves = []
+    for name, t in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
         if _is_key(t):
-            return jax.random.wrap_key_data(x, impl=t.dtype._impl)  # noqa: SLF001
-        return x
-
-    return jax.tree_util.tree_map(conv, restored, abstract)
+            data = restored[name] if name in restored else jnp.zeros(jax.eval_shape(jax.random.key_data, t).shape,
+                                                                      jnp.uint32)
+            leaves.append(jax.random.wrap_key_data(data, impl=t.dtype._impl))  # noqa: SLF001
+        elif name in restored:
+            leaves.append(restored[name])
+        else:
+            leaves.append(jnp.zeros(t.shape, t.dtype))
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(abstract), leaves)
 
 
 # ----------------------------------------------------------------------------- manager

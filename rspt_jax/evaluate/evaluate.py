@@ -367,6 +367,16 @@ class FamilyResult:
     target_geom_id: int = -1
 
 
+def prepare(method: Method, family: str, *, depth_noise: bool = False, pose_noise: bool = False,
+            episode_length: int | None = None, record: int = 0, target_mode: str = "navigate",
+            target_action: int = actions.STOP):
+    """``(eval cfg, system, jitted reset, jitted rollout)`` of one (method, family) evaluation."""
+    cfg = eval_config(method.cfg, family, depth_noise, pose_noise, episode_length)
+    if target_mode != "navigate":
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, target_mode=target_mode))
+    return (cfg, *compiled(cfg, method.kind, record, method.sample, target_action))
+
+
 def evaluate_family(method: Method, family: str, episodes: int, seed_index: int, *, depth_noise: bool = False,
                     pose_noise: bool = False, episode_length: int | None = None, record: int = 0,
                     env_state0=None, target_mode: str = "navigate",
@@ -378,11 +388,10 @@ def evaluate_family(method: Method, family: str, episodes: int, seed_index: int,
     ``target_mode`` / ``target_action`` change the target (tests: a target standing still).
     """
     t0 = time.perf_counter()
-    cfg = eval_config(method.cfg, family, depth_noise, pose_noise, episode_length)
-    if target_mode != "navigate":
-        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, target_mode=target_mode))
     record = min(record, episodes if env_state0 is None else int(env_state0.t.shape[0]))
-    sys, reset, rollout = compiled(cfg, method.kind, record, method.sample, target_action)
+    cfg, sys, reset, rollout = prepare(method, family, depth_noise=depth_noise, pose_noise=pose_noise,
+                                       episode_length=episode_length, record=record, target_mode=target_mode,
+                                       target_action=target_action)
     k_reset, k_roll = jax.random.split(jax.random.PRNGKey(seed_index))
     if env_state0 is None:
         env_state0 = reset(jax.random.split(k_reset, episodes))
@@ -401,7 +410,7 @@ def evaluate_family(method: Method, family: str, episodes: int, seed_index: int,
 
 def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_FAMILIES, episodes: int = 50,
              seed: int = 0, *, depth_noise: bool = False, pose_noise: bool = False,
-             episode_length: int | None = None, record: int = 0, log=None):
+             episode_length: int | None = None, record: int = 0, target_mode: str = "navigate", log=None):
     """Table ``label -> family label -> Summary`` and the per-family results.
 
     Returns:
@@ -413,7 +422,8 @@ def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_
         table[m.label], results[m.label] = {}, {}
         for fam in families:
             r = evaluate_family(m, fam, episodes, seed + family_index(fam, families), depth_noise=depth_noise,
-                                pose_noise=pose_noise, episode_length=episode_length, record=record)
+                                pose_noise=pose_noise, episode_length=episode_length, record=record,
+                                target_mode=target_mode)
             table[m.label][family_label(fam)] = r.summary
             results[m.label][family_label(fam)] = r
             if log is not None:

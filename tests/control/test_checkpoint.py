@@ -5,6 +5,7 @@ tests/control/test_train_loop.py, so with the persistent compilation cache (conf
 module loads the program instead of compiling it again; keep the two in step.
 """
 
+import csv
 import dataclasses
 import importlib.util
 import json
@@ -30,10 +31,10 @@ REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 def tiny_config() -> TrainConfig:
     # == test_train_loop.learn_config() (shared compiled program)
-    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=2, num_minibatches=2)
+    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=4, num_minibatches=4)
     return TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
                        method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
-                       num_envs=16, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,
+                       num_envs=32, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,
                        seed=0)
 
 
@@ -58,7 +59,7 @@ def test_config_json_round_trip():
 
 def test_resume_is_identical(trained, tmp_path):
     cfg, init, step = trained
-    runner = init(jax.random.PRNGKey(3))
+    runner = jax.jit(init)(jax.random.PRNGKey(3))
     for _ in range(2):
         runner, _ = step(runner)
     run_dir = str(tmp_path / "run")
@@ -107,7 +108,7 @@ def test_missing_checkpoint_message(tmp_path):
 
 def test_corrupt_checkpoint_message(trained, tmp_path):
     cfg, init, _ = trained
-    runner = jax.tree_util.tree_map(np.asarray, init(jax.random.PRNGKey(0)))
+    runner = jax.tree_util.tree_map(np.asarray, jax.jit(init)(jax.random.PRNGKey(0)))
     runner = runner.replace(update=np.int32(1))
     run_dir = str(tmp_path / "run")
     saver = ckpt.Checkpointer(run_dir, cfg)
@@ -196,3 +197,49 @@ def test_small_preset_and_overrides():
     cli.check(cfg, run, 1)
     default, _ = cli.parse([])
     assert default == TrainConfig() and default.num_envs == 2048
+
+
+def test_guards():
+    assert ckpt.nonfinite_metrics({"a": 1.0, "b": float("nan"), "c": float("inf")}) == ["b", "c"]
+    assert ckpt.is_oom(RuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 1GiB"))
+    assert not ckpt.is_oom(RuntimeError("INVALID_ARGUMENT"))
+
+
+TINY_FLAGS = ["--method", "vist", "--no-adversarial", "--env.target-mode", "navigate",
+              "--env.camera.height", "16", "--env.camera.width", "16", "--predictor.kind", "kf",
+              "--num-envs", "32", "--rollout-steps", "16", "--predictor-batch", "16",
+              *[x for a in ("tracker", "target")
+                for k, v in (("lr", "1e-3"), ("num-epochs", "4"), ("num-minibatches", "4"))
+                for x in (f"--{a}-ppo.{k}", v)]]
+
+
+def test_train_py_end_to_end_and_resume(trained, tmp_path):
+    """train.py writes config/metrics/TensorBoard/checkpoints and --resume continues the count.
+
+    The flags give tiny_config(), and the subprocess shares this process' compilation cache and
+    PRNG, so it loads the compiled programs instead of compiling them."""
+    cfg, init, step = trained
+    jax.jit(init)(jax.random.PRNGKey(0))  # make sure both programs are in the cache
+    flags = TINY_FLAGS
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_DEFAULT_PRNG_IMPL="rbg",
+               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
+    base = [sys.executable, os.path.join(REPO, "train.py"), *flags, "--runs-dir", str(tmp_path), "--name", "t",
+            "--checkpoint-every", "1", "--no-progress"]
+    out = subprocess.run(base + ["--max-updates", "2"], capture_output=True, text=True, env=env, cwd=REPO,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr[-4000:]
+    run_dir = tmp_path / "t"
+    saved = ckpt.load_config(str(run_dir))
+    assert saved == cfg, "the flags must spell tiny_config() (else this test compiles)"
+    out2 = subprocess.run([sys.executable, os.path.join(REPO, "train.py"), "--resume", str(run_dir),
+                           "--max-updates", "1", "--no-progress"], capture_output=True, text=True, env=env,
+                          cwd=REPO, timeout=600)
+    assert out2.returncode == 0, out2.stderr[-4000:]
+    assert "resumed" in out2.stdout and "update 3/" in out2.stdout, out2.stdout
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["update"]) for r in rows] == [1, 2, 3]
+    assert all(np.isfinite(float(r["step/reward_tracker"])) for r in rows)
+    assert sorted(int(d) for d in os.listdir(run_dir / "checkpoints") if d.isdigit()) == [1, 2, 3]
+    assert any(f.startswith("events.out.tfevents") for f in os.listdir(run_dir))
+    assert json.load(open(run_dir / "config.json"))["num_envs"] == 32

@@ -31,6 +31,7 @@ cfg = TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(heig
                   method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
                   num_envs=4, rollout_steps=4, predictor_batch=4, tracker_ppo=p, target_ppo=p)
 _, init, update = make_train(cfg)
+init = jax.jit(init)
 step = jax.jit(update)
 def run(r, n=2):
     ms = []

@@ -21,10 +21,10 @@ WINDOW = 10
 
 def learn_config() -> TrainConfig:
     # == test_checkpoint.tiny_config() (shared compiled program)
-    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=2, num_minibatches=2)
+    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=4, num_minibatches=4)
     return TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
                        method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
-                       num_envs=16, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,
+                       num_envs=32, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,
                        seed=0)
 
 
@@ -33,7 +33,7 @@ def curve():
     cfg = learn_config()
     _, init, update = make_train(cfg)
     step = jax.jit(update, donate_argnums=0)
-    runner = init(jax.random.PRNGKey(cfg.seed))
+    runner = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
     history = []
     for _ in range(NUM_UPDATES):
         runner, m = step(runner)
@@ -55,6 +55,7 @@ def test_tracker_reward_improves(curve):
     _, _, history = curve
     r = np.array([m["step/reward_tracker"] for m in history])
     first, last = r[:WINDOW].mean(), r[-WINDOW:].mean()
+    print("reward/step per update:", np.round(r, 2).tolist())
     print(f"reward/step first {WINDOW}: {first:.3f}  last {WINDOW}: {last:.3f}")
     assert last > first + 0.15, (first, last, np.round(r, 3).tolist())
     # the policy sharpens (entropy of the 7-way categorical falls from ~ln 7 = 1.95)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +38,7 @@ class Jitted:
     auto_reset: callable
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def get_env(target_mode: str = "policy", cam: int = 16) -> Jitted:
     """One env per (target_mode, square camera size), with jitted vmapped functions."""
     env = TrackingEnv(EnvConfig(target_mode=target_mode, camera=CameraConfig(height=cam, width=cam)))
@@ -75,7 +76,7 @@ def layout(tracker, target, boxes=(), cylinders=(), arena=None):
 # ---------------------------------------------------------------------------- layouts
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def sampler(family: str):
     fam = scenes.load_family(family, {"box": NB, "cylinder": NC})
     return fam, jax.jit(jax.vmap(lambda k: scenes.sample_layout(k, fam, NB, NC)))
@@ -85,12 +86,25 @@ def layout_keys(n: int = NUM_LAYOUTS, seed: int = 0):
     return jax.random.split(jax.random.PRNGKey(seed), n)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def family_layouts(family: str):
     """(Family, NUM_LAYOUTS sampled layouts as a Layout of NumPy arrays), seed 0."""
     fam, fn = sampler(family)
     lay = fn(layout_keys())
     return fam, jax.tree_util.tree_map(np.asarray, lay)
+
+
+def all_family_layouts():
+    """Samples every family, compiling the samplers in two threads (XLA compiles release the GIL)."""
+    with ThreadPoolExecutor(2) as ex:
+        list(ex.map(family_layouts, FAMILIES))
+    return {f: family_layouts(f) for f in FAMILIES}
+
+
+def in_threads(fns):
+    """Runs the zero-argument callables in two threads; returns their results in order."""
+    with ThreadPoolExecutor(2) as ex:
+        return [f.result() for f in [ex.submit(fn) for fn in fns]]
 
 
 def group_slices(fam: scenes.Family):

@@ -3,15 +3,14 @@
 import os
 import sys
 
-import jax
 import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _helpers as H  # noqa: E402
+import _helpers as H
 
-from rspt_jax.sim import camera  # noqa: E402
-from rspt_jax.sim.camera import CameraConfig  # noqa: E402
+from rspt_jax.sim import camera
+from rspt_jax.sim.camera import CameraConfig
 
 ENVS_PER_FAMILY = 2
 
@@ -39,8 +38,9 @@ def _render(j, layouts, seed=0):
 def random_scenes(cam16):
     """2 sampled layouts of each of the 7 families (14 envs), rendered in one call."""
     lays = []
+    sampled = H.all_family_layouts()
     for fam in H.FAMILIES:
-        _, lay = H.family_layouts(fam)
+        _, lay = sampled[fam]
         lays += [H.index(lay, i) for i in range(ENVS_PER_FAMILY)]
     return _render(cam16, lays), len(lays)
 
@@ -86,7 +86,7 @@ def _centre(a, cam=16):
 def test_box_three_metres_ahead(cam16, cam64, cam):
     j = cam16 if cam == 16 else cam64
     box = (3.5, 0.0, 0.0, 1.0, 2.0, 2.5)  # face at x = 3
-    state, depth, ids = _render(j, [H.layout([0, 0, 0], FAR_TARGET, boxes=[box])])
+    _state, depth, ids = _render(j, [H.layout([0, 0, 0], FAR_TARGET, boxes=[box])])
     box_id = j.env.index.boxes[4]
     np.testing.assert_allclose(_centre(depth[0], cam), 3.0, atol=1e-5)
     assert (_centre(ids[0], cam) == box_id).all()

@@ -8,16 +8,15 @@ import os
 import sys
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _helpers as H  # noqa: E402
+import _helpers as H
 
-from rspt_jax.sim import actions as A  # noqa: E402
-from rspt_jax.sim import scenes  # noqa: E402
-from rspt_jax.sim.model import AGENT_RADIUS  # noqa: E402
+from rspt_jax.sim import actions as A
+from rspt_jax.sim import scenes
+from rspt_jax.sim.model import AGENT_RADIUS
 
 T = 500
 DT = 0.1
@@ -420,8 +419,16 @@ def _target_speeds(q):
     return np.linalg.norm(np.diff(q[:, :, 3:5], axis=0), axis=-1) / DT
 
 
-def test_navigate_target_speed_and_travel():
-    q = _scripted_rollout("navigate")
+@pytest.fixture(scope="module")
+def scripted(policy):
+    """Target trajectories of the two scripted modes (their step functions compile in parallel)."""
+    H.family_layouts("flexible_room")
+    nav, walk = H.in_threads([lambda: _scripted_rollout("navigate"), lambda: _scripted_rollout("random_walk")])
+    return {"navigate": nav, "random_walk": walk}
+
+
+def test_navigate_target_speed_and_travel(scripted):
+    q = scripted["navigate"]
     v = _target_speeds(q)
     assert v.max() <= 1.2 + 1e-3, v.max()
     # it moves forward (never backward) along its heading
@@ -432,8 +439,8 @@ def test_navigate_target_speed_and_travel():
     assert (net > 2.0).all(), net
 
 
-def test_random_walk_target_moves():
-    q = _scripted_rollout("random_walk")
+def test_random_walk_target_moves(scripted):
+    q = scripted["random_walk"]
     v = _target_speeds(q)
     assert v.max() <= 1.5 * 0.8 + 1e-3, v.max()
     w = np.abs(H.wrap(np.diff(q[:, :, 5], axis=0))) / DT

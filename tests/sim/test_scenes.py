@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _helpers as H  # noqa: E402
+import _helpers as H
 
-from rspt_jax.sim import scenes  # noqa: E402
-from rspt_jax.sim.env import EnvConfig  # noqa: E402
-from rspt_jax.sim.model import AGENT_RADIUS  # noqa: E402
-from rspt_jax.sim.scenes import FamilyError  # noqa: E402
+from rspt_jax.sim import scenes
+from rspt_jax.sim.env import EnvConfig
+from rspt_jax.sim.model import AGENT_RADIUS
+from rspt_jax.sim.scenes import FamilyError
 
 SLOTS = {"box": EnvConfig().num_box_slots, "cylinder": EnvConfig().num_cylinder_slots}
 
@@ -56,8 +56,8 @@ height = [0.5, 1.0]
 {group_extra}
 """
 
-GOOD = dict(top="", arena="[20.0, 20.0]", count="[2, 4]", placement="uniform", size_x="[0.5, 1.0]",
-            group_extra="")
+GOOD = {"top": "", "arena": "[20.0, 20.0]", "count": "[2, 4]", "placement": "uniform", "size_x": "[0.5, 1.0]",
+            "group_extra": ""}
 
 
 def _write(tmp_path, name, text):
@@ -72,13 +72,13 @@ def test_base_file_is_valid(tmp_path):
 
 
 BROKEN = {
-    "unknown_top_key": (dict(top='colour = "red"'), "colour"),
-    "unknown_group_key": (dict(group_extra="colour = 3"), "groups[0].colour"),
-    "negative_size": (dict(size_x="[-1.0, 2.0]"), "groups[0].size_x"),
-    "count_min_gt_max": (dict(count="[5, 2]"), "groups[0].count"),
-    "too_many_for_slots": (dict(count=f"[2, {SLOTS['box'] + 1}]"), "groups"),
-    "spawn_cannot_clear": (dict(arena="[5.0, 5.0]"), "spawn"),
-    "bad_placement": (dict(placement="spiral"), "groups[0].placement"),
+    "unknown_top_key": ({"top": 'colour = "red"'}, "colour"),
+    "unknown_group_key": ({"group_extra": "colour = 3"}, "groups[0].colour"),
+    "negative_size": ({"size_x": "[-1.0, 2.0]"}, "groups[0].size_x"),
+    "count_min_gt_max": ({"count": "[5, 2]"}, "groups[0].count"),
+    "too_many_for_slots": ({"count": f"[2, {SLOTS['box'] + 1}]"}, "groups"),
+    "spawn_cannot_clear": ({"arena": "[5.0, 5.0]"}, "spawn"),
+    "bad_placement": ({"placement": "spiral"}, "groups[0].placement"),
 }
 
 
@@ -124,12 +124,14 @@ def test_keys_determine_layouts():
     _, lay = H.family_layouts("flexible_room")
     keys = H.layout_keys()
     assert _same(fn(keys), lay)  # same keys, same layouts
-    # a layout depends on its own key only: reorder and duplicate keys
-    perm = np.random.default_rng(0).permutation(H.NUM_LAYOUTS)
-    keys2 = keys[perm].at[1].set(keys[perm[0]])
-    lay2 = jax.tree_util.tree_map(np.asarray, fn(keys2))
-    exp = jax.tree_util.tree_map(lambda x: x[np.r_[perm[0], perm[0], perm[2:]]], lay)
-    assert _same(lay2, exp)
+    # a layout depends on its own key only: reorder and duplicate keys. (Only with threefry
+    # keys: the "rbg" PRNG that tests/conftest.py may select is not batch-invariant under vmap.)
+    if jax.config.jax_default_prng_impl == "threefry2x32":
+        perm = np.random.default_rng(0).permutation(H.NUM_LAYOUTS)
+        keys2 = keys[perm].at[1].set(keys[perm[0]])
+        lay2 = jax.tree_util.tree_map(np.asarray, fn(keys2))
+        exp = jax.tree_util.tree_map(lambda x: x[np.r_[perm[0], perm[0], perm[2:]]], lay)
+        assert _same(lay2, exp)
     # different keys give different layouts (spawn and obstacles)
     assert len(np.unique(np.round(lay.tracker_pose, 4), axis=0)) == H.NUM_LAYOUTS
     flat = np.concatenate([lay.box_pos.reshape(H.NUM_LAYOUTS, -1), lay.cyl_pos.reshape(H.NUM_LAYOUTS, -1)], 1)
@@ -141,7 +143,7 @@ def test_keys_determine_layouts():
 
 @pytest.fixture(scope="module", params=H.FAMILIES)
 def sampled(request):
-    return H.family_layouts(request.param)
+    return H.all_family_layouts()[request.param]
 
 
 def _obstacle_sdf(lay, p):
@@ -183,7 +185,7 @@ def test_agents_inside_arena(sampled):
 
 
 def test_target_starts_in_view(sampled):
-    fam, lay = sampled
+    _fam, lay = sampled
     d = lay.target_pose[:, :2] - lay.tracker_pose[:, :2]
     rho = np.linalg.norm(d, axis=1)
     theta = H.wrap(np.arctan2(d[:, 1], d[:, 0]) - lay.tracker_pose[:, 2])
@@ -204,7 +206,7 @@ def test_line_of_sight_clear(sampled):
     # documented: the line of sight is kept spawn.clearance clear (sampled along the segment)
     s = np.linspace(0, 1, 201)[None, :, None]
     pts = (a + s * (b - a)).reshape(-1, 2)
-    rep = lambda x: np.repeat(x, 201, axis=0)  # noqa: E731
+    rep = lambda x: np.repeat(x, 201, axis=0)
     bd = H.box_sdf(pts[:, None], rep(lay.box_pos[..., :2]), rep(lay.box_half[..., :2]), rep(lay.box_yaw))
     cdd = H.circle_sdf(pts[:, None], rep(lay.cyl_pos[..., :2]), rep(lay.cyl_size[..., 0]))
     bd = np.where(rep(lay.box_active), bd, np.inf)[:, scenes.NUM_WALLS:]
@@ -213,7 +215,7 @@ def test_line_of_sight_clear(sampled):
 
 
 def test_inactive_slots_parked_below_floor(sampled):
-    fam, lay = sampled
+    _fam, lay = sampled
     for pos, top, act in ((lay.box_pos, lay.box_half[..., 2], lay.box_active),
                           (lay.cyl_pos, lay.cyl_size[..., 1], lay.cyl_active)):
         assert (pos[..., 2][~act] == scenes.PARK_Z).all()

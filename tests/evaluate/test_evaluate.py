@@ -1,0 +1,202 @@
+"""Headless evaluation: tables of the rule baseline and of a policy, the rule in the real
+simulator, the command line (checkpoint round trip, GIFs, error paths).
+
+Compiles (shared through ``evaluate._CACHE``): one rule rollout (tiny camera, 80 steps, a
+target standing still, used by the table test and the approach test), ``make_train``'s init,
+one policy rollout (30 steps, navigating target; also hit by the CLI round trip and by
+tests/evaluate/test_deploy.py).
+"""
+
+import functools
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import loop
+from rspt_jax.evaluate import evaluate as E
+from rspt_jax.evaluate import metrics as M
+from rspt_jax.sim import actions, scenes
+from rspt_jax.sim.env import relative_polar
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+FAMILY = "garage"
+RULE_STEPS = 80
+RULE_CFG = E.tiny_config(camera=32, episode_length=RULE_STEPS)  # 16 px: a target 5 m away is 3 px
+POLICY_CFG = E.tiny_config(episode_length=30)
+SEED = E.family_index(FAMILY, [FAMILY])  # what evaluate(..., seed=0) uses for this family
+
+
+def rule_eval(**kw):
+    """The rule baseline against a target that stands still (target_mode policy + stop), so
+    the table test and the approach test share one compile."""
+    return E.evaluate_family(E.baseline("rule", RULE_CFG), FAMILY, 2, SEED, record=1, target_mode="policy",
+                             target_action=actions.STOP, **kw)
+
+
+@functools.lru_cache(maxsize=None)
+def tiny_runner():
+    """``make_train(cfg)[1](key)`` with the policy head's kernel scaled up, so the greedy
+    action depends visibly on the observation (a fresh head outputs near-uniform logits)."""
+    _, init, _ = loop.make_train(POLICY_CFG)
+    runner = jax.jit(init)(jax.random.PRNGKey(0))
+    params = jax.tree_util.tree_map(lambda x: x, runner.tracker.params)
+    head = params["params"]["head"]["policy"]
+    head["kernel"] = head["kernel"] * 300.0
+    return runner.replace(tracker=runner.tracker.replace(params=params))
+
+
+def policy_eval():
+    return E.evaluate_family(E.from_runner(POLICY_CFG, tiny_runner()), FAMILY, 2, SEED, record=2)
+
+
+def _check_stats(stats, n, max_len):
+    reward, length, success = (np.asarray(x) for x in (stats.reward, stats.length, stats.success))
+    assert reward.shape == length.shape == success.shape == (n,)
+    assert np.all((length >= 1) & (length <= max_len))
+    assert np.all(np.abs(reward) <= length + 1e-3)  # r0 in [-1, 1] per recorded step
+    np.testing.assert_array_equal(success, length >= max_len)
+
+
+# ----------------------------------------------------------------------------- rule baseline
+def test_rule_table_shape_values_and_outputs(tmp_path):
+    table, results = E.evaluate([E.baseline("rule", RULE_CFG)], [FAMILY], episodes=2, seed=0, record=1,
+                                target_mode="policy")
+    assert list(table) == ["VT+Rule"] and list(table["VT+Rule"]) == [FAMILY]
+    s = table["VT+Rule"][FAMILY]
+    assert s.num_episodes == 2
+    assert -RULE_STEPS <= s.ar <= RULE_STEPS and 1 <= s.el <= RULE_STEPS and 0.0 <= s.sr <= 1.0
+    res = results["VT+Rule"][FAMILY]
+    _check_stats(res.stats, 2, RULE_STEPS)
+    # the target stands in view at rho* when an episode starts: the rule keeps it
+    assert s.sr == 1.0 and s.ar > 0.5 * RULE_STEPS, s
+    # fixed seeds: the same call gives the same numbers
+    again = rule_eval()
+    np.testing.assert_array_equal(np.asarray(again.stats.reward), np.asarray(res.stats.reward))
+
+    md = E.M.to_markdown(table).strip().splitlines()
+    assert md[0] == f"| Method | {FAMILY} | Mean |" and len(md) == 3 and md[2].startswith("| VT+Rule |")
+    paths = E.write_tables(table, str(tmp_path), "eval")
+    data = json.loads(open(tmp_path / "eval.json").read())
+    assert data["families"] == [FAMILY] and set(data["methods"]["VT+Rule"]) == {FAMILY, "Mean"}
+    assert data["methods"]["VT+Rule"][FAMILY]["cell"] == M.format_cell(s)
+    assert open(tmp_path / "eval.csv").read().splitlines()[0] == f"method,{FAMILY},Mean"
+    assert all(os.path.getsize(p) > 0 for p in paths)
+
+    import imageio.v2 as imageio
+
+    gif = E.render_gifs(res, str(tmp_path / "gifs"), "rule", stride=40)
+    assert len(gif) == 1 and len(imageio.mimread(gif[0])) == 3  # steps 0, 40 and the last, 79
+    png = E.plot_sr(table, str(tmp_path / "sr.png"))
+    assert os.path.getsize(png) > 0
+
+
+def test_rule_centres_and_approaches_a_static_target():
+    """Empty 20 x 20 m room, target standing 5 m ahead at +-25 deg: after 80 steps the rule
+    holds it at rho* = 2.5 m (+-0.6) and within 10 deg of the image centre."""
+    cfg, sys_, _, _ = E.prepare(E.baseline("rule", RULE_CFG), FAMILY, record=1, target_mode="policy")
+    nb, nc = cfg.env.num_box_slots, cfg.env.num_cylinder_slots
+    layouts = []
+    for sign in (1.0, -1.0):
+        a = math.radians(25.0) * sign
+        layouts.append(scenes.make_layout(nb, nc, [0.0, 0.0, 0.0], [5 * math.cos(a), 5 * math.sin(a), 0.0],
+                                          arena=(20.0, 20.0)))
+    layouts = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *layouts)
+    state0 = jax.jit(jax.vmap(sys_.env.reset_with_layout))(jax.random.split(jax.random.PRNGKey(1), 2), layouts)
+    rho0, theta0 = relative_polar(state0.tracker_pose, state0.target_pose)
+    np.testing.assert_allclose(np.asarray(rho0), 5.0, atol=1e-4)
+    res = rule_eval(env_state0=state0)
+    rho, theta = (np.asarray(x) for x in relative_polar(res.final.tracker_pose, res.final.target_pose))
+    assert np.all(np.asarray(res.stats.length) == RULE_STEPS)  # never lost
+    assert np.all(np.abs(rho - 2.5) <= 0.6), rho
+    assert np.all(np.abs(np.degrees(theta)) <= 10.0), np.degrees(theta)
+    # it turned towards the side the target stood on first
+    first = np.asarray(res.trace.action[0, 0])
+    assert first in (actions.TURN_LEFT, actions.LEFT_FORWARD), first
+    # the target did not move
+    np.testing.assert_allclose(np.asarray(res.final.target_pose[:, :2]), np.asarray(state0.target_pose[:, :2]),
+                               atol=1e-3)
+
+
+# ----------------------------------------------------------------------------- a trained policy
+def test_policy_of_a_fresh_runner_evaluates():
+    res = policy_eval()
+    _check_stats(res.stats, 2, POLICY_CFG.env.episode_length)
+    tr = res.trace
+    T = POLICY_CFG.env.episode_length
+    assert tr.action.shape == (T, 2) and tr.local_map.shape == (T, 2, 40, 40, 2)
+    assert tr.depth.shape == (T, 2, 16, 16) and tr.bbox.shape == (T, 2, 4)
+    assert np.all((tr.action >= 0) & (tr.action < actions.NUM_ACTIONS))
+    assert len(np.unique(tr.action)) > 1  # the sharpened head reacts to its input
+    dens = np.asarray(tr.density)  # RSPT has an MDN predictor: its density is recorded
+    assert np.all(dens >= 0) and np.all(dens.sum((-1, -2)) <= 1 + 1e-4) and dens.sum() > 0
+    # the navigating target moves
+    assert np.linalg.norm(tr.target_pose[-1, :, :2] - tr.target_pose[0, :, :2], axis=-1).max() > 0.5
+
+
+def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
+    runner = tiny_runner()
+    run_dir = tmp_path / "tiny_run"
+    ckpt.save_config(str(run_dir), POLICY_CFG)
+    saver = ckpt.Checkpointer(str(run_dir), POLICY_CFG)
+    saver.save(runner)
+    saver.close()
+    out = tmp_path / "out"
+    rc = E.main(["--checkpoint", str(run_dir), "--families", FAMILY, "--episodes", "2", "--render", "2",
+                 "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert f"| Method | {FAMILY} | Mean |" in text and "| tiny_run |" in text
+    data = json.loads((out / "eval.json").read_text())
+    cell = data["methods"]["tiny_run"][FAMILY]
+    # same seeds, same parameters (restored): the same numbers as the in-process evaluation
+    direct = policy_eval().summary
+    assert cell["ar"] == pytest.approx(direct.ar, abs=1e-4) and cell["el"] == direct.el
+    assert sorted(os.listdir(out / "gifs")) == [f"tiny_run_{FAMILY}_ep0.gif", f"tiny_run_{FAMILY}_ep1.gif"]
+    assert (out / "eval_sr.png").exists() and (out / "eval.md").exists() and (out / "eval_long.csv").exists()
+
+    def err(argv):
+        rc = E.main(argv)
+        msg = capsys.readouterr().err.strip()
+        assert rc == 2 and msg.startswith("eval.py: error: ") and "\n" not in msg and "Traceback" not in msg, msg
+        return msg
+
+    assert "trained with method 'rspt'" in err(["--checkpoint", str(run_dir), "--method", "vist"])
+    assert "takes no --checkpoint" in err(["--checkpoint", str(run_dir), "--method", "rule"])
+    assert "cannot change VT+Rule" in err(["--method", "rule", "--depth-noise"])
+    assert "--noise-table" in err(["--method", "rule", "--noise-table"])
+    assert "nothing to evaluate" in err([])
+    assert "holds no saved checkpoint" in err(["--checkpoint", str(tmp_path)])
+    # a damaged checkpoint: array files truncated
+    bad = tmp_path / "bad_run"
+    shutil.copytree(run_dir, bad)
+    for root, _, files in os.walk(bad / "checkpoints"):
+        if os.sep + "state" in root:
+            for f in files:
+                with open(os.path.join(root, f), "r+b") as fh:
+                    fh.truncate(1)
+    msg = err(["--checkpoint", str(bad), "--families", FAMILY])
+    assert "bad_run" in msg
+
+
+def test_cli_missing_checkpoint_and_unknown_family_exit_2():
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    cmds = {"missing": [sys.executable, "eval.py", "--checkpoint", "runs/does_not_exist_xyz"],
+            "family": [sys.executable, "eval.py", "--method", "rule", "--families", "garage", "no_such_family"]}
+    procs = {k: subprocess.Popen(c, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for k, c in cmds.items()}
+    outs = {k: p.communicate(timeout=300) for k, p in procs.items()}
+    for k, p in procs.items():
+        err = [line for line in outs[k][1].splitlines() if line.startswith("eval.py")]
+        assert p.returncode == 2, outs[k]
+        assert "Traceback" not in outs[k][1] and len(err) == 1, outs[k][1]
+    assert "does not exist" in outs["missing"][1] and "runs/<name>" in outs["missing"][1]
+    assert "no_such_family" in outs["family"][1] and "Known families" in outs["family"][1]
