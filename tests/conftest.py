@@ -10,5 +10,3 @@ _CACHE = os.environ.get("RSPT_JAX_CACHE", os.path.join(os.path.dirname(__file__)
 jax.config.update("jax_compilation_cache_dir", os.path.abspath(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-# threefry compiles ~3x slower on CPU than rbg; the library itself is PRNG-agnostic.
-jax.config.update("jax_default_prng_impl", "rbg")
