@@ -166,7 +166,7 @@ class BenchArgs:
     steps: int = 50
     repeats: int = 3
     max_geom_pairs: tuple[int, ...] = (8,)
-    substeps: tuple[int, ...] = (1,)
+    substeps: tuple[int, ...] = (EnvConfig().substeps,)
     family: str = "flexible_room"
     seed: int = 0
     json: str = ""
@@ -181,7 +181,7 @@ def _peak_bytes():
 
 
 def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
-               max_geom_pairs: int = 8, substeps: int = 1) -> dict:
+               max_geom_pairs: int = 8, substeps: int = EnvConfig().substeps) -> dict:
     """Compiles and times one stage; returns a result row."""
     cam = CameraConfig(height=size, width=size) if size else CameraConfig()
     env = TrackingEnv(EnvConfig(family=args.family, camera=cam, max_geom_pairs=max_geom_pairs,
@@ -237,8 +237,8 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs) -> d
     sps = [num_envs * args.steps / t for t in times]
     finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
                  if np.asarray(x).dtype.kind == "f")
-    return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": 8,
-            "substeps": 1, "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
+    return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
+            "substeps": cfg.env.substeps, "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite}
 
 
@@ -274,7 +274,7 @@ def main(argv=None) -> int:
     for stage in args.stages:
         renders = stage in TRAIN_STAGES or STAGES[stage][1]
         sizes = args.depth_sizes if renders else (None,)
-        physics = [(8, 1)] if renders else [(g, s) for g in args.max_geom_pairs for s in args.substeps]
+        physics = [(8, EnvConfig().substeps)] if renders else [(g, s) for g in args.max_geom_pairs for s in args.substeps]
         for size in sizes:
             for mgp, sub in physics:
                 for n in args.num_envs:

@@ -73,19 +73,20 @@ class DeployedTracker:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def from_checkpoint(cls, run_dir: str, step: int | None = None, sample: bool = False) -> "DeployedTracker":
+    def from_checkpoint(cls, run_dir: str, step: int | None = None, sample: bool = False) -> DeployedTracker:
         """The tracker of a run directory written by ``train.py`` (latest checkpoint by default).
 
         Raises:
           rspt_jax.control.checkpoint.CheckpointError: missing or unreadable checkpoint.
         """
-        from rspt_jax.control import checkpoint  # imports the simulator (MJX): only here
+        # checkpoint imports the simulator (MJX): only here
+        from rspt_jax.control import checkpoint
 
         cfg, runner = checkpoint.restore(run_dir, step=step)
         return cls(cfg, runner.tracker.params, runner.predictor.params, sample=sample)
 
     @classmethod
-    def from_runner(cls, cfg: Any, runner: Any, sample: bool = False) -> "DeployedTracker":
+    def from_runner(cls, cfg: Any, runner: Any, sample: bool = False) -> DeployedTracker:
         """The tracker of a ``RunnerState`` (e.g. ``make_train(cfg)[1](key)`` or a restored one)."""
         return cls(cfg, runner.tracker.params, runner.predictor.params, sample=sample)
 

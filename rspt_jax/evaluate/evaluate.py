@@ -447,8 +447,9 @@ def write_tables(table, out_dir: str, name: str = "eval") -> list[str]:
 
 def plot_sr(table, path: str) -> str:
     """Bar chart of SR per family (and Mean), one bar group per family, one colour per method."""
-    from rspt_jax.evaluate import viz  # noqa: F401  (sets the Agg backend)
     import matplotlib.pyplot as plt
+
+    from rspt_jax.evaluate import viz  # noqa: F401  (sets the Agg backend)
 
     fams = M.table_families(table)
     cols = fams + [M.MEAN_COLUMN]
@@ -457,7 +458,7 @@ def plot_sr(table, path: str) -> str:
     fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(cols), 3.2))
     x = np.arange(len(cols))
     for i, m in enumerate(methods):
-        cells = M._row(table[m], fams, True)  # noqa: SLF001 - same Mean rule as the tables
+        cells = M._row(table[m], fams, True)  # same Mean rule as the tables
         ax.bar(x + (i - (len(methods) - 1) / 2) * width, [c.sr if c else 0.0 for c in cells], width, label=m)
     ax.set_xticks(x)
     ax.set_xticklabels(cols, rotation=20, fontsize=8)
@@ -486,7 +487,7 @@ def render_gifs(res: FamilyResult, out_dir: str, tag: str, fan_radius: float = 7
     for e in range(tr.action.shape[1]):
         done = np.asarray(tr.done[:, e])
         end = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
-        layout = jax.tree_util.tree_map(lambda x: x[e], res.layouts)
+        layout = jax.tree_util.tree_map(lambda x, e=e: x[e], res.layouts)
         frames = []
         for t in list(range(0, end, stride)) + ([end - 1] if (end - 1) % stride else []):
             fig, (a0, ad, a1) = plt.subplots(1, 3, figsize=(9.6, 3.2))
@@ -643,10 +644,12 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
         s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
     table: dict = {}
     all_results: dict = {}
+    by_label: dict = {}
     log(f"evaluating {len(methods)} method(s) x {len(ns.families)} famil{'y' if len(ns.families) == 1 else 'ies'} x "
         f"{ns.episodes} episodes (first use of each config compiles; that takes a while)")
     for row, depth, pose in rows:
         ms = [dataclasses.replace(m, label=f"{m.label} ({row})") if row else m for m in methods]
+        by_label.update({m.label: m for m in ms})
         t, res = evaluate(ms, ns.families, ns.episodes, ns.seed, depth_noise=depth, pose_noise=pose,
                           episode_length=ns.episode_length, record=ns.render, log=log)
         table.update(t)
@@ -657,7 +660,7 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     if ns.render:
         paths.append(plot_sr(table, os.path.join(out, name + "_sr.png")))
         for label, fams in all_results.items():
-            m = next(m for m in methods if label.startswith(m.label))
+            m = by_label[label]
             for fam, res in fams.items():
                 tag = "".join(c if c.isalnum() or c in "-_." else "_" for c in f"{label}_{fam}")
                 paths += render_gifs(res, os.path.join(out, "gifs"), tag, m.cfg.env.fan_radius,

@@ -140,6 +140,59 @@ def scene_gallery(out: str, families=None, seed: int = 0, size: int = 64) -> str
     return out
 
 
+def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed: int = 0,
+                size: int = 64, every: int = 2, fps: int = 8) -> str:
+    """A GIF of one episode driven by the VT+Rule baseline: top-down view beside the
+    tracker-centric map (obstacles white, free black, unexplored gray, tracker blue, target
+    red, the localised history orange), as in the paper's Fig. 4."""
+    import imageio.v2 as imageio
+    import jax
+
+    from rspt_jax.evaluate import rule
+    from rspt_jax.perception import localize, pipeline
+    from rspt_jax.perception.camera_model import world_to_ego
+    from rspt_jax.sim.camera import CameraConfig
+    from rspt_jax.sim.env import EnvConfig, TrackingEnv
+
+    env = TrackingEnv(EnvConfig(family=family, target_mode="navigate", camera=CameraConfig(height=size, width=size)))
+    pcfg = pipeline.PerceptionConfig()
+    rcfg = rule.RuleConfig(image_width=size, image_height=size)
+
+    def act_and_step(carry, key):
+        state, p_state, r_state = carry
+        depth, ids = env.render(state)
+        p_state, percept = pipeline.step(pcfg, env.K, env.target_geom_id, p_state, key, depth, ids, state.data.qpos[0:3])
+        bbox, count = localize.mask_bbox(ids, env.target_geom_id)
+        r_state, action = rule.rule_action(r_state, bbox, count >= pcfg.localize.detector.min_pixels, rcfg)
+        nxt = env.step(state, jax.numpy.stack([action, 6]))
+        true_rel = world_to_ego(state.data.qpos[0:3], state.data.qpos[3:5])
+        return (nxt, p_state, r_state), (state, percept, true_rel)
+
+    step = jax.jit(act_and_step)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
+    carry = (state, pipeline.init(pcfg, state.data.qpos[0:3]), rule.rule_init())
+    frames, trail = [], []
+    for t in range(steps):
+        carry, (st, percept, rel) = step(carry, jax.random.PRNGKey(1000 + t))
+        trail.append(np.asarray(st.data.qpos[3:5]))
+        if t % every == 0:
+            fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.6), gridspec_kw={"width_ratios": [1.2, 1]})
+            draw_topdown(axes[0], st.layout, st.data.qpos[0:3], st.data.qpos[3:6], env.family.arena,
+                         env.cfg.fan_radius, env.cfg.fan_half_angle_deg, trail=trail)
+            axes[0].set_title(f"{family}  t={t}", fontsize=9)
+            draw_local_map(axes[1], percept.local_map, rel, percept.history, percept.history_mask)
+            axes[1].set_title("tracker-centric map M0_t", fontsize=9)
+            fig.tight_layout()
+            fig.canvas.draw()
+            frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+            plt.close(fig)
+        if bool(st.terminated | st.truncated):
+            break
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    imageio.mimsave(out, frames, duration=1.0 / fps, loop=0)
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="rspt_jax pictures")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -148,9 +201,17 @@ def main(argv=None) -> int:
     s.add_argument("--families", nargs="*", default=None)
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--size", type=int, default=64)
+    r = sub.add_parser("rollout", help="GIF of one VT+Rule episode: top-down + tracker map (paper Fig. 4)")
+    r.add_argument("--out", default="docs/rollout.gif")
+    r.add_argument("--family", default="flexible_room")
+    r.add_argument("--steps", type=int, default=150)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--size", type=int, default=64)
     ns = p.parse_args(argv)
     if ns.cmd == "scenes":
         print(scene_gallery(ns.out, ns.families, ns.seed, ns.size))
+    else:
+        print(rollout_gif(ns.out, ns.family, ns.steps, ns.seed, ns.size))
     return 0
 
 

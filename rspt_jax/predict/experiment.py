@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import os
 import sys
@@ -96,8 +95,8 @@ class ExperimentConfig:
     kf_accel_std: float = 1.0
     learning_rate: float = 3e-4
     seed: int = 0
-    eval_chunk: int = 1024
-    log_every: int = 250
+    eval_chunk: int = 512
+    log_every: int = 100
 
 
 def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: int, steps: int):
@@ -183,26 +182,24 @@ def train_predictor(cfg: ExperimentConfig, kind: str, data: PredictionBatch, key
     n_data = data.future.shape[0]
     chunk = max(1, min(cfg.log_every, cfg.train_updates))
 
-    @functools.partial(jax.jit, static_argnums=3)
-    def run_chunk(state, key, data_, length):
-        def one(state, key):
-            idx = jax.random.randint(key, (cfg.batch,), 0, n_data)
-            return update(state, jax.tree_util.tree_map(lambda x: x[idx], data_))
+    # A Python loop over one jitted update: on XLA:CPU the same update inside lax.scan
+    # ran ~8x slower (measured 4.9 s vs 0.6 s per update at batch 256).
+    @jax.jit
+    def one(state, key, data_):
+        idx = jax.random.randint(key, (cfg.batch,), 0, n_data)
+        return update(state, jax.tree_util.tree_map(lambda x: x[idx], data_))
 
-        state, m = jax.lax.scan(one, state, jax.random.split(key, length))
-        return state, jax.tree_util.tree_map(jnp.mean, m)
-
-    hist, done_updates, t0 = [], 0, time.time()
-    while done_updates < cfg.train_updates:
-        k_train, k = jax.random.split(k_train)
-        length = min(chunk, cfg.train_updates - done_updates)
-        state, m = run_chunk(state, k, data, length)
-        done_updates += length
-        m = {k_: float(v) for k_, v in m.items()}
-        m["update"] = done_updates
-        hist.append(m)
-        log(f"  [{kind}] update {done_updates}/{cfg.train_updates}: train nll {m['nll']:.3f} "
-            f"fde {m['fde']:.2f} ({time.time() - t0:.0f}s)")
+    hist, acc, t0 = [], [], time.time()
+    for i, k in enumerate(jax.random.split(k_train, cfg.train_updates)):
+        state, m = one(state, k, data)
+        acc.append(m)
+        if (i + 1) % chunk == 0 or i + 1 == cfg.train_updates:
+            m = {k_: float(np.mean([float(a[k_]) for a in acc])) for k_ in acc[0]}
+            acc = []
+            m["update"] = i + 1
+            hist.append(m)
+            log(f"  [{kind}] update {i + 1}/{cfg.train_updates}: train nll {m['nll']:.3f} "
+                f"fde {m['fde']:.2f} ({time.time() - t0:.0f}s)")
     return state.params, hist
 
 
@@ -218,11 +215,12 @@ def make_evaluate(cfg: ExperimentConfig, kind: str):
         ade, fde = gmm_lib.ade_fde(gmm_lib.mode(g), b.future, b.future_mask)
         samples = gmm_lib.sample(key, g, NUM_SAMPLES)
         min_ade, min_fde = gmm_lib.best_of_k_ade_fde(samples, b.future, b.future_mask)
-        _, min_fde_comp = gmm_lib.best_of_k_ade_fde(gmm_lib.component_trajectories(g), b.future,
+        min_ade_comp, min_fde_comp = gmm_lib.best_of_k_ade_fde(gmm_lib.component_trajectories(g), b.future,
                                                     b.future_mask)
         weight = jnp.sum(b.future_mask[:, -1])
         return {"nll": gmm_lib.nll(g, b.future, b.future_mask), "ade": ade, "fde": fde,
-                "min_ade": min_ade, "min_fde": min_fde, "min_fde_comp": min_fde_comp}, weight
+                "min_ade": min_ade, "min_fde": min_fde, "min_ade_comp": min_ade_comp,
+                "min_fde_comp": min_fde_comp}, weight
 
     def evaluate(params, windows: PredictionBatch, key) -> dict[str, float]:
         n = windows.future.shape[0]
@@ -337,7 +335,8 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
         train_hist[kind + "_seconds"] = round(time.time() - t0, 1)
     evaluators = {m: make_evaluate(cfg, m) for m in METHODS}
     results: dict[str, Any] = {"families": {}, "rollouts": {cfg.train_family: train_stats}}
-    results["train_fit"] = {m: evaluators[m](params[m], train_w, k_eval) for m in METHODS}
+    fit_w = jax.tree_util.tree_map(lambda x: x[:cfg.eval_chunk * 2], train_w)  # a subset
+    results["train_fit"] = {m: evaluators[m](params[m], fit_w, k_eval) for m in METHODS}
     del train_w
     plot_data = None
     for fam, k in zip(cfg.families, jax.random.split(k_eval_roll, len(cfg.families))):
@@ -347,14 +346,15 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
         if plot and plot_data is None:
             plot_data = (w, fam)
     results["average"] = {m: {k_: float(np.mean([results["families"][f][m][k_] for f in cfg.families]))
-                              for k_ in METRICS + ("min_fde_comp",)} for m in METHODS}
+                              for k_ in METRICS + ("min_ade_comp", "min_fde_comp")} for m in METHODS}
     results["config"] = dataclasses.asdict(cfg)
     results["train_history"] = train_hist
     results["metric_notes"] = (
         "nll: masked mean negative log-likelihood per future step (nats, positions in metres); "
         "ade/fde: mode (MDN heaviest component per step; KF/regression mean); min_ade/min_fde: "
         f"best of {NUM_SAMPLES} trajectories sampled per step from each predictor's GMM; "
-        "min_fde_comp: best of the MDN's K component means (= fde for K=1). Averages are "
+        "min_ade_comp/min_fde_comp: best of the MDN's K component means (= ade/fde for K=1); "
+        "train_fit: the same metrics on (a subset of) the training windows. Averages are "
         "unweighted means over the unseen families.")
     if plot and plot_data is not None:
         results["plot"] = plot_frames(plot, plot_data[0], params["mdn"], cfg, plot_data[1], seed=cfg.seed)

@@ -50,9 +50,10 @@ class EnvConfig:
       num_box_slots: box obstacle slots (walls come on top), 24: the largest shipped family.
       num_cylinder_slots: cylinder obstacle slots, 16.
       control_dt: seconds per env step (0.1 s = 10 Hz, gym-unrealcv reference fps).
-      substeps: MJX physics steps per control step (timestep = control_dt / substeps); 1
-        suffices: agents driven at 1.5 m/s into a wall stop at its face with no visible
-        penetration, and slide along rotated boxes and cylinders (tests/sim).
+      substeps: MJX physics steps per control step (timestep = control_dt / substeps). 4:
+        contacts act only once geoms overlap, so the first contact of a step overshoots by
+        up to one substep of motion; with 4 substeps an agent driven at 1.5 m/s into a box
+        stops 1.4 cm inside its face (1 substep: 13 cm, 2: 1.9 cm; tests/sim/test_env.py).
       max_geom_pairs: nearest candidate pairs kept per collision function (MJX custom
         numeric); 8 covers both agents (BENCHMARKS.md has the speed figures).
       episode_length: steps before truncation (500, paper).
@@ -78,7 +79,7 @@ class EnvConfig:
     num_box_slots: int = 24
     num_cylinder_slots: int = 16
     control_dt: float = 0.1
-    substeps: int = 1
+    substeps: int = 4
     max_geom_pairs: int = 8
     episode_length: int = 500
     lost_steps: int = 50

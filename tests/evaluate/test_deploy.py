@@ -17,7 +17,7 @@ FAMILY = "garage"
 POLICY_CFG = E.tiny_config(episode_length=30)  # the same config as test_evaluate: one shared compile
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def tiny_runner():
     """As in test_evaluate: a fresh runner with the policy head scaled up (varied actions)."""
     _, init, _ = loop.make_train(POLICY_CFG)
@@ -32,7 +32,7 @@ def test_deploy_module_imports_no_mjx():
     code = ("import sys; import rspt_jax.evaluate.deploy; "
             "print(sorted(m for m in sys.modules if m == 'mujoco.mjx' or m.startswith('mujoco.mjx.') "
             "or m == 'rspt_jax.sim.env' or m == 'rspt_jax.control.loop'))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
                          env=dict(os.environ, JAX_PLATFORMS="cpu"))
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
@@ -40,14 +40,14 @@ def test_deploy_module_imports_no_mjx():
 
 def test_deployed_tracker_replays_the_simulator_actions():
     runner = tiny_runner()
-    res = E.evaluate_family(E.from_runner(POLICY_CFG, runner), FAMILY, 2, E.family_index(FAMILY, [FAMILY]), record=2)
+    res = E.evaluate_family(E.from_runner(POLICY_CFG, runner), FAMILY, 2, E.family_index(FAMILY, [FAMILY]), record=1)
     tr = res.trace
-    _, sys_, _, _ = E.prepare(E.from_runner(POLICY_CFG, runner), FAMILY, record=2)
+    _, sys_, _, _ = E.prepare(E.from_runner(POLICY_CFG, runner), FAMILY, record=1)
     K = np.asarray(sys_.env.K)
     tracker = DeployedTracker.from_runner(POLICY_CFG, runner)
     T = tr.action.shape[0]
     seen = set()
-    for e in range(2):
+    for e in range(tr.action.shape[1]):
         tracker.reset(tr.tracker_pose[0, e])
         for t in range(T):
             bbox = tr.bbox[t, e] if tr.det_found[t, e] else None

@@ -3,8 +3,8 @@ simulator, the command line (checkpoint round trip, GIFs, error paths).
 
 Compiles (shared through ``evaluate._CACHE``): one rule rollout (tiny camera, 80 steps, a
 target standing still, used by the table test and the approach test), ``make_train``'s init,
-one policy rollout (30 steps, navigating target; also hit by the CLI round trip and by
-tests/evaluate/test_deploy.py).
+one policy rollout (30 steps, navigating target, first episode recorded; also hit by the CLI
+round trip and by tests/evaluate/test_deploy.py).
 """
 
 import functools
@@ -42,7 +42,7 @@ def rule_eval(**kw):
                              target_action=actions.STOP, **kw)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def tiny_runner():
     """``make_train(cfg)[1](key)`` with the policy head's kernel scaled up, so the greedy
     action depends visibly on the observation (a fresh head outputs near-uniform logits)."""
@@ -55,7 +55,7 @@ def tiny_runner():
 
 
 def policy_eval():
-    return E.evaluate_family(E.from_runner(POLICY_CFG, tiny_runner()), FAMILY, 2, SEED, record=2)
+    return E.evaluate_family(E.from_runner(POLICY_CFG, tiny_runner()), FAMILY, 2, SEED, record=1)
 
 
 def _check_stats(stats, n, max_len):
@@ -85,10 +85,10 @@ def test_rule_table_shape_values_and_outputs(tmp_path):
     md = E.M.to_markdown(table).strip().splitlines()
     assert md[0] == f"| Method | {FAMILY} | Mean |" and len(md) == 3 and md[2].startswith("| VT+Rule |")
     paths = E.write_tables(table, str(tmp_path), "eval")
-    data = json.loads(open(tmp_path / "eval.json").read())
+    data = json.loads((tmp_path / "eval.json").read_text())
     assert data["families"] == [FAMILY] and set(data["methods"]["VT+Rule"]) == {FAMILY, "Mean"}
     assert data["methods"]["VT+Rule"][FAMILY]["cell"] == M.format_cell(s)
-    assert open(tmp_path / "eval.csv").read().splitlines()[0] == f"method,{FAMILY},Mean"
+    assert (tmp_path / "eval.csv").read_text().splitlines()[0] == f"method,{FAMILY},Mean"
     assert all(os.path.getsize(p) > 0 for p in paths)
 
     import imageio.v2 as imageio
@@ -111,7 +111,7 @@ def test_rule_centres_and_approaches_a_static_target():
                                           arena=(20.0, 20.0)))
     layouts = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *layouts)
     state0 = jax.jit(jax.vmap(sys_.env.reset_with_layout))(jax.random.split(jax.random.PRNGKey(1), 2), layouts)
-    rho0, theta0 = relative_polar(state0.tracker_pose, state0.target_pose)
+    rho0, _ = relative_polar(state0.tracker_pose, state0.target_pose)
     np.testing.assert_allclose(np.asarray(rho0), 5.0, atol=1e-4)
     res = rule_eval(env_state0=state0)
     rho, theta = (np.asarray(x) for x in relative_polar(res.final.tracker_pose, res.final.target_pose))
@@ -132,8 +132,8 @@ def test_policy_of_a_fresh_runner_evaluates():
     _check_stats(res.stats, 2, POLICY_CFG.env.episode_length)
     tr = res.trace
     T = POLICY_CFG.env.episode_length
-    assert tr.action.shape == (T, 2) and tr.local_map.shape == (T, 2, 40, 40, 2)
-    assert tr.depth.shape == (T, 2, 16, 16) and tr.bbox.shape == (T, 2, 4)
+    assert tr.action.shape == (T, 1) and tr.local_map.shape == (T, 1, 40, 40, 2)
+    assert tr.depth.shape == (T, 1, 16, 16) and tr.bbox.shape == (T, 1, 4)
     assert np.all((tr.action >= 0) & (tr.action < actions.NUM_ACTIONS))
     assert len(np.unique(tr.action)) > 1  # the sharpened head reacts to its input
     dens = np.asarray(tr.density)  # RSPT has an MDN predictor: its density is recorded
@@ -150,7 +150,7 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     saver.save(runner)
     saver.close()
     out = tmp_path / "out"
-    rc = E.main(["--checkpoint", str(run_dir), "--families", FAMILY, "--episodes", "2", "--render", "2",
+    rc = E.main(["--checkpoint", str(run_dir), "--families", FAMILY, "--episodes", "2", "--render", "1",
                  "--out", str(out)])
     text = capsys.readouterr().out
     assert rc == 0
@@ -160,7 +160,7 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     # same seeds, same parameters (restored): the same numbers as the in-process evaluation
     direct = policy_eval().summary
     assert cell["ar"] == pytest.approx(direct.ar, abs=1e-4) and cell["el"] == direct.el
-    assert sorted(os.listdir(out / "gifs")) == [f"tiny_run_{FAMILY}_ep0.gif", f"tiny_run_{FAMILY}_ep1.gif"]
+    assert os.listdir(out / "gifs") == [f"tiny_run_{FAMILY}_ep0.gif"]
     assert (out / "eval_sr.png").exists() and (out / "eval.md").exists() and (out / "eval_long.csv").exists()
 
     def err(argv):

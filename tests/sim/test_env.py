@@ -318,10 +318,6 @@ def test_tracker_does_not_pass_through_target(rollout):
     assert (q[:, 0] < q[:, 3]).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: contacts only act once the spheres penetrate (geom margin 0) and one 0.1 s step at "
-    "1.5 m/s overshoots up to 0.15 m at first contact: the tracker centre gets 0.20 m from a box "
-    "face (0.45 m from the target centre), contrary to EnvConfig.substeps' 'no visible penetration'"))
 def test_no_penetration_at_first_contact(rollout):
     rec, _, _ = rollout
     for name, sdf in OBSTACLE_SDF.items():

@@ -1,0 +1,55 @@
+"""The trajectory-prediction experiment: scripted follower and a tiny end-to-end run."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from rspt_jax.predict import experiment as E
+from rspt_jax.sim import actions as A
+
+
+def _act(x, y):
+    return int(E.follower_action(np.array([x, y], np.float32)))
+
+
+def test_follower_straight_ahead():
+    assert _act(5.0, 0.0) == A.FORWARD            # far ahead -> forward
+    assert _act(1.0, 0.0) == A.BACKWARD           # too close -> backward
+    assert _act(2.0, 0.1) == A.STOP               # in the 1.5-2.5 m band, aligned -> stop
+
+
+def test_follower_turns_towards_the_target():
+    assert _act(4.0, 2.0) == A.LEFT_FORWARD       # far, ~27 deg left -> arc left
+    assert _act(4.0, -2.0) == A.RIGHT_FORWARD
+    assert _act(0.5, 3.0) == A.TURN_LEFT          # ~80 deg left -> turn in place
+    assert _act(-2.0, -0.5) == A.TURN_RIGHT       # behind, slightly right
+    assert _act(1.0, 0.8) == A.TURN_LEFT          # close and off-axis: turn, don't back up
+
+
+def test_follower_is_batched():
+    rel = np.array([[5.0, 0.0], [1.0, 0.0], [0.5, 3.0]], np.float32)
+    np.testing.assert_array_equal(np.asarray(E.follower_action(rel)),
+                                  [A.FORWARD, A.BACKWARD, A.TURN_LEFT])
+
+
+@pytest.mark.slow
+def test_tiny_end_to_end(tmp_path):
+    cfg = E.ExperimentConfig(num_envs=2, steps=40, train_updates=20, batch=32,
+                             families=("garage",), eval_chunk=128, log_every=10)
+    res = E.run(cfg, out_dir=str(tmp_path), log=lambda s: None)
+    fam = res["families"]["garage"]
+    for m in E.METHODS:
+        assert fam[m]["n"] > 0
+        for k in E.METRICS:
+            assert math.isfinite(fam[m][k]), (m, k, fam[m][k])
+            assert math.isfinite(res["average"][m][k])
+        assert fam[m]["ade"] >= 0 and fam[m]["min_fde"] >= 0
+    # single-component predictors: the best of the component means is the mode
+    for m in ("kf", "regression"):
+        assert fam[m]["min_fde_comp"] == pytest.approx(fam[m]["fde"], rel=1e-5)
+    with open(tmp_path / "metrics.json") as fh:
+        saved = json.load(fh)
+    assert set(saved["families"]["garage"]) == set(E.METHODS)
+    assert "| MDN-RNN |" in res["markdown"]
