@@ -2,6 +2,7 @@
 
     python -m rspt_jax.evaluate.viz scenes --out docs/scenes.png       # one row per family
     python -m rspt_jax.evaluate.viz rollout --out docs/rollout.gif      # map frames (paper Fig. 4)
+    python -m rspt_jax.evaluate.viz curve runs/<name> --out docs/learning_curve.png
 
 Drawing functions take plain NumPy arrays of one env, so eval and tests can reuse them.
 """
@@ -193,6 +194,38 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     return out
 
 
+def learning_curve(run_dir: str, out: str, smooth: int = 5) -> str:
+    """Tracker episode return (AR), episode length (EL) and success rate (SR) against env
+    steps, from ``runs/<name>/metrics.csv`` (episodes that ended in each logged update)."""
+    import csv
+
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        rows = [r for r in csv.DictReader(f)]
+    if not rows:
+        raise ValueError(f"{run_dir}/metrics.csv has no rows yet")
+    x = np.array([float(r["env_steps"]) for r in rows])
+    keys = [("episode/return_tracker", "AR (tracker episode return)"), ("episode/length", "EL (steps)"),
+            ("episode/success", "SR (reached 500 steps)")]
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+    for ax, (k, label) in zip(axes, keys):
+        y = np.array([float(r[k]) for r in rows])
+        n = np.array([float(r.get("episodes", 1) or 0) for r in rows])
+        y = np.where(n > 0, y, np.nan)
+        ax.plot(x, y, color="0.7", lw=0.8)
+        if len(y) >= smooth:
+            ys = np.convolve(np.nan_to_num(y, nan=np.nanmean(y)), np.ones(smooth) / smooth, mode="valid")
+            ax.plot(x[smooth - 1:], ys, color="tab:blue", lw=1.5)
+        ax.set_xlabel("env steps")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    fig.suptitle(os.path.basename(os.path.normpath(run_dir)), fontsize=9)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description="rspt_jax pictures")
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -207,8 +240,13 @@ def main(argv=None) -> int:
     r.add_argument("--steps", type=int, default=150)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--size", type=int, default=64)
+    c = sub.add_parser("curve", help="learning curve (AR, EL, SR vs env steps) of a training run")
+    c.add_argument("run_dir")
+    c.add_argument("--out", default="docs/learning_curve.png")
     ns = p.parse_args(argv)
-    if ns.cmd == "scenes":
+    if ns.cmd == "curve":
+        print(learning_curve(ns.run_dir, ns.out))
+    elif ns.cmd == "scenes":
         print(scene_gallery(ns.out, ns.families, ns.seed, ns.size))
     else:
         print(rollout_gif(ns.out, ns.family, ns.steps, ns.seed, ns.size))
