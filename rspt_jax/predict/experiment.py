@@ -279,9 +279,17 @@ def plot_frames(path: str, windows: PredictionBatch, params_mdn, cfg: Experiment
             f = viz._ego_to_img(np.asarray(b.future[c]))
             ax.plot(f[:, 0], f[:, 1], "--", color="tab:red", lw=1.2)
             ax.plot(f[-1, 0], f[-1, 1], "x", color="tab:red", ms=6)
+            # zoom on the tracker, history and future (a 1 s future spans only a few cells)
+            pts = np.concatenate([np.zeros((1, 2)), h[m], np.asarray(b.future[c])])
+            lo, hi = pts.min(0) - 1.5, pts.max(0) + 1.5
+            half = max(float((hi - lo).max()) / 2, 3.0)
+            mid = (lo + hi) / 2
+            corners = viz._ego_to_img(np.array([mid - half, mid + half]))
+            ax.set_xlim(corners[:, 0].min() - 0.5, corners[:, 0].max() + 0.5)
+            ax.set_ylim(corners[:, 1].max() + 0.5, corners[:, 1].min() - 0.5)
             ax.set_title(f"{name}  NLL {nll_each[name][c]:.2f}", fontsize=8)
-    fig.suptitle(f"held-out {family}: history (orange), true future (red dashed), predicted "
-                 f"density (green)", fontsize=9)
+    fig.suptitle(f"held-out {family} (zoomed): tracker (blue), localised history (orange), true "
+                 f"future (red dashed, x = t+F), predicted density over t+1..t+F (green)", fontsize=8)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path, dpi=90)

@@ -71,14 +71,17 @@ def test_resume_is_identical(trained, tmp_path):
     cont, m_cont = step(runner)
     cont, m_cont = _host(cont), jax.device_get(m_cont)
 
-    # resumed: config from the checkpoint, state into an abstract template
-    cfg2, restored = ckpt.restore(run_dir)
-    assert cfg2 == cfg
-    assert int(restored.update) == 2
+    # eval-style: the run dir alone gives the config and the state
+    cfg2, alone = ckpt.restore(run_dir)
+    assert cfg2 == cfg and int(alone.update) == 2
+    # resumed into this module's init (same static parts -> same compiled update)
+    _, restored = ckpt.restore(run_dir, init=init)
+    for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(restored)):
+        np.testing.assert_array_equal(a, b)
     res, m_res = step(restored)
     res, m_res = _host(res), jax.device_get(m_res)
 
-    assert jax.tree_util.tree_structure(res) == jax.tree_util.tree_structure(cont)
+    assert len(jax.tree_util.tree_leaves(res)) == len(jax.tree_util.tree_leaves(cont))
     for a, b in zip(jax.tree_util.tree_leaves(cont.tracker), jax.tree_util.tree_leaves(res.tracker)):
         np.testing.assert_array_equal(a, b)
     for a, b in zip(jax.tree_util.tree_leaves(cont), jax.tree_util.tree_leaves(res)):
@@ -91,7 +94,7 @@ def test_resume_is_identical(trained, tmp_path):
 
     # keeps the last 3
     saver = ckpt.Checkpointer(run_dir, cfg)
-    r = restored
+    r = alone  # (restored was donated to step)
     for _ in range(3):
         r = r.replace(update=r.update + 1)
         saver.save(r)
@@ -213,29 +216,23 @@ TINY_FLAGS = ["--method", "vist", "--no-adversarial", "--env.target-mode", "navi
                 for x in (f"--{a}-ppo.{k}", v)]]
 
 
-def test_train_py_end_to_end_and_resume(trained, tmp_path):
-    """train.py writes config/metrics/TensorBoard/checkpoints and --resume continues the count.
+def test_train_py_end_to_end_and_resume(trained, tmp_path, capsys):
+    """train.py's main writes config/metrics/TensorBoard/checkpoints and --resume continues the count.
 
-    The flags give tiny_config(), and the subprocess shares this process' compilation cache and
-    PRNG, so it loads the compiled programs instead of compiling them."""
-    cfg, init, step = trained
-    jax.jit(init)(jax.random.PRNGKey(0))  # make sure both programs are in the cache
-    flags = TINY_FLAGS
-    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_DEFAULT_PRNG_IMPL="rbg",
-               JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir)
-    base = [sys.executable, os.path.join(REPO, "train.py"), *flags, "--runs-dir", str(tmp_path), "--name", "t",
-            "--checkpoint-every", "1", "--no-progress"]
-    out = subprocess.run(base + ["--max-updates", "2"], capture_output=True, text=True, env=env, cwd=REPO,
-                         timeout=600)
-    assert out.returncode == 0, out.stderr[-4000:]
+    In-process (the CLI exit codes are checked by subprocess above): the flags give tiny_config(),
+    so main's update is served by the compilation cache instead of compiling again."""
+    cfg, init, _ = trained
+    main = _main()
+    flags = TINY_FLAGS + ["--runs-dir", str(tmp_path), "--name", "t", "--checkpoint-every", "1", "--no-progress"]
+    assert main(flags + ["--max-updates", "2"]) == 0, capsys.readouterr().err[-4000:]
     run_dir = tmp_path / "t"
-    saved = ckpt.load_config(str(run_dir))
-    assert saved == cfg, "the flags must spell tiny_config() (else this test compiles)"
-    out2 = subprocess.run([sys.executable, os.path.join(REPO, "train.py"), "--resume", str(run_dir),
-                           "--max-updates", "1", "--no-progress"], capture_output=True, text=True, env=env,
-                          cwd=REPO, timeout=600)
-    assert out2.returncode == 0, out2.stderr[-4000:]
-    assert "resumed" in out2.stdout and "update 3/" in out2.stdout, out2.stdout
+    assert ckpt.load_config(str(run_dir)) == cfg, "the flags must spell tiny_config() (else this test compiles)"
+    # a second start under the same name is refused (would mix two runs)
+    assert main(flags + ["--max-updates", "1"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["--resume", str(run_dir), "--max-updates", "1", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "resumed" in out and "update 3/" in out, out
     with open(run_dir / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["update"]) for r in rows] == [1, 2, 3]

@@ -12,6 +12,8 @@ import sys
 SCRIPT = r'''
 import os, sys, time
 import jax
+# rbg compiles ~3x faster on CPU than threefry; sharding does not change its bits here (checked:
+# this test passes with it). PRNG=threefry2x32 runs the same check with the default PRNG.
 impl = os.environ.get("PRNG", "rbg")
 jax.config.update("jax_default_prng_impl", impl)
 cache = os.environ.get("RSPT_JAX_CACHE")
