@@ -45,33 +45,32 @@ def _random_actions(key, n):
     return jax.random.randint(key, (n, 2), 0, 7)
 
 
-def _stage_physics(env: TrackingEnv, steps: int) -> Callable:
+def _env_scan(env: TrackingEnv, steps: int, measure: Callable) -> Callable:
+    """A scan of env steps (random tracker actions) + auto-reset; ``measure(states)`` adds
+    the stage's extra work and returns a scalar that keeps it from being optimised away."""
     def run(state: EnvState, key):
         def body(carry, k):
             s, acc = carry
             s = jax.vmap(env.step)(s, _random_actions(k, s.t.shape[0]))
             s = jax.vmap(env.auto_reset)(s)
-            return (s, acc + s.reward[:, 0].sum()), None
+            return (s, acc + measure(s)), None
 
         (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, steps))
         return state, acc
 
     return run
+
+
+def _stage_physics(env: TrackingEnv, steps: int) -> Callable:
+    return _env_scan(env, steps, lambda s: s.reward[:, 0].sum())
 
 
 def _stage_depth(env: TrackingEnv, steps: int) -> Callable:
-    def run(state: EnvState, key):
-        def body(carry, k):
-            s, acc = carry
-            s = jax.vmap(env.step)(s, _random_actions(k, s.t.shape[0]))
-            s = jax.vmap(env.auto_reset)(s)
-            depth, ids = jax.vmap(env.render)(s)
-            return (s, acc + depth.mean() + ids.mean()), None
+    def measure(s):
+        depth, ids = jax.vmap(env.render)(s)
+        return depth.mean() + ids.mean()
 
-        (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, steps))
-        return state, acc
-
-    return run
+    return _env_scan(env, steps, measure)
 
 
 def _stage_depth_mjx(env: TrackingEnv, steps: int) -> Callable:
@@ -92,18 +91,11 @@ def _stage_depth_mjx(env: TrackingEnv, steps: int) -> Callable:
         dist, gid = jax.vmap(lambda v: mjx.ray(model, s.data, origin, v, group, True, body_id))(dirs)
         return dist, gid
 
-    def run(state: EnvState, key):
-        def body(carry, k):
-            s, acc = carry
-            s = jax.vmap(env.step)(s, _random_actions(k, s.t.shape[0]))
-            s = jax.vmap(env.auto_reset)(s)
-            dist, gid = jax.vmap(render_one)(s)
-            return (s, acc + dist.mean() + gid.mean()), None
+    def measure(s):
+        dist, gid = jax.vmap(render_one)(s)
+        return dist.mean() + gid.mean()
 
-        (state, acc), _ = jax.lax.scan(body, (state, jnp.float32(0)), jax.random.split(key, steps))
-        return state, acc
-
-    return run
+    return _env_scan(env, steps, measure)
 
 
 def _stage_perception(env: TrackingEnv, steps: int) -> Callable:
