@@ -113,9 +113,10 @@ def train(cfg, run) -> int:
         if stop["requested"]:
             raise KeyboardInterrupt
         stop["requested"] = True
-        print("\nCtrl-C: saving after this update (press again to abort without saving)", file=sys.stderr)
+        print("\nCtrl-C/SIGTERM: saving after this update (press Ctrl-C again to abort without saving)", file=sys.stderr)
 
     old_handler = signal.signal(signal.SIGINT, on_sigint)
+    old_term = signal.signal(signal.SIGTERM, on_sigint)  # preemption / timeout: save too
     bar = tqdm(total=end, initial=start, unit="upd", disable=run.no_progress or not lead, dynamic_ncols=True)
     if start == 0 and lead:
         print(f"compiling the update ({cfg.num_envs} envs x {cfg.rollout_steps} steps); "
@@ -187,6 +188,7 @@ def train(cfg, run) -> int:
         return 130
     finally:
         signal.signal(signal.SIGINT, old_handler)
+        signal.signal(signal.SIGTERM, old_term)
         bar.close()
         saver.close()
         if writer is not None:

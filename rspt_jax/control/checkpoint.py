@@ -177,6 +177,15 @@ def _abstract_saveable(abstract) -> dict:
     return out
 
 
+def _weak(x):
+    try:
+        from jax._src.lax.lax import _convert_element_type  # no public way to set weak_type
+
+        return _convert_element_type(x, x.dtype, weak_type=True)
+    except Exception:  # noqa: BLE001 - only costs a recompile
+        return x
+
+
 def _from_saveable(restored: dict, abstract):
     leaves = []
     for name, t in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
@@ -184,10 +193,10 @@ def _from_saveable(restored: dict, abstract):
             data = restored[name] if name in restored else jnp.zeros(jax.eval_shape(jax.random.key_data, t).shape,
                                                                       jnp.uint32)
             leaves.append(jax.random.wrap_key_data(data, impl=t.dtype._impl))  # noqa: SLF001
-        elif name in restored:
-            leaves.append(restored[name])
         else:
-            leaves.append(jnp.zeros(t.shape, t.dtype))
+            x = restored[name] if name in restored else jnp.zeros(t.shape, t.dtype)
+            # keep weak types (e.g. TrainState.step): a changed input type would recompile update
+            leaves.append(_weak(x) if getattr(t, "weak_type", False) else x)
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(abstract), leaves)
 
 

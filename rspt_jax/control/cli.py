@@ -50,7 +50,7 @@ class RunArgs:
     no_progress: bool = False
     """no progress bar (print one line every --log-every updates instead)."""
     small: bool = False
-    """CPU-sized preset: 16 envs x 16 steps, 32x32 camera, ~20k env steps (flags still override)."""
+    """CPU-sized preset: 8 envs x 16 steps, 32x32 camera, 2,048 env steps = 16 updates (flags still override)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +66,7 @@ def small_config() -> TrainConfig:
     return dataclasses.replace(
         base,
         env=dataclasses.replace(base.env, camera=CameraConfig(height=32, width=32)),
-        num_envs=16, rollout_steps=16, total_env_steps=20_480, predictor_batch=64,
+        num_envs=8, rollout_steps=16, total_env_steps=2_048, predictor_batch=64,
         tracker_ppo=ppo_small, target_ppo=ppo_small)
 
 

@@ -74,6 +74,10 @@ def test_resume_is_identical(trained, tmp_path):
     # eval-style: the run dir alone gives the config and the state
     cfg2, alone = ckpt.restore(run_dir)
     assert cfg2 == cfg and int(alone.update) == 2
+    # same avals as a live state, weak types included (else the resumed update recompiles)
+    live = jax.eval_shape(init, jax.random.PRNGKey(0))
+    assert [jax.typeof(x) for x in jax.tree_util.tree_leaves(alone)] == \
+        [jax.core.ShapedArray(t.shape, t.dtype, weak_type=t.weak_type) for t in jax.tree_util.tree_leaves(live)]
     # resumed into this module's init (same static parts -> same compiled update)
     _, restored = ckpt.restore(run_dir, init=init)
     for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(restored)):
