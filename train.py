@@ -57,7 +57,6 @@ def _fmt(v: float) -> str:
 
 def train(cfg, run) -> int:
     import jax
-    import numpy as np
     from tqdm import tqdm
 
     from rspt_jax.control import checkpoint as ckpt

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from rspt_jax.predict import (MapEncoder, PredictionBatch, PredictorConfig, PredictorTrainState,
-                              TrajEncoder, make_optimizer, make_predictor, make_update,
-                              metrics_of)
+                              TrajEncoder, make_optimizer, make_predictor, make_update)
 
 
 
