@@ -197,10 +197,10 @@ def test_small_preset_and_overrides():
 
     cfg, run = cli.parse(["--small", "--seed", "3", "--env.family", "garage", "--tracker-ppo.lr", "1e-4",
                           "--perception.pose-noise.enabled", "--max-updates", "2"])
-    assert (cfg.num_envs, cfg.rollout_steps, cfg.env.camera.height, cfg.seed) == (16, 16, 32, 3)
+    assert (cfg.num_envs, cfg.rollout_steps, cfg.env.camera.height, cfg.seed) == (8, 16, 32, 3)
     assert cfg.env.family == "garage" and cfg.tracker_ppo.lr == 1e-4 and cfg.perception.pose_noise.enabled
     assert run.small and run.max_updates == 2
-    assert 15_000 <= cfg.total_env_steps <= 25_000
+    assert cfg.total_env_steps == 2_048 and cfg.num_updates == 16
     cli.check(cfg, run, 1)
     default, _ = cli.parse([])
     assert default == TrainConfig() and default.num_envs == 2048
