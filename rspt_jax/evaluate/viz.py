@@ -57,8 +57,7 @@ def draw_depth(ax, depth, hit_id=None, target_geom_id=None, max_range=10.0):
     """Depth image (no hit = black), with the target's pixel mask outlined in red."""
     d = np.asarray(depth)
     shown = np.where(d > 0, d, np.nan)
-    cmap = matplotlib.colormaps["viridis_r"].copy()
-    cmap.set_bad("black")
+    cmap = matplotlib.colormaps["viridis_r"].with_extremes(bad="black")
     ax.imshow(shown, cmap=cmap, vmin=0, vmax=max_range, interpolation="nearest")
     if hit_id is not None and target_geom_id is not None:
         mask = np.asarray(hit_id) == target_geom_id
