@@ -34,6 +34,7 @@ from flax.training.train_state import TrainState
 from rspt_jax.control import ppo
 from rspt_jax.control.networks import TargetNet, TargetNetConfig, TargetObs, TrackerNet, TrackerNetConfig, TrackerObs
 from rspt_jax.perception import pipeline as perception
+from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import PredictorConfig, as_features, cut_windows, init_train_state, make_predictor, make_update
 from rspt_jax.predict.trainer import PredictorTrainState
 from rspt_jax.sim import groundtruth
@@ -250,6 +251,11 @@ def observe(sys: System, predictor_params, percept: perception.Percept, env_stat
     return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map))
 
 
+def estimated_target_world(percept: perception.Percept) -> jax.Array:
+    """(N, 2) the localised target P01 moved to the world with the pose estimate."""
+    return jax.vmap(ego_to_world)(percept.pose_est, percept.vis[:, :2])
+
+
 # ----------------------------------------------------------------------------- init / update
 def make_train(cfg: TrainConfig):
     """Returns ``(system, init(key) -> RunnerState, update(runner) -> (runner, metrics))``.
@@ -295,10 +301,7 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         a1, lp1 = ppo.sample_action(k_a1, logits1)
         action = jnp.stack([a0, a1], -1)
         es = runner.env
-        pose_est = runner.percept.pose_est
-        est_world = jnp.stack([
-            pose_est[:, 0] + jnp.cos(pose_est[:, 2]) * runner.percept.vis[:, 0] - jnp.sin(pose_est[:, 2]) * runner.percept.vis[:, 1],
-            pose_est[:, 1] + jnp.sin(pose_est[:, 2]) * runner.percept.vis[:, 0] + jnp.cos(pose_est[:, 2]) * runner.percept.vis[:, 1]], -1)
+        est_world = estimated_target_world(runner.percept)
         stepped = jax.vmap(env.step)(es, action)
         record = StepRecord(
             obs=obs, action=action, log_prob=jnp.stack([lp0, lp1], -1), value=jnp.stack([v0, v1], -1),

@@ -125,10 +125,7 @@ def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: 
         rel = jax.vmap(lambda p, g: groundtruth.relative_pose(p, g)[:2])(tq, gq)
         a0 = follower_action(rel)
         action = jnp.stack([a0, jnp.full_like(a0, A.STOP)], -1)
-        pe = pc.pose_est
-        c, s = jnp.cos(pe[:, 2]), jnp.sin(pe[:, 2])
-        est_world = jnp.stack([pe[:, 0] + c * pc.vis[:, 0] - s * pc.vis[:, 1],
-                               pe[:, 1] + s * pc.vis[:, 0] + c * pc.vis[:, 1]], -1)
+        est_world = loop.estimated_target_world(pc)
         stepped = jax.vmap(env.step)(es, action)
         rec = {"target_world": gq[:, :2], "tracker_pose": tq, "est_world": est_world,
                "found": pc.found, "local_map": pc.local_map, "done": stepped.done,
