@@ -1,31 +1,18 @@
 """Deployment API: same actions as the simulator's policy on recorded frames; no MJX import."""
 
-import functools
 import os
 import subprocess
 import sys
 
-import jax
 import numpy as np
 
-from rspt_jax.control import loop
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate.deploy import DeployedTracker
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FAMILY = "garage"
-POLICY_CFG = E.tiny_config(episode_length=30)  # the same config as test_evaluate: one shared compile
-
-
-@functools.cache
-def tiny_runner():
-    """As in test_evaluate: a fresh runner with the policy head scaled up (varied actions)."""
-    _, init, _ = loop.make_train(POLICY_CFG)
-    runner = jax.jit(init)(jax.random.PRNGKey(0))
-    params = jax.tree_util.tree_map(lambda x: x, runner.tracker.params)
-    head = params["params"]["head"]["policy"]
-    head["kernel"] = head["kernel"] * 300.0
-    return runner.replace(tracker=runner.tracker.replace(params=params))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _helpers import POLICY_CFG, tiny_runner  # noqa: E402
 
 
 def test_deploy_module_imports_no_mjx():

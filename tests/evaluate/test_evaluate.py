@@ -7,7 +7,6 @@ one policy rollout (30 steps, navigating target, first episode recorded; also hi
 round trip and by tests/evaluate/test_deploy.py).
 """
 
-import functools
 import json
 import math
 import os
@@ -21,7 +20,6 @@ import numpy as np
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
-from rspt_jax.control import loop
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.sim import actions, scenes
@@ -31,7 +29,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 FAMILY = "garage"
 RULE_STEPS = 80
 RULE_CFG = E.tiny_config(camera=32, episode_length=RULE_STEPS)  # 16 px: a target 5 m away is 3 px
-POLICY_CFG = E.tiny_config(episode_length=30)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _helpers import POLICY_CFG, tiny_runner  # noqa: E402
 SEED = E.family_index(FAMILY, [FAMILY])  # what evaluate(..., seed=0) uses for this family
 
 
@@ -40,18 +39,6 @@ def rule_eval(**kw):
     the table test and the approach test share one compile."""
     return E.evaluate_family(E.baseline("rule", RULE_CFG), FAMILY, 2, SEED, record=1, target_mode="policy",
                              target_action=actions.STOP, **kw)
-
-
-@functools.cache
-def tiny_runner():
-    """``make_train(cfg)[1](key)`` with the policy head's kernel scaled up, so the greedy
-    action depends visibly on the observation (a fresh head outputs near-uniform logits)."""
-    _, init, _ = loop.make_train(POLICY_CFG)
-    runner = jax.jit(init)(jax.random.PRNGKey(0))
-    params = jax.tree_util.tree_map(lambda x: x, runner.tracker.params)
-    head = params["params"]["head"]["policy"]
-    head["kernel"] = head["kernel"] * 300.0
-    return runner.replace(tracker=runner.tracker.replace(params=params))
 
 
 def policy_eval():
