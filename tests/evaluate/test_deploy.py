@@ -12,7 +12,7 @@ from rspt_jax.evaluate.deploy import DeployedTracker
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 FAMILY = "garage"
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _helpers import POLICY_CFG, tiny_runner  # noqa: E402
+from eval_helpers import POLICY_CFG, tiny_runner  # noqa: E402
 
 
 def test_deploy_module_imports_no_mjx():

@@ -30,7 +30,7 @@ FAMILY = "garage"
 RULE_STEPS = 80
 RULE_CFG = E.tiny_config(camera=32, episode_length=RULE_STEPS)  # 16 px: a target 5 m away is 3 px
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _helpers import POLICY_CFG, tiny_runner  # noqa: E402
+from eval_helpers import POLICY_CFG, tiny_runner  # noqa: E402
 SEED = E.family_index(FAMILY, [FAMILY])  # what evaluate(..., seed=0) uses for this family
 
 

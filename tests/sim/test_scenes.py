@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import _helpers as H
+import sim_helpers as H
 
 from rspt_jax.sim import scenes
 from rspt_jax.sim.env import EnvConfig
