@@ -7,6 +7,10 @@ Layout of a run directory::
         state/   the RunnerState arrays (StandardSave)
         config/  the TrainConfig as json (so a checkpoint alone rebuilds the run)
         meta/    {"update": int, "env_steps": float}
+    runs/<name>/policy/              the trained networks alone, rewritten at every save (MBs, not
+        config.json                  the GBs of the runner's world grids): what eval.py and the
+        params.msgpack               deployment API need, and what comes back from a remote GPU
+        meta.json                    (see :func:`export_policy`, :func:`load_policy`)
 
 :func:`restore` rebuilds the config from the checkpoint and restores into an abstract template
 (``jax.eval_shape`` of ``init``, nothing is computed), so evaluation needs only the run dir.
@@ -22,6 +26,7 @@ import dataclasses
 import json
 import os
 import re
+import sys
 import types
 import typing
 import warnings
@@ -36,6 +41,10 @@ from rspt_jax.control.loop import RunnerState, TrainConfig
 MAX_TO_KEEP = 3
 CKPT_DIR = "checkpoints"
 CONFIG_FILE = "config.json"
+POLICY_DIR = "policy"
+PARAMS_FILE = "params.msgpack"
+META_FILE = "meta.json"
+POLICY_PARTS = ("tracker", "target", "predictor")
 
 
 class CheckpointError(RuntimeError):
@@ -235,6 +244,8 @@ class Checkpointer:
             config=ocp.args.JsonSave(config_to_dict(self.cfg)),
             meta=ocp.args.JsonSave(meta)), force=True)
         self._mgr.wait_until_finished()
+        if jax.process_index() == 0:
+            export_policy(os.path.join(self.run_dir, POLICY_DIR), self.cfg, runner)
         return step
 
     def latest_step(self) -> int | None:
@@ -319,6 +330,91 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
     return cfg, state
 
 
+# ----------------------------------------------------------------------------- policy export
+def _atomic_write(path: str, data: bytes) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
+def export_policy(out_dir: str, cfg: TrainConfig, runner: RunnerState) -> str:
+    """Writes the trained networks of ``runner`` (tracker, target, predictor parameters), the
+    config and the update count to ``out_dir``; returns ``out_dir``.
+
+    The files (``config.json``, ``params.msgpack``, ``meta.json``) are each replaced atomically;
+    they are all that :func:`load_policy`, ``eval.py --checkpoint`` and
+    ``rspt_jax.evaluate.deploy.DeployedTracker.from_checkpoint`` need.
+    """
+    from flax import serialization
+
+    os.makedirs(out_dir, exist_ok=True)
+    params = {k: serialization.to_state_dict(jax.device_get(getattr(runner, k).params)) for k in POLICY_PARTS}
+    meta = {"update": int(jax.device_get(runner.update)), "env_steps": float(jax.device_get(runner.env_steps))}
+    _atomic_write(os.path.join(out_dir, PARAMS_FILE), serialization.msgpack_serialize(params))
+    _atomic_write(os.path.join(out_dir, CONFIG_FILE), json.dumps(config_to_dict(cfg), indent=2).encode())
+    _atomic_write(os.path.join(out_dir, META_FILE), json.dumps(meta).encode())
+    return out_dir
+
+
+def policy_dir(path: str) -> str | None:
+    """The policy export of ``path`` (a run directory or the export itself), or None."""
+    for d in (path, os.path.join(path, POLICY_DIR)):
+        if os.path.isfile(os.path.join(d, PARAMS_FILE)):
+            return d
+    return None
+
+
+def load_policy(path: str, init=None) -> tuple[TrainConfig, dict, dict]:
+    """Loads a policy export: ``(config, params, meta)``.
+
+    Args:
+      path: a run directory (``runs/<name>``, whose ``policy/`` is read) or a policy export.
+      init: optional ``init(key) -> RunnerState`` of ``make_train(config)``: when given, every
+        parameter's shape is checked against it (only traced with ``jax.eval_shape``).
+
+    Returns:
+      the config, ``{"tracker": ..., "target": ..., "predictor": ...}`` parameter trees
+      (numpy arrays), and ``{"update": int, "env_steps": float}``.
+
+    Raises:
+      CheckpointError: no export, unreadable files, or parameters that do not fit the config.
+    """
+    from flax import serialization
+
+    d = policy_dir(path)
+    if d is None:
+        raise CheckpointError(f"no policy export in {path} (expected {os.path.join(path, POLICY_DIR, PARAMS_FILE)}): "
+                              "pass a run directory train.py has saved, or export one with "
+                              "python -m rspt_jax.control.checkpoint export runs/<name>")
+    try:
+        with open(os.path.join(d, CONFIG_FILE)) as f:
+            cfg = config_from_dict(json.load(f))
+        with open(os.path.join(d, META_FILE)) as f:
+            meta = json.load(f)
+        with open(os.path.join(d, PARAMS_FILE), "rb") as f:
+            params = serialization.msgpack_restore(f.read())
+        if not isinstance(params, dict) or set(params) != set(POLICY_PARTS):
+            raise ValueError(f"expected the parts {POLICY_PARTS}, found {sorted(params) if isinstance(params, dict) else type(params).__name__}")
+    except CheckpointError:
+        raise
+    except Exception as e:  # noqa: BLE001
+        raise CheckpointError(f"policy export {d} is corrupt ({type(e).__name__}: {str(e)[:300]}): export it again "
+                              "(python -m rspt_jax.control.checkpoint export runs/<name>) or pass the run directory "
+                              "that holds its checkpoints") from e
+    if init is not None:
+        abstract = jax.eval_shape(init, jax.random.PRNGKey(0))
+        for part in POLICY_PARTS:
+            want = serialization.to_state_dict(getattr(abstract, part).params)
+            got = params[part]
+            shapes_w = jax.tree_util.tree_map(lambda x: tuple(x.shape), want)
+            shapes_g = jax.tree_util.tree_map(lambda x: tuple(np.shape(x)), got)
+            if shapes_w != shapes_g:
+                raise CheckpointError(f"policy export {d}: the {part} parameters do not fit its config (network "
+                                      "sizes or observation shapes changed?): export it again from its run")
+    return cfg, params, meta
+
+
 # ----------------------------------------------------------------------------- guards
 @jax.jit
 def params_finite(runner: RunnerState) -> jax.Array:
@@ -339,3 +435,31 @@ def nonfinite_metrics(metrics: dict) -> list[str]:
 def is_oom(err: BaseException) -> bool:
     """True for an XLA out-of-memory error."""
     return "RESOURCE_EXHAUSTED" in str(err) or "Out of memory" in str(err)
+
+
+# ----------------------------------------------------------------------------- command line
+def main(argv=None) -> int:
+    """``python -m rspt_jax.control.checkpoint export runs/<name> [--step N] [--out DIR]``: writes
+    the policy export of a saved checkpoint (default ``runs/<name>/policy``)."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m rspt_jax.control.checkpoint",
+                                description="Export the trained networks of a run (small; for eval.py and deploy).")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    e = sub.add_parser("export", help="write runs/<name>/policy from a checkpoint")
+    e.add_argument("run_dir")
+    e.add_argument("--step", type=int, default=None, help="update to export (default: the latest)")
+    e.add_argument("--out", default=None, help="output directory (default: <run_dir>/policy)")
+    ns = p.parse_args(argv)
+    try:
+        cfg, runner = restore(ns.run_dir, step=ns.step)
+    except CheckpointError as err:
+        print(f"export: error: {err}", file=sys.stderr)
+        return 2
+    out = export_policy(ns.out or os.path.join(ns.run_dir, POLICY_DIR), cfg, runner)
+    print(f"wrote {out} (update {int(runner.update)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -109,6 +109,34 @@ def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | No
                   predictor_params=runner.predictor.params, sample=sample)
 
 
+def run_label(path: str) -> str:
+    """Row name of a run: its directory name (the run's, for ``runs/<name>/policy``)."""
+    from rspt_jax.control.checkpoint import POLICY_DIR
+
+    path = os.path.normpath(path)
+    base = os.path.basename(path)
+    return os.path.basename(os.path.dirname(path)) or base if base == POLICY_DIR else base
+
+
+def load_trained(path: str, label: str | None = None, sample: bool = False) -> Method:
+    """The tracker of a run directory or a policy export (``runs/<name>/policy``, written at every
+    checkpoint; small). A run directory without an export is restored from its latest checkpoint.
+
+    Raises:
+      rspt_jax.control.checkpoint.CheckpointError: missing, unreadable or mismatched files.
+    """
+    from rspt_jax.control import checkpoint as ckpt
+
+    label = label or run_label(path)
+    if ckpt.policy_dir(path) is not None:
+        cfg = ckpt.load_policy(path)[0]
+        _, params, _ = ckpt.load_policy(path, init=loop.make_train(cfg)[1])
+        return Method(kind="policy", label=label, cfg=cfg, tracker_params=params["tracker"],
+                      predictor_params=params["predictor"], sample=sample)
+    cfg, runner = ckpt.restore(path)
+    return from_runner(cfg, runner, label=label, sample=sample)
+
+
 def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt") -> loop.TrainConfig:
     """CPU-sized config for tests and smoke runs: tiny camera and networks, short episodes,
     scripted target, 2 envs (only ``make_train``'s init uses ``num_envs``)."""
@@ -599,15 +627,19 @@ def load_methods(ns) -> list[Method]:
             if not os.path.isdir(run_dir):
                 raise UsageError(f"checkpoint {run_dir} does not exist: pass a run directory written by train.py "
                                  "(runs/<name>)")
-            if ckpt.latest_step(run_dir) is None:
-                raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step>): train it first "
-                                 f"(python train.py --resume {run_dir}) or pass another run directory")
-            cfg = ckpt.load_config(run_dir)
+            if ckpt.policy_dir(run_dir) is not None:
+                cfg = ckpt.load_policy(run_dir)[0]
+            elif ckpt.latest_step(run_dir) is None:
+                raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step> or "
+                                 f"{ckpt.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
+                                 "another run directory")
+            else:
+                cfg = ckpt.load_config(run_dir)
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
                                  "drop --method or pass a checkpoint of that method")
             cfgs.append((run_dir, cfg))
-        labels = [os.path.basename(d) for d, _ in cfgs]
+        labels = [run_label(d) for d, _ in cfgs]
         if len(set(labels)) != len(labels):
             labels = [d for d, _ in cfgs]
         for (run_dir, cfg), label in zip(cfgs, labels):
@@ -615,9 +647,7 @@ def load_methods(ns) -> list[Method]:
             _check_noise(stub, ns.depth_noise, ns.pose_noise, ns.noise_table, run_dir)
         _check_families(ns.families, [c for _, c in cfgs])
         for (run_dir, cfg), label in zip(cfgs, labels):
-            _, runner = ckpt.restore(run_dir)
-            methods.append(from_runner(cfg, runner, label=label, sample=ns.sample))
-            del runner
+            methods.append(load_trained(run_dir, label=label, sample=ns.sample))
     else:
         if ns.sample:
             raise UsageError("--sample applies to trained policies: pass --checkpoint, or drop --sample")

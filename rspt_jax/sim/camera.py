@@ -4,8 +4,18 @@ Geometry is read from the (per-env) MJX model and the agents' joint positions, t
 source of truth shared with the physics: boxes (walls and box obstacles, upright with a
 yaw), upright cylinders (cylinder obstacles and the target), and the floor plane. The
 tracker's own geoms and collision-only geoms (group 3) are not seen. Each pixel's ray is
-tested against every primitive in closed form (slab test for boxes, circle + caps for
-cylinders, the plane for the floor) and the nearest hit wins. The result agrees with
+tested against every primitive in closed form and the nearest hit wins.
+
+Two casters give the same image (tested against each other and against ``mj_ray``):
+- ``"prism"`` (default): every primitive is a vertical prism (an upright box with a yaw, an
+  upright cylinder) and the camera does not roll or pitch, so a pixel's ray splits into a
+  horizontal part that depends only on its column and a vertical slope that depends only on
+  its row. Each primitive's entry/exit interval along the ray is then the intersection of a
+  per-column footprint interval (2-D slab or circle test, W x P) and a per-row height
+  interval (H x P); the per-pixel work is two max/min, two compares and the nearest-hit
+  reduction, against a full 3-D slab or quadric test per pixel and primitive.
+- ``"general"``: :func:`cast_rays`, a full 3-D test per ray (slab test for boxes, circle +
+  caps for cylinders, the plane for the floor); it takes any ray directions. The result agrees with
 MuJoCo's ``mj_ray`` on the same model (tested): the reference ray caster, but ``mjx.ray``
 is slower for this scene and skips cylinders (see BENCHMARKS.md).
 
@@ -38,6 +48,8 @@ class CameraConfig:
       hfov_deg: horizontal field of view in degrees (90, the visible fan of the paper).
       max_range: metres; rays hitting nothing closer read depth 0 (the map spans +-10 m).
       mount_height: camera height above the floor in metres (0.8, DESIGN.md).
+      caster: "prism" (separable vertical-prism caster, default) or "general" (full 3-D
+        test per ray); both give the same image, see the module docstring.
     """
 
     height: int = 64
@@ -45,7 +57,16 @@ class CameraConfig:
     hfov_deg: float = 90.0
     max_range: float = 10.0
     mount_height: float = CAMERA_HEIGHT
+    caster: str = "prism"
 
+    def __post_init__(self):
+        if self.caster not in CASTERS:
+            raise ValueError(f"CameraConfig.caster must be one of {CASTERS}, got {self.caster!r}")
+        if self.height < 1 or self.width < 1:
+            raise ValueError(f"camera height and width must be positive, got {self.height}x{self.width}")
+
+
+CASTERS = ("prism", "general")
 
 def intrinsics(cfg: CameraConfig) -> np.ndarray:
     """Pinhole matrix K (3, 3) float32 of the camera."""
@@ -188,11 +209,93 @@ def cast_rays(origin, dirs, scene: RayScene, floor_id: int, max_range: float):
     return jnp.where(ok, t, 0.0), jnp.where(ok, ids[k], -1)
 
 
+def _pixel_axes(cfg: CameraConfig):
+    """Normalised image coordinates of the pixel centres: xc (W,) and yc (H,), float32."""
+    K = intrinsics(cfg)
+    xc = (np.arange(cfg.width) + 0.5 - K[0, 2]) / K[0, 0]
+    yc = (np.arange(cfg.height) + 0.5 - K[1, 2]) / K[1, 1]
+    return xc.astype(np.float32), yc.astype(np.float32)
+
+
+def _interval(lo, hi):
+    """Entry/exit of a 1-D slab from its two crossing parameters."""
+    return jnp.minimum(lo, hi), jnp.maximum(lo, hi)
+
+
+def _footprint_intervals(o_xy, h, scene: RayScene):
+    """Entry/exit ray parameters of the horizontal rays (W, 2) with every footprint.
+
+    Boxes by the 2-D slab test in their yawed frame, cylinders (and the target) by the
+    circle test; a miss is the empty interval (+inf, -inf). Returns t_in, t_out (W, P)
+    with P = NB + NC' in :func:`cast_rays`'s order.
+    """
+    c, s = scene.box_cs[:, 0], scene.box_cs[:, 1]
+    rel = o_xy - scene.box_pos[:, :2]  # (NB, 2)
+    ox = c * rel[:, 0] + s * rel[:, 1]
+    oy = -s * rel[:, 0] + c * rel[:, 1]
+    dx = c * h[:, 0:1] + s * h[:, 1:2]  # (W, NB)
+    dy = -s * h[:, 0:1] + c * h[:, 1:2]
+    ix = _interval((-scene.box_half[:, 0] - ox) * _safe_inv(dx), (scene.box_half[:, 0] - ox) * _safe_inv(dx))
+    iy = _interval((-scene.box_half[:, 1] - oy) * _safe_inv(dy), (scene.box_half[:, 1] - oy) * _safe_inv(dy))
+    b_in, b_out = jnp.maximum(ix[0], iy[0]), jnp.minimum(ix[1], iy[1])
+
+    relc = o_xy - scene.cyl_pos[:, :2]  # (NC, 2)
+    r = scene.cyl_rh[:, 0]
+    a = jnp.maximum(h[:, 0:1] ** 2 + h[:, 1:2] ** 2, 1e-12)  # (W, 1)
+    b = 2 * (relc[:, 0] * h[:, 0:1] + relc[:, 1] * h[:, 1:2])  # (W, NC)
+    cc = relc[:, 0] ** 2 + relc[:, 1] ** 2 - r * r
+    disc = b * b - 4 * a * cc
+    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
+    miss = disc < 0
+    c_in = jnp.where(miss, jnp.inf, (-b - sq) / (2 * a))
+    c_out = jnp.where(miss, -jnp.inf, (-b + sq) / (2 * a))
+    return jnp.concatenate([b_in, c_in], 1), jnp.concatenate([b_out, c_out], 1)
+
+
+def _height_intervals(oz, vz, scene: RayScene):
+    """Entry/exit ray parameters of the rows' vertical slopes vz (H,) with every
+    primitive's height band -> z_in, z_out (H, P)."""
+    zc = jnp.concatenate([scene.box_pos[:, 2], scene.cyl_pos[:, 2]])  # (P,)
+    hz = jnp.concatenate([scene.box_half[:, 2], scene.cyl_rh[:, 1]])
+    inv = _safe_inv(vz)[:, None]
+    return _interval((zc - hz - oz) * inv, (zc + hz - oz) * inv)
+
+
+def _render_prism(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
+    xc, yc = _pixel_axes(cfg)
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    h = jnp.stack([c - s * -xc, s + c * -xc], -1)  # (W, 2) world horizontal part of (1, -xc)
+    vz = jnp.asarray(-yc)  # (H,)
+    oz = jnp.asarray(cfg.mount_height, jnp.float32)
+    t_in, t_out = _footprint_intervals(pose[:2], h, scene)
+    z_in, z_out = _height_intervals(oz, vz, scene)
+    enter = jnp.maximum(t_in[None], z_in[:, None])  # (H, W, P)
+    leave = jnp.minimum(t_out[None], z_out[:, None])
+    t_prim = jnp.where((leave >= enter) & (enter > 0), enter, jnp.inf)
+    t_floor = jnp.where(vz < 0, -oz * _safe_inv(vz), jnp.inf)  # (H,)
+    t_all = jnp.concatenate([jnp.broadcast_to(t_floor[:, None, None], (cfg.height, cfg.width, 1)), t_prim], 2)
+    ids = jnp.concatenate([jnp.array([floor_id], jnp.int32), scene.box_id, scene.cyl_id])
+    k = jnp.argmin(t_all, axis=2)
+    t = jnp.take_along_axis(t_all, k[..., None], 2)[..., 0]
+    norm = np.sqrt(1.0 + xc[None, :] ** 2 + yc[:, None] ** 2).astype(np.float32)
+    ok = t * norm <= cfg.max_range
+    return jnp.where(ok, t, 0.0), jnp.where(ok, ids[k], -1)
+
+
+def _render_general(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
+    ego = jnp.asarray(pixel_directions(cfg)).reshape(-1, 3)
+    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
+    dirs = jnp.stack([c * ego[:, 0] - s * ego[:, 1], s * ego[:, 0] + c * ego[:, 1], ego[:, 2]], -1)
+    origin = jnp.stack([pose[0], pose[1], jnp.asarray(cfg.mount_height, pose.dtype)])
+    t, ids = cast_rays(origin, dirs, scene, floor_id, cfg.max_range)
+    return t.reshape(cfg.height, cfg.width), ids.reshape(cfg.height, cfg.width)
+
+
 def render_depth(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
     """Depth and hit-id image of one env's tracker camera.
 
     Args:
-      cfg: camera config (static).
+      cfg: camera config (static); ``cfg.caster`` picks the caster.
       pose: (3,) tracker pose [x, y, yaw] in the world, m / rad.
       scene: primitives (from :func:`ray_scene`).
       floor_id: geom id of the floor.
@@ -200,9 +303,5 @@ def render_depth(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
     Returns:
       depth (H, W) float32 z-depth in m (0 = no hit) and hit_id (H, W) int32 (-1 = no hit).
     """
-    ego = jnp.asarray(pixel_directions(cfg)).reshape(-1, 3)
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
-    dirs = jnp.stack([c * ego[:, 0] - s * ego[:, 1], s * ego[:, 0] + c * ego[:, 1], ego[:, 2]], -1)
-    origin = jnp.stack([pose[0], pose[1], jnp.asarray(cfg.mount_height, pose.dtype)])
-    t, ids = cast_rays(origin, dirs, scene, floor_id, cfg.max_range)
-    return t.reshape(cfg.height, cfg.width), ids.reshape(cfg.height, cfg.width)
+    render = _render_prism if cfg.caster == "prism" else _render_general
+    return render(cfg, pose, scene, floor_id)

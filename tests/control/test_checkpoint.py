@@ -96,6 +96,30 @@ def test_resume_is_identical(trained, tmp_path):
     # the update did something (a resume into a zero/fresh state would fail the comparisons above)
     assert int(res.update) == 3 and float(m_res["tracker/grad_norm"]) > 0
 
+    # the policy export written beside the checkpoint: the networks alone, equal to the saved ones
+    cfg3, params, meta = ckpt.load_policy(run_dir, init=init)
+    assert cfg3 == cfg and meta["update"] == 2
+    for part in ckpt.POLICY_PARTS:
+        a_leaves = jax.tree_util.tree_leaves(getattr(alone, part).params)
+        b_leaves = jax.tree_util.tree_leaves(params[part])
+        assert len(a_leaves) == len(b_leaves) and (a_leaves or part == "predictor")  # KF: no parameters
+        for a, b in zip(a_leaves, b_leaves):
+            np.testing.assert_array_equal(a, b)
+    # exported again by the command line, from the checkpoint
+    out = os.path.join(str(tmp_path), "exported")
+    assert ckpt.main(["export", run_dir, "--out", out]) == 0
+    with open(os.path.join(out, ckpt.PARAMS_FILE), "rb") as f1, \
+            open(os.path.join(run_dir, ckpt.POLICY_DIR, ckpt.PARAMS_FILE), "rb") as f2:
+        assert f1.read() == f2.read()
+    # a config whose networks differ is refused with a message
+    other = dataclasses.replace(cfg, method="rspt")
+    with open(os.path.join(out, ckpt.CONFIG_FILE), "w") as f:
+        json.dump(ckpt.config_to_dict(other), f)
+    with pytest.raises(ckpt.CheckpointError, match="do not fit its config"):
+        ckpt.load_policy(out, init=make_train(other)[1])
+    with pytest.raises(ckpt.CheckpointError, match="no policy export"):
+        ckpt.load_policy(str(tmp_path / "nowhere"))
+
     # keeps the last 3
     saver = ckpt.Checkpointer(run_dir, cfg)
     r = alone  # (restored was donated to step)

@@ -162,9 +162,23 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     assert "--noise-table" in err(["--method", "rule", "--noise-table"])
     assert "nothing to evaluate" in err([])
     assert "holds no saved checkpoint" in err(["--checkpoint", str(tmp_path)])
-    # a damaged checkpoint: array files truncated
+    # the policy export alone (what comes back from a remote GPU) gives the same numbers
+    alone = tmp_path / "elsewhere" / "tiny_run"
+    shutil.copytree(run_dir / ckpt.POLICY_DIR, alone / ckpt.POLICY_DIR)
+    assert os.path.getsize(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE) < 2**20
+    rc = E.main(["--checkpoint", str(alone / ckpt.POLICY_DIR), "--families", FAMILY, "--episodes", "2",
+                 "--out", str(tmp_path / "out2")])
+    assert rc == 0 and "| tiny_run |" in capsys.readouterr().out
+    cell2 = json.loads((tmp_path / "out2" / "eval.json").read_text())["methods"]["tiny_run"][FAMILY]
+    assert cell2 == cell
+    # a damaged policy export
+    with open(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE, "r+b") as fh:
+        fh.truncate(10)
+    assert "is corrupt" in err(["--checkpoint", str(alone), "--families", FAMILY])
+    # a damaged checkpoint (no export): array files truncated
     bad = tmp_path / "bad_run"
     shutil.copytree(run_dir, bad)
+    shutil.rmtree(bad / ckpt.POLICY_DIR)
     for root, _, files in os.walk(bad / "checkpoints"):
         if os.sep + "state" in root:
             for f in files:

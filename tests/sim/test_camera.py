@@ -1,8 +1,10 @@
 """The ray-cast depth camera against MuJoCo's mj_ray and against hand-computed scenes."""
 
+import dataclasses
 import os
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -11,6 +13,7 @@ import sim_helpers as H
 
 from rspt_jax.sim import camera
 from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import TrackingEnv
 
 ENVS_PER_FAMILY = 2
 
@@ -60,6 +63,22 @@ def test_matches_mj_ray_on_every_family(cam16, random_scenes):
     idx = env.index
     assert idx.floor in seen and env.target_geom_id in seen
     assert seen & set(idx.boxes[4:]) and seen & set(idx.cylinders) and seen & set(idx.boxes[:4])
+
+
+def test_prism_caster_equals_general_caster(cam16, random_scenes):
+    """The separable vertical-prism caster (default) gives the full 3-D caster's image."""
+    (state, depth, ids), n = random_scenes
+    env = cam16.env
+    general = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="general")))
+    g_depth, g_ids = (np.asarray(a) for a in jax.jit(jax.vmap(general.render))(state))
+    assert (ids[:n] >= 0).mean() > 0.5  # mostly hits: a real comparison
+    np.testing.assert_array_equal(ids[:n], g_ids[:n])
+    np.testing.assert_allclose(depth[:n], g_depth[:n], rtol=1e-5, atol=1e-5)
+
+
+def test_unknown_caster_is_rejected():
+    with pytest.raises(ValueError, match="caster"):
+        CameraConfig(caster="raytrace")
 
 
 def test_matches_mj_ray_64x64(cam64):

@@ -1,6 +1,6 @@
 """Trajectory-prediction experiment: MDN-RNN vs constant-velocity KF vs regression.
 
-    python -m rspt_jax.predict.experiment [--num-envs 32 --steps 400 --train-updates 1500
+    python -m rspt_jax.evaluate.prediction [--num-envs 32 --steps 400 --train-updates 1500
         --batch 256 --families urban_city garage ... --plot docs/prediction.png]
 
 1. Rollouts with the scripted *navigating* target, the tracker driven by a scripted

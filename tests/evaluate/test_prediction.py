@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rspt_jax.predict import experiment as E
+from rspt_jax.evaluate import prediction as E
 from rspt_jax.sim import actions as A
 
 
