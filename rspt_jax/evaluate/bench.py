@@ -15,7 +15,8 @@ from the device's allocator where it reports one.
 
 Stages (each env stage includes the ones before it):
 - ``physics``: MJX physics, rewards, lost/truncation checks, auto-reset with new layouts.
-- ``depth``: + the tracker's depth and hit-id image by the analytic ray caster.
+- ``depth``: + the tracker's depth and hit-id image by the analytic ray caster
+  (``--casters prism general`` compares the two casters of sim/camera.py).
 - ``depth_mjx``: physics + the same image by vmapped ``mjx.ray`` (for comparison only; it
   skips cylinders, so it does less work than ``depth``).
 - ``perception``: depth + target localisation, grid-map update and readout, history.
@@ -38,7 +39,13 @@ Each row then gets ``floor_sps = 1 / sum_i(work_i / rate_i)`` over the work one 
 (or one predictor sample) must do, counted from the configs (see :func:`env_stage_work`
 and the ``*_per_step`` functions), and ``floor_basis``, which names each term's work and
 rate. A floor is a lower bound on the time, so an upper bound on the SPS; "% of floor" is
-how close the stage comes. ``--no-floors`` skips all this.
+how close the stage comes. ``--no-floors`` skips all this. Work per env step, by part:
+physics: one env's ``mjx.Data`` bytes read + written per substep, over the bandwidth (a
+loose lower bound: it ignores the solver's compute and intermediates); depth rays: pixels x
+primitives x ``RAY_OPS_PER_TEST`` elementwise ops; grid map: bytes of the scatter (one cell
+per pixel, one per free-space sample per image column) and of the readout gather; networks:
+matmul FLOPs of the forward of both policies and the predictor; learning: 3 x those FLOPs x
+PPO epochs per agent, plus the predictor update per env step.
 
 ``--plot PATH`` draws SPS against num_envs (log-log, one line per stage and depth, floors
 dashed in the same colour) from the rows just measured; ``--plot-from JSON --plot PATH``
@@ -65,7 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rspt_jax.control.loop import TrainConfig
-from rspt_jax.sim.camera import CameraConfig, pixel_directions
+from rspt_jax.sim.camera import CASTERS, CameraConfig, pixel_directions
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 
 
@@ -73,9 +80,10 @@ from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 # Elementwise ops of one ray-primitive test of the analytic caster (sim/camera.py), counted
 # as the interval test at its heart: max of the entry distances, min of the exit distances,
 # the compare of the two, the select of the hit distance, the running min over primitives,
-# plus about three for the per-ray products of the slab/circle test. The real caster does
-# several times more (three slabs per box, a quadratic and two caps per cylinder), so this
-# is a floor, not an estimate.
+# plus about three for the per-ray share of the footprint and height intervals. This is what
+# the default "prism" caster does per pixel and primitive (its per-column and per-row
+# interval tests are W x P and H x P, small beside H x W x P); the "general" caster does
+# several times more (three slabs per box, a quadratic and two caps per cylinder).
 RAY_OPS_PER_TEST = 8
 
 # Bytes of one world-grid cell of the occupancy map (perception/gridmap.py): float32
@@ -484,6 +492,8 @@ class BenchArgs:
       steps: env steps per timed call (one jitted scan); predictor forwards per timed call.
       repeats: timed calls per configuration (after one warm-up).
       max_geom_pairs: collision-pair budgets to compare (physics-only stages).
+      casters: depth casters to compare in the rendering stages ("prism", "general"; see
+        rspt_jax/sim/camera.py).
       substeps: physics substeps per control step to compare (physics-only stages).
       family: scene family.
       seed: PRNG seed.
@@ -497,11 +507,12 @@ class BenchArgs:
     """
 
     stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train", PREDICTOR_STAGE)
-    num_envs: tuple[int, ...] = (256, 2048, 8192)
+    num_envs: tuple[int, ...] = (256, 1024, 2048, 4096, 8192)
     depth_sizes: tuple[int, ...] = (32, 64)
     steps: int = 50
     repeats: int = 3
     max_geom_pairs: tuple[int, ...] = (8,)
+    casters: tuple[str, ...] = (CameraConfig().caster,)
     substeps: tuple[int, ...] = (EnvConfig().substeps,)
     family: str = "flexible_room"
     seed: int = 0
@@ -578,10 +589,11 @@ def train_stage_work(stage: str, cfg: TrainConfig, facts: dict, nets: dict) -> l
 
 
 def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
-               max_geom_pairs: int = 8, substeps: int = EnvConfig().substeps) -> dict:
+               max_geom_pairs: int = 8, substeps: int = EnvConfig().substeps,
+               caster: str = CameraConfig().caster) -> dict:
     """Compiles and times one stage; returns a result row (with its floor terms under
     ``"_work"``)."""
-    cam = CameraConfig(height=size, width=size) if size else CameraConfig()
+    cam = CameraConfig(height=size, width=size, caster=caster) if size else CameraConfig()
     env = TrackingEnv(EnvConfig(family=args.family, camera=cam, max_geom_pairs=max_geom_pairs,
                                 substeps=substeps))
     make, _ = STAGES[stage]
@@ -604,7 +616,7 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     facts = env_step_facts(env)
     return {
         "stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps,
-        "max_geom_pairs": max_geom_pairs, "substeps": substeps,
+        "max_geom_pairs": max_geom_pairs, "substeps": substeps, "caster": caster if size else None,
         "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
         "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(),
         "checksum_finite": bool(np.isfinite(float(acc))),
@@ -612,12 +624,13 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     }
 
 
-def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs) -> dict:
+def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
+                     caster: str = CameraConfig().caster) -> dict:
     """Times the acting rollout ("policies") or the whole update ("train") of make_train."""
     from rspt_jax.control.loop import make_train_parts
 
     cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
-                                    camera=CameraConfig(height=size, width=size)),
+                                    camera=CameraConfig(height=size, width=size, caster=caster)),
                       num_envs=num_envs, rollout_steps=args.steps, seed=args.seed)
     parts = make_train_parts(cfg)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
@@ -640,7 +653,7 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs) -> d
     finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
                  if np.asarray(x).dtype.kind == "f")
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
-            "substeps": cfg.env.substeps, "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
+            "substeps": cfg.env.substeps, "caster": caster, "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
             "_work": work}
 
@@ -789,19 +802,21 @@ def _row_x(row: dict):
 def _row_group(row: dict) -> tuple:
     if row.get("stage") == PREDICTOR_STAGE:
         return (PREDICTOR_STAGE, row.get("kind"), row.get("mode"))
-    return (row.get("stage"), row.get("depth"), row.get("max_geom_pairs"), row.get("substeps"))
+    return (row.get("stage"), row.get("depth"), row.get("max_geom_pairs"), row.get("substeps"), row.get("caster"))
 
 
 def _group_label(group: tuple, rows: list[dict]) -> str:
     if group[0] == PREDICTOR_STAGE:
         return f"predictor {group[1]} {group[2]}" + (" (x = batch)" if group[2] == "update" else "")
-    stage, depth, pairs, sub = group
+    stage, depth, pairs, sub, caster = group
     same = [r for r in rows if r.get("stage") == stage]
     label = stage + (f" {depth}x{depth}" if depth else "")
     if len({r.get("max_geom_pairs") for r in same}) > 1:
         label += f" pairs {pairs}"
     if len({r.get("substeps") for r in same}) > 1:
         label += f" sub {sub}"
+    if len({r.get("caster") for r in same}) > 1:
+        label += f" {caster}"
     return label
 
 
@@ -857,7 +872,9 @@ def plot_rows(rows: Sequence[dict], path: str, title: str = "") -> str:
 
 
 def _plot_title(header: dict) -> str:
-    return " ".join(str(header.get(k, "")) for k in ("device", "platform", "date")).strip()
+    dev, plat = header.get("device", ""), header.get("platform", "")
+    dev = f"{dev} ({plat})" if plat and plat != dev else dev
+    return " ".join(str(x) for x in (dev, header.get("date", "")) if x)
 
 
 # ============================================================================= CLI
@@ -911,6 +928,9 @@ def main(argv=None) -> int:
     p.add_argument("--max-geom-pairs", nargs="+", type=int, default=list(d.max_geom_pairs),
                    help="physics stage only; -1 = all candidate pairs")
     p.add_argument("--substeps", nargs="+", type=int, default=list(d.substeps), help="physics stage only")
+    p.add_argument("--casters", nargs="+", default=list(d.casters), choices=list(CASTERS),
+                   help="depth casters of the rendering stages (prism: separable vertical-prism tests; "
+                        "general: full 3-D test per ray); default: %(default)s")
     p.add_argument("--family", default=d.family, help="scene family; default: %(default)s")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--json", default=d.json, help="write header (device, rates) and rows to this JSON file")
@@ -948,7 +968,7 @@ def main(argv=None) -> int:
         p.error("--depth-sizes must be positive")
     args = BenchArgs(stages=tuple(ns.stages), num_envs=tuple(ns.num_envs), depth_sizes=tuple(ns.depth_sizes),
                      steps=ns.steps, repeats=ns.repeats, max_geom_pairs=tuple(ns.max_geom_pairs),
-                     substeps=tuple(ns.substeps), family=ns.family, seed=ns.seed, json=ns.json,
+                     substeps=tuple(ns.substeps), casters=tuple(ns.casters), family=ns.family, seed=ns.seed, json=ns.json,
                      predictor=tuple(ns.predictor), predictor_batch=tuple(ns.predictor_batch),
                      predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot)
     dev = jax.devices()[0]
@@ -958,12 +978,16 @@ def main(argv=None) -> int:
     print(f"# {header['device']} ({header['platform']}), jax {header['jax']}, {header['date']}")
     rates = None
     if args.floors:
-        rates = measure_rates()
-        header["rates"] = rates
-        bf16 = rates["matmul_bf16_flop_s"]
-        print(f"# rates: fp32 elementwise {_si(rates['elementwise_ops_s'])}op/s, memory "
-              f"{_si(rates['mem_bytes_s'])}B/s, matmul fp32 {_si(rates['matmul_f32_flop_s'])}FLOP/s, "
-              f"bf16 {_si(bf16) + 'FLOP/s' if bf16 else '-'}", flush=True)
+        try:
+            rates = measure_rates()
+        except Exception as e:  # noqa: BLE001 - e.g. out of memory: measure without floors
+            print(f"# rates: micro-benchmarks failed ({type(e).__name__}: {str(e)[:200]}); no floors", flush=True)
+        else:
+            header["rates"] = rates
+            bf16 = rates["matmul_bf16_flop_s"]
+            print(f"# rates: fp32 elementwise {_si(rates['elementwise_ops_s'])}op/s, memory "
+                  f"{_si(rates['mem_bytes_s'])}B/s, matmul fp32 {_si(rates['matmul_f32_flop_s'])}FLOP/s, "
+                  f"bf16 {_si(bf16) + 'FLOP/s' if bf16 else '-'}", flush=True)
     print(f"{'stage':<12} {'envs':>6} {'depth':>5} {'pairs':>5} {'sub':>3} {'SPS median':>12} {'min':>12} "
           f"{'max':>12} {'floor':>14} {'% floor':>7} {'compile s':>9} {'peak MiB':>9}")
     rows = []
@@ -988,7 +1012,8 @@ def main(argv=None) -> int:
                 jobs = [("forward", n) for n in args.num_envs]
                 jobs += [("update", b) for b in args.predictor_batch] if kind != "kf" else []
                 for mode, b in jobs:
-                    tag = f"{'pred/' + kind[:3] + '/' + ('fwd' if mode == 'forward' else 'upd'):<12} {b:>6} {'-':>5} {'-':>5} {'-':>3}"
+                    name = f"pred/{kind[:3]}/{'fwd' if mode == 'forward' else 'upd'}"
+                    tag = f"{name:<12} {b:>6} {'-':>5} {'-':>5} {'-':>3}"
                     record(tag, functools.partial(time_predictor_stage, pcfg, mode, b, args),
                            {"stage": stage, "kind": kind, "mode": mode, "num_envs": b if mode == "forward" else None,
                             "batch": b, "unit": SAMPLES_UNIT})
@@ -996,16 +1021,19 @@ def main(argv=None) -> int:
         renders = stage in TRAIN_STAGES or STAGES[stage][1]
         sizes = args.depth_sizes if renders else (None,)
         physics = [(8, EnvConfig().substeps)] if renders else [(g, s) for g in args.max_geom_pairs for s in args.substeps]
+        casters = args.casters if renders and stage != "depth_mjx" else (CameraConfig().caster,)
         for size in sizes:
-            for mgp, sub in physics:
-                for n in args.num_envs:
-                    tag = f"{stage:<12} {n:>6} {size or '-':>5} {mgp:>5} {sub:>3}"
-                    if stage in TRAIN_STAGES:
-                        fn = functools.partial(time_train_stage, stage, n, size, args)
-                    else:
-                        fn = functools.partial(time_stage, stage, n, size, args, mgp, sub)
-                    record(tag, fn, {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
-                                     "substeps": sub})
+            for caster in casters:
+                for mgp, sub in physics:
+                    for n in args.num_envs:
+                        name = stage + (f"/{caster[:3]}" if len(casters) > 1 else "")
+                        tag = f"{name:<12} {n:>6} {size or '-':>5} {mgp:>5} {sub:>3}"
+                        if stage in TRAIN_STAGES:
+                            fn = functools.partial(time_train_stage, stage, n, size, args, caster)
+                        else:
+                            fn = functools.partial(time_stage, stage, n, size, args, mgp, sub, caster)
+                        record(tag, fn, {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
+                                         "substeps": sub, "caster": caster if size else None})
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"header": header, "rows": rows}, f, indent=2)
