@@ -81,9 +81,9 @@ from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 # as the interval test at its heart: max of the entry distances, min of the exit distances,
 # the compare of the two, the select of the hit distance, the running min over primitives,
 # plus about three for the per-ray share of the footprint and height intervals. This is what
-# the default "prism" caster does per pixel and primitive (its per-column and per-row
-# interval tests are W x P and H x P, small beside H x W x P); the "general" caster does
-# several times more (three slabs per box, a quadratic and two caps per cylinder).
+# the "prism" caster does per pixel and primitive (its per-column and per-row interval tests
+# are W x P and H x P, small beside H x W x P); the default "general" caster does several
+# times more (three slabs per box, a quadratic and two caps per cylinder).
 RAY_OPS_PER_TEST = 8
 
 # Bytes of one world-grid cell of the occupancy map (perception/gridmap.py): float32

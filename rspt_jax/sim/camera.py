@@ -7,14 +7,14 @@ tracker's own geoms and collision-only geoms (group 3) are not seen. Each pixel'
 tested against every primitive in closed form and the nearest hit wins.
 
 Two casters give the same image (tested against each other and against ``mj_ray``):
-- ``"prism"`` (default): every primitive is a vertical prism (an upright box with a yaw, an
+- ``"prism"``: every primitive is a vertical prism (an upright box with a yaw, an
   upright cylinder) and the camera does not roll or pitch, so a pixel's ray splits into a
   horizontal part that depends only on its column and a vertical slope that depends only on
   its row. Each primitive's entry/exit interval along the ray is then the intersection of a
   per-column footprint interval (2-D slab or circle test, W x P) and a per-row height
   interval (H x P); the per-pixel work is two max/min, two compares and the nearest-hit
   reduction, against a full 3-D slab or quadric test per pixel and primitive.
-- ``"general"``: :func:`cast_rays`, a full 3-D test per ray (slab test for boxes, circle +
+- ``"general"`` (default): :func:`cast_rays`, a full 3-D test per ray (slab test for boxes, circle +
   caps for cylinders, the plane for the floor); it takes any ray directions. The result agrees with
 MuJoCo's ``mj_ray`` on the same model (tested): the reference ray caster, but ``mjx.ray``
 is slower for this scene and skips cylinders (see BENCHMARKS.md).
@@ -48,8 +48,9 @@ class CameraConfig:
       hfov_deg: horizontal field of view in degrees (90, the visible fan of the paper).
       max_range: metres; rays hitting nothing closer read depth 0 (the map spans +-10 m).
       mount_height: camera height above the floor in metres (0.8, DESIGN.md).
-      caster: "prism" (separable vertical-prism caster, default) or "general" (full 3-D
-        test per ray); both give the same image, see the module docstring.
+      caster: "general" (full 3-D test per ray, default: the one measured on the GPU) or
+        "prism" (separable vertical-prism caster, fewer operations per pixel, its GPU speed
+        not yet measured); both give the same image, see the module docstring.
     """
 
     height: int = 64
@@ -57,7 +58,7 @@ class CameraConfig:
     hfov_deg: float = 90.0
     max_range: float = 10.0
     mount_height: float = CAMERA_HEIGHT
-    caster: str = "prism"
+    caster: str = "general"
 
     def __post_init__(self):
         if self.caster not in CASTERS:
@@ -269,17 +270,21 @@ def _render_prism(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
     oz = jnp.asarray(cfg.mount_height, jnp.float32)
     t_in, t_out = _footprint_intervals(pose[:2], h, scene)
     z_in, z_out = _height_intervals(oz, vz, scene)
-    enter = jnp.maximum(t_in[None], z_in[:, None])  # (H, W, P)
-    leave = jnp.minimum(t_out[None], z_out[:, None])
+    # primitives lead (P, H, W): the reductions over P are then elementwise over image rows
+    enter = jnp.maximum(t_in.T[:, None, :], z_in.T[:, :, None])
+    leave = jnp.minimum(t_out.T[:, None, :], z_out.T[:, :, None])
     t_prim = jnp.where((leave >= enter) & (enter > 0), enter, jnp.inf)
-    t_floor = jnp.where(vz < 0, -oz * _safe_inv(vz), jnp.inf)  # (H,)
-    t_all = jnp.concatenate([jnp.broadcast_to(t_floor[:, None, None], (cfg.height, cfg.width, 1)), t_prim], 2)
-    ids = jnp.concatenate([jnp.array([floor_id], jnp.int32), scene.box_id, scene.cyl_id])
-    k = jnp.argmin(t_all, axis=2)
-    t = jnp.take_along_axis(t_all, k[..., None], 2)[..., 0]
+    # two fused reductions over P (nothing of size P x H x W is stored), then the floor,
+    # which wins ties as in cast_rays (it comes first there)
+    t_near = jnp.min(t_prim, axis=0)
+    k = jnp.argmin(t_prim, axis=0)
+    t_floor = jnp.where(vz < 0, -oz * _safe_inv(vz), jnp.inf)[:, None]  # (H, 1)
+    floor = t_floor <= t_near
+    t = jnp.where(floor, t_floor, t_near)
+    ids = jnp.where(floor, floor_id, jnp.concatenate([scene.box_id, scene.cyl_id])[k])
     norm = np.sqrt(1.0 + xc[None, :] ** 2 + yc[:, None] ** 2).astype(np.float32)
     ok = t * norm <= cfg.max_range
-    return jnp.where(ok, t, 0.0), jnp.where(ok, ids[k], -1)
+    return jnp.where(ok, t, 0.0), jnp.where(ok, ids, -1).astype(jnp.int32)
 
 
 def _render_general(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):

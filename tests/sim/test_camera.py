@@ -66,11 +66,13 @@ def test_matches_mj_ray_on_every_family(cam16, random_scenes):
 
 
 def test_prism_caster_equals_general_caster(cam16, random_scenes):
-    """The separable vertical-prism caster (default) gives the full 3-D caster's image."""
+    """The separable vertical-prism caster gives the default (full 3-D) caster's image, which
+    the tests above hold to mj_ray."""
     (state, depth, ids), n = random_scenes
     env = cam16.env
-    general = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="general")))
-    g_depth, g_ids = (np.asarray(a) for a in jax.jit(jax.vmap(general.render))(state))
+    assert env.cfg.camera.caster == "general"
+    prism = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="prism")))
+    g_depth, g_ids = (np.asarray(a) for a in jax.jit(jax.vmap(prism.render))(state))
     assert (ids[:n] >= 0).mean() > 0.5  # mostly hits: a real comparison
     np.testing.assert_array_equal(ids[:n], g_ids[:n])
     np.testing.assert_allclose(depth[:n], g_depth[:n], rtol=1e-5, atol=1e-5)
