@@ -141,8 +141,8 @@ def load_config(run_dir: str) -> TrainConfig:
     try:
         with open(path) as f:
             return config_from_dict(json.load(f))
-    except (json.JSONDecodeError, TypeError) as e:
-        raise CheckpointError(f"{path} is not a valid config ({e}); restore it from the run's checkpoint "
+    except (json.JSONDecodeError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{path} is not a valid config ({_one_line(e)}); restore it from the run's checkpoint "
                               "or start a new run") from e
 
 
@@ -331,54 +331,91 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
 
 
 # ----------------------------------------------------------------------------- policy export
+def _one_line(e: BaseException, limit: int = 300) -> str:
+    return " ".join(f"{type(e).__name__}: {e}".split())[:limit]
+
+
 def _atomic_write(path: str, data: bytes) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(data)
-    os.replace(tmp, path)
+    """Writes ``data`` to ``path`` through a unique temporary file in the same folder (flushed
+    and fsynced, then renamed), so a reader sees the old file or the new one, never a part."""
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", prefix=os.path.basename(path) + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
 
 
 def export_policy(out_dir: str, cfg: TrainConfig, runner: RunnerState) -> str:
     """Writes the trained networks of ``runner`` (tracker, target, predictor parameters), the
     config and the update count to ``out_dir``; returns ``out_dir``.
 
-    The files (``config.json``, ``params.msgpack``, ``meta.json``) are each replaced atomically;
-    they are all that :func:`load_policy`, ``eval.py --checkpoint`` and
+    ``params.msgpack`` alone holds all of it (one atomic file: parameters, ``meta`` with the
+    update count, and the config as json); ``config.json`` and ``meta.json`` beside it are
+    copies for people. It is all that :func:`load_policy`, ``eval.py --checkpoint`` and
     ``rspt_jax.evaluate.deploy.DeployedTracker.from_checkpoint`` need.
     """
     from flax import serialization
 
     os.makedirs(out_dir, exist_ok=True)
-    params = {k: serialization.to_state_dict(jax.device_get(getattr(runner, k).params)) for k in POLICY_PARTS}
     meta = {"update": int(jax.device_get(runner.update)), "env_steps": float(jax.device_get(runner.env_steps))}
-    _atomic_write(os.path.join(out_dir, PARAMS_FILE), serialization.msgpack_serialize(params))
-    _atomic_write(os.path.join(out_dir, CONFIG_FILE), json.dumps(config_to_dict(cfg), indent=2).encode())
+    config = json.dumps(config_to_dict(cfg), indent=2)
+    blob = {k: serialization.to_state_dict(jax.device_get(getattr(runner, k).params)) for k in POLICY_PARTS}
+    blob["meta"] = meta
+    blob["config_json"] = config
+    _atomic_write(os.path.join(out_dir, PARAMS_FILE), serialization.msgpack_serialize(blob))
+    _atomic_write(os.path.join(out_dir, CONFIG_FILE), config.encode())
     _atomic_write(os.path.join(out_dir, META_FILE), json.dumps(meta).encode())
     return out_dir
 
 
 def policy_dir(path: str) -> str | None:
-    """The policy export of ``path`` (a run directory or the export itself), or None."""
+    """The policy export of ``path`` (the export itself, or a run directory's ``policy/``), or None."""
     for d in (path, os.path.join(path, POLICY_DIR)):
         if os.path.isfile(os.path.join(d, PARAMS_FILE)):
             return d
     return None
 
 
-def load_policy(path: str, init=None) -> tuple[TrainConfig, dict, dict]:
+def _first_mismatch(want, got, where: str = "") -> str | None:
+    """Key path and shapes of the first leaf where two nested dicts of arrays differ."""
+    if isinstance(want, dict) or isinstance(got, dict):
+        if not (isinstance(want, dict) and isinstance(got, dict)) or set(want) != set(got):
+            keys_w = sorted(want) if isinstance(want, dict) else type(want).__name__
+            keys_g = sorted(got) if isinstance(got, dict) else type(got).__name__
+            return f"{where or '/'}: keys {keys_g} where {keys_w} were expected"
+        for k in sorted(want):
+            bad = _first_mismatch(want[k], got[k], f"{where}/{k}")
+            if bad:
+                return bad
+        return None
+    if tuple(np.shape(got)) != tuple(want.shape) or np.dtype(got.dtype) != np.dtype(want.dtype):
+        return f"{where}: {np.dtype(got.dtype).name}{tuple(np.shape(got))} where {np.dtype(want.dtype).name}" \
+               f"{tuple(want.shape)} was expected"
+    return None
+
+
+def load_policy(path: str, check: bool = False) -> tuple[TrainConfig, dict, dict]:
     """Loads a policy export: ``(config, params, meta)``.
 
     Args:
       path: a run directory (``runs/<name>``, whose ``policy/`` is read) or a policy export.
-      init: optional ``init(key) -> RunnerState`` of ``make_train(config)``: when given, every
-        parameter's shape is checked against it (only traced with ``jax.eval_shape``).
+      check: compare every parameter's shape and dtype with what ``make_train(config)``
+        initialises (only traced with ``jax.eval_shape``).
 
     Returns:
       the config, ``{"tracker": ..., "target": ..., "predictor": ...}`` parameter trees
       (numpy arrays), and ``{"update": int, "env_steps": float}``.
 
     Raises:
-      CheckpointError: no export, unreadable files, or parameters that do not fit the config.
+      CheckpointError: no export, an unreadable one, or parameters that do not fit the config.
     """
     from flax import serialization
 
@@ -387,32 +424,60 @@ def load_policy(path: str, init=None) -> tuple[TrainConfig, dict, dict]:
         raise CheckpointError(f"no policy export in {path} (expected {os.path.join(path, POLICY_DIR, PARAMS_FILE)}): "
                               "pass a run directory train.py has saved, or export one with "
                               "python -m rspt_jax.control.checkpoint export runs/<name>")
+    run_dir = os.path.dirname(os.path.abspath(d)) if os.path.basename(os.path.abspath(d)) == POLICY_DIR else None
     try:
-        with open(os.path.join(d, CONFIG_FILE)) as f:
-            cfg = config_from_dict(json.load(f))
-        with open(os.path.join(d, META_FILE)) as f:
-            meta = json.load(f)
         with open(os.path.join(d, PARAMS_FILE), "rb") as f:
-            params = serialization.msgpack_restore(f.read())
-        if not isinstance(params, dict) or set(params) != set(POLICY_PARTS):
-            raise ValueError(f"expected the parts {POLICY_PARTS}, found {sorted(params) if isinstance(params, dict) else type(params).__name__}")
+            blob = serialization.msgpack_restore(f.read())
+        missing = [k for k in (*POLICY_PARTS, "meta", "config_json") if not isinstance(blob, dict) or k not in blob]
+        if missing:
+            raise ValueError(f"missing entries {missing}")
+        cfg = config_from_dict(json.loads(blob["config_json"]))
+        meta = {"update": int(blob["meta"]["update"]), "env_steps": float(blob["meta"]["env_steps"])}
     except CheckpointError:
         raise
     except Exception as e:  # noqa: BLE001
-        raise CheckpointError(f"policy export {d} is corrupt ({type(e).__name__}: {str(e)[:300]}): export it again "
-                              "(python -m rspt_jax.control.checkpoint export runs/<name>) or pass the run directory "
-                              "that holds its checkpoints") from e
-    if init is not None:
-        abstract = jax.eval_shape(init, jax.random.PRNGKey(0))
+        again = (f"python -m rspt_jax.control.checkpoint export {run_dir}" if run_dir
+                 else "python -m rspt_jax.control.checkpoint export runs/<name> --out DIR")
+        raise CheckpointError(f"policy export {d} is corrupt ({_one_line(e)}): delete it and write it again "
+                              f"from a checkpoint ({again})") from e
+    params = {k: blob[k] for k in POLICY_PARTS}
+    if check:
+        from rspt_jax.control.loop import make_train
+
+        abstract = jax.eval_shape(make_train(cfg)[1], jax.random.PRNGKey(0))
         for part in POLICY_PARTS:
-            want = serialization.to_state_dict(getattr(abstract, part).params)
-            got = params[part]
-            shapes_w = jax.tree_util.tree_map(lambda x: tuple(x.shape), want)
-            shapes_g = jax.tree_util.tree_map(lambda x: tuple(np.shape(x)), got)
-            if shapes_w != shapes_g:
-                raise CheckpointError(f"policy export {d}: the {part} parameters do not fit its config (network "
-                                      "sizes or observation shapes changed?): export it again from its run")
+            bad = _first_mismatch(serialization.to_state_dict(getattr(abstract, part).params), params[part], part)
+            if bad:
+                raise CheckpointError(f"policy export {d} does not fit its config ({bad}): it was written by another "
+                                      "version of rspt_jax (network or observation shapes changed); evaluate it with "
+                                      "that version")
     return cfg, params, meta
+
+
+def load_trained(path: str) -> tuple[TrainConfig, dict, int]:
+    """The networks of a run directory or a policy export: ``(config, params, update)``, with
+    params as in :func:`load_policy`.
+
+    A run directory's ``policy/`` export is used when it holds the newest saved update (it
+    is rewritten at every save; a stale or damaged one is skipped and the latest checkpoint
+    restored instead). A bare export (no checkpoints beside it) is used as it is.
+
+    Raises:
+      CheckpointError: nothing loadable at ``path``.
+    """
+    d = policy_dir(path)
+    has_ckpt = os.path.isdir(_ckpt_dir(path)) and latest_step(path) is not None
+    if d is not None:
+        try:
+            cfg, params, meta = load_policy(path, check=True)
+        except CheckpointError:
+            if not has_ckpt:
+                raise
+        else:
+            if not has_ckpt or meta["update"] == latest_step(path):
+                return cfg, params, meta["update"]
+    cfg, runner = restore(path)
+    return cfg, {k: getattr(runner, k).params for k in POLICY_PARTS}, int(jax.device_get(runner.update))
 
 
 # ----------------------------------------------------------------------------- guards
@@ -449,14 +514,16 @@ def main(argv=None) -> int:
     e = sub.add_parser("export", help="write runs/<name>/policy from a checkpoint")
     e.add_argument("run_dir")
     e.add_argument("--step", type=int, default=None, help="update to export (default: the latest)")
-    e.add_argument("--out", default=None, help="output directory (default: <run_dir>/policy)")
+    e.add_argument("--out", default=None,
+                   help="output directory (default: <run_dir>/policy, or <run_dir>/policy-<step> with --step)")
     ns = p.parse_args(argv)
+    out = ns.out or os.path.join(ns.run_dir, POLICY_DIR if ns.step is None else f"{POLICY_DIR}-{ns.step}")
     try:
         cfg, runner = restore(ns.run_dir, step=ns.step)
-    except CheckpointError as err:
-        print(f"export: error: {err}", file=sys.stderr)
+        export_policy(out, cfg, runner)
+    except (CheckpointError, OSError) as err:
+        print(f"export: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
-    out = export_policy(ns.out or os.path.join(ns.run_dir, POLICY_DIR), cfg, runner)
     print(f"wrote {out} (update {int(runner.update)})")
     return 0
 

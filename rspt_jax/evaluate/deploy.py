@@ -75,7 +75,7 @@ class DeployedTracker:
     @classmethod
     def from_checkpoint(cls, run_dir: str, step: int | None = None, sample: bool = False) -> DeployedTracker:
         """The tracker of a run directory written by ``train.py`` (latest checkpoint by default),
-        or of its policy export (``runs/<name>/policy``, read when ``step`` is None).
+        or of its policy export (``runs/<name>/policy``, used when it holds the latest update).
 
         Raises:
           rspt_jax.control.checkpoint.CheckpointError: missing or unreadable checkpoint.
@@ -83,9 +83,9 @@ class DeployedTracker:
         # checkpoint imports the simulator (MJX): only here
         from rspt_jax.control import checkpoint
 
-        if step is None and checkpoint.policy_dir(run_dir) is not None:
-            cfg, params, _ = checkpoint.load_policy(run_dir)
-            return cls(cfg, params["tracker"], params["predictor"], sample=sample)
+        if step is None:
+            cfg, params, _ = checkpoint.load_trained(run_dir)
+            return cls(cfg, jax.device_put(params["tracker"]), jax.device_put(params["predictor"]), sample=sample)
         cfg, runner = checkpoint.restore(run_dir, step=step)
         return cls(cfg, runner.tracker.params, runner.predictor.params, sample=sample)
 

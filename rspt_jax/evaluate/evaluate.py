@@ -110,31 +110,27 @@ def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | No
 
 
 def run_label(path: str) -> str:
-    """Row name of a run: its directory name (the run's, for ``runs/<name>/policy``)."""
-    from rspt_jax.control.checkpoint import POLICY_DIR
+    """Row name of a run: its directory name (the run's, for a ``runs/<name>/policy`` export)."""
+    from rspt_jax.control.checkpoint import POLICY_DIR, policy_dir
 
-    path = os.path.normpath(path)
-    base = os.path.basename(path)
-    return os.path.basename(os.path.dirname(path)) or base if base == POLICY_DIR else base
+    path = os.path.abspath(path)
+    if os.path.basename(path) == POLICY_DIR and policy_dir(path) == path:
+        return os.path.basename(os.path.dirname(path))
+    return os.path.basename(path)
 
 
 def load_trained(path: str, label: str | None = None, sample: bool = False) -> Method:
-    """The tracker of a run directory or a policy export (``runs/<name>/policy``, written at every
-    checkpoint; small). A run directory without an export is restored from its latest checkpoint.
+    """The tracker of a run directory or of a policy export (``runs/<name>/policy``, written
+    at every checkpoint; small), see ``rspt_jax.control.checkpoint.load_trained``.
 
     Raises:
       rspt_jax.control.checkpoint.CheckpointError: missing, unreadable or mismatched files.
     """
     from rspt_jax.control import checkpoint as ckpt
 
-    label = label or run_label(path)
-    if ckpt.policy_dir(path) is not None:
-        cfg = ckpt.load_policy(path)[0]
-        _, params, _ = ckpt.load_policy(path, init=loop.make_train(cfg)[1])
-        return Method(kind="policy", label=label, cfg=cfg, tracker_params=params["tracker"],
-                      predictor_params=params["predictor"], sample=sample)
-    cfg, runner = ckpt.restore(path)
-    return from_runner(cfg, runner, label=label, sample=sample)
+    cfg, params, _ = ckpt.load_trained(path)
+    return Method(kind="policy", label=label or run_label(path), cfg=cfg, tracker_params=params["tracker"],
+                  predictor_params=params["predictor"], sample=sample)
 
 
 def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt") -> loop.TrainConfig:
@@ -627,14 +623,14 @@ def load_methods(ns) -> list[Method]:
             if not os.path.isdir(run_dir):
                 raise UsageError(f"checkpoint {run_dir} does not exist: pass a run directory written by train.py "
                                  "(runs/<name>)")
-            if ckpt.policy_dir(run_dir) is not None:
+            if ckpt.latest_step(run_dir) is not None:
+                cfg = ckpt.load_config(run_dir)
+            elif ckpt.policy_dir(run_dir) is not None:
                 cfg = ckpt.load_policy(run_dir)[0]
-            elif ckpt.latest_step(run_dir) is None:
+            else:
                 raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step> or "
                                  f"{ckpt.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
                                  "another run directory")
-            else:
-                cfg = ckpt.load_config(run_dir)
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
                                  "drop --method or pass a checkpoint of that method")
@@ -665,9 +661,17 @@ def load_methods(ns) -> list[Method]:
     return methods
 
 
+def _run_dir_of(path: str) -> str:
+    """The run directory of a run directory or of its ``policy/`` export (outputs go there)."""
+    from rspt_jax.control.checkpoint import POLICY_DIR
+
+    path = os.path.normpath(path)
+    return os.path.dirname(path) if os.path.basename(path) == POLICY_DIR else path
+
+
 def run(ns, methods: Sequence[Method], log=print) -> dict:
     """Evaluates, prints the table(s) and writes the outputs; returns the table."""
-    out = ns.out or (os.path.join(ns.checkpoint[0].rstrip("/"), "eval") if ns.checkpoint
+    out = ns.out or (os.path.join(_run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
                      else os.path.join("runs", "eval"))
     rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
     name = "eval_noise" if ns.noise_table else "eval" + "".join(

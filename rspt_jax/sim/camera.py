@@ -6,7 +6,8 @@ yaw), upright cylinders (cylinder obstacles and the target), and the floor plane
 tracker's own geoms and collision-only geoms (group 3) are not seen. Each pixel's ray is
 tested against every primitive in closed form and the nearest hit wins.
 
-Two casters give the same image (tested against each other and against ``mj_ray``):
+Two casters give the same image up to float rounding at silhouette edges (tested against
+each other and against ``mj_ray``):
 - ``"prism"``: every primitive is a vertical prism (an upright box with a yaw, an
   upright cylinder) and the camera does not roll or pitch, so a pixel's ray splits into a
   horizontal part that depends only on its column and a vertical slope that depends only on
@@ -259,7 +260,8 @@ def _height_intervals(oz, vz, scene: RayScene):
     zc = jnp.concatenate([scene.box_pos[:, 2], scene.cyl_pos[:, 2]])  # (P,)
     hz = jnp.concatenate([scene.box_half[:, 2], scene.cyl_rh[:, 1]])
     inv = _safe_inv(vz)[:, None]
-    return _interval((zc - hz - oz) * inv, (zc + hz - oz) * inv)
+    rel = oz - zc  # the general caster's arithmetic order, so box edges round alike
+    return _interval((-hz - rel) * inv, (hz - rel) * inv)
 
 
 def _render_prism(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):

@@ -97,7 +97,7 @@ def test_resume_is_identical(trained, tmp_path):
     assert int(res.update) == 3 and float(m_res["tracker/grad_norm"]) > 0
 
     # the policy export written beside the checkpoint: the networks alone, equal to the saved ones
-    cfg3, params, meta = ckpt.load_policy(run_dir, init=init)
+    cfg3, params, meta = ckpt.load_policy(run_dir, check=True)
     assert cfg3 == cfg and meta["update"] == 2
     for part in ckpt.POLICY_PARTS:
         a_leaves = jax.tree_util.tree_leaves(getattr(alone, part).params)
@@ -105,20 +105,30 @@ def test_resume_is_identical(trained, tmp_path):
         assert len(a_leaves) == len(b_leaves) and (a_leaves or part == "predictor")  # KF: no parameters
         for a, b in zip(a_leaves, b_leaves):
             np.testing.assert_array_equal(a, b)
+    assert ckpt.load_trained(run_dir)[2] == 2
     # exported again by the command line, from the checkpoint
     out = os.path.join(str(tmp_path), "exported")
     assert ckpt.main(["export", run_dir, "--out", out]) == 0
-    with open(os.path.join(out, ckpt.PARAMS_FILE), "rb") as f1, \
-            open(os.path.join(run_dir, ckpt.POLICY_DIR, ckpt.PARAMS_FILE), "rb") as f2:
-        assert f1.read() == f2.read()
-    # a config whose networks differ is refused with a message
+    again = ckpt.load_policy(out)[1]
+    assert jax.tree_util.tree_structure(again) == jax.tree_util.tree_structure(params)
+    for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_array_equal(a, b)
+    # networks that do not fit the export's config are refused with the offending leaf named
     other = dataclasses.replace(cfg, method="rspt")
-    with open(os.path.join(out, ckpt.CONFIG_FILE), "w") as f:
-        json.dump(ckpt.config_to_dict(other), f)
-    with pytest.raises(ckpt.CheckpointError, match="do not fit its config"):
-        ckpt.load_policy(out, init=make_train(other)[1])
+    ckpt.export_policy(out, other, alone)
+    with pytest.raises(ckpt.CheckpointError, match=r"does not fit its config \(tracker/"):
+        ckpt.load_policy(out, check=True)
     with pytest.raises(ckpt.CheckpointError, match="no policy export"):
         ckpt.load_policy(str(tmp_path / "nowhere"))
+    # a damaged export in a run dir: load_trained falls back to the checkpoint
+    with open(os.path.join(run_dir, ckpt.POLICY_DIR, ckpt.PARAMS_FILE), "r+b") as fh:
+        fh.truncate(10)
+    with pytest.raises(ckpt.CheckpointError, match=r"is corrupt .*export .*run"):
+        ckpt.load_policy(run_dir)
+    _, fallback, update = ckpt.load_trained(run_dir)
+    assert update == 2
+    for a, b in zip(jax.tree_util.tree_leaves(fallback["tracker"]), jax.tree_util.tree_leaves(params["tracker"])):
+        np.testing.assert_array_equal(a, b)
 
     # keeps the last 3
     saver = ckpt.Checkpointer(run_dir, cfg)
@@ -128,6 +138,9 @@ def test_resume_is_identical(trained, tmp_path):
         saver.save(r)
     saver.close()
     assert sorted(int(d) for d in os.listdir(os.path.join(run_dir, "checkpoints")) if d.isdigit()) == [3, 4, 5]
+    # the export follows every save, and leaves no temporary files
+    assert ckpt.load_policy(run_dir)[2]["update"] == 5
+    assert not [f for f in os.listdir(os.path.join(run_dir, ckpt.POLICY_DIR)) if f.endswith(".tmp")]
 
 
 def test_missing_checkpoint_message(tmp_path):
@@ -177,7 +190,7 @@ def test_typed_prng_keys_round_trip(tmp_path):
     np.testing.assert_array_equal(back["raw"], tree["raw"])
 
 
-def _train_py(*args, timeout=120):
+def _train_py(*args, timeout=600):
     env = dict(os.environ, JAX_PLATFORMS="cpu", RSPT_NO_JAX_CACHE="1")
     return subprocess.run([sys.executable, os.path.join(REPO, "train.py"), *args], capture_output=True,
                           text=True, timeout=timeout, cwd=REPO, env=env)

@@ -166,19 +166,23 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     alone = tmp_path / "elsewhere" / "tiny_run"
     shutil.copytree(run_dir / ckpt.POLICY_DIR, alone / ckpt.POLICY_DIR)
     assert os.path.getsize(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE) < 2**20
-    rc = E.main(["--checkpoint", str(alone / ckpt.POLICY_DIR), "--families", FAMILY, "--episodes", "2",
-                 "--out", str(tmp_path / "out2")])
+    rc = E.main(["--checkpoint", str(alone / ckpt.POLICY_DIR), "--families", FAMILY, "--episodes", "2"])
     assert rc == 0 and "| tiny_run |" in capsys.readouterr().out
-    cell2 = json.loads((tmp_path / "out2" / "eval.json").read_text())["methods"]["tiny_run"][FAMILY]
+    assert (alone / "eval" / "eval.json").exists()  # beside the export, not inside it
+    cell2 = json.loads((alone / "eval" / "eval.json").read_text())["methods"]["tiny_run"][FAMILY]
     assert cell2 == cell
     # a damaged policy export
     with open(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE, "r+b") as fh:
         fh.truncate(10)
     assert "is corrupt" in err(["--checkpoint", str(alone), "--families", FAMILY])
-    # a damaged checkpoint (no export): array files truncated
+    # checkpoints alone (no export): restored, the same numbers
     bad = tmp_path / "bad_run"
     shutil.copytree(run_dir, bad)
     shutil.rmtree(bad / ckpt.POLICY_DIR)
+    assert E.main(["--checkpoint", str(bad), "--families", FAMILY, "--episodes", "2", "--out", str(tmp_path / "out3")]) == 0
+    capsys.readouterr()
+    assert json.loads((tmp_path / "out3" / "eval.json").read_text())["methods"]["bad_run"][FAMILY] == cell
+    # a damaged checkpoint (no export): array files truncated
     for root, _, files in os.walk(bad / "checkpoints"):
         if os.sep + "state" in root:
             for f in files:

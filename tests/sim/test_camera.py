@@ -72,10 +72,12 @@ def test_prism_caster_equals_general_caster(cam16, random_scenes):
     env = cam16.env
     assert env.cfg.camera.caster == "general"
     prism = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="prism")))
-    g_depth, g_ids = (np.asarray(a) for a in jax.jit(jax.vmap(prism.render))(state))
+    p_depth, p_ids = jax.jit(jax.vmap(prism.render))(state)
+    assert p_depth.dtype == np.float32 and p_ids.dtype == np.int32
+    p_depth, p_ids = np.asarray(p_depth), np.asarray(p_ids)
     assert (ids[:n] >= 0).mean() > 0.5  # mostly hits: a real comparison
-    np.testing.assert_array_equal(ids[:n], g_ids[:n])
-    np.testing.assert_allclose(depth[:n], g_depth[:n], rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(ids[:n], p_ids[:n])
+    np.testing.assert_allclose(depth[:n], p_depth[:n], rtol=1e-5, atol=1e-5)
 
 
 def test_unknown_caster_is_rejected():
