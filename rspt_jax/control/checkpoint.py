@@ -465,16 +465,15 @@ def load_trained(path: str) -> tuple[TrainConfig, dict, int]:
     Raises:
       CheckpointError: nothing loadable at ``path``.
     """
-    d = policy_dir(path)
-    has_ckpt = os.path.isdir(_ckpt_dir(path)) and latest_step(path) is not None
-    if d is not None:
+    latest = latest_step(path)
+    if policy_dir(path) is not None:
         try:
             cfg, params, meta = load_policy(path, check=True)
         except CheckpointError:
-            if not has_ckpt:
+            if latest is None:
                 raise
         else:
-            if not has_ckpt or meta["update"] == latest_step(path):
+            if latest is None or meta["update"] == latest:
                 return cfg, params, meta["update"]
     cfg, runner = restore(path)
     return cfg, {k: getattr(runner, k).params for k in POLICY_PARTS}, int(jax.device_get(runner.update))

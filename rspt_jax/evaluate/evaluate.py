@@ -109,14 +109,19 @@ def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | No
                   predictor_params=runner.predictor.params, sample=sample)
 
 
-def run_label(path: str) -> str:
-    """Row name of a run: its directory name (the run's, for a ``runs/<name>/policy`` export)."""
+def run_dir_of(path: str) -> str:
+    """The run directory of ``path``: the parent of a ``runs/<name>/policy`` export, else ``path``."""
     from rspt_jax.control.checkpoint import POLICY_DIR, policy_dir
 
     path = os.path.abspath(path)
     if os.path.basename(path) == POLICY_DIR and policy_dir(path) == path:
-        return os.path.basename(os.path.dirname(path))
-    return os.path.basename(path)
+        return os.path.dirname(path)
+    return path
+
+
+def run_label(path: str) -> str:
+    """Row name of a run: the name of its run directory."""
+    return os.path.basename(run_dir_of(path))
 
 
 def load_trained(path: str, label: str | None = None, sample: bool = False) -> Method:
@@ -661,17 +666,9 @@ def load_methods(ns) -> list[Method]:
     return methods
 
 
-def _run_dir_of(path: str) -> str:
-    """The run directory of a run directory or of its ``policy/`` export (outputs go there)."""
-    from rspt_jax.control.checkpoint import POLICY_DIR
-
-    path = os.path.normpath(path)
-    return os.path.dirname(path) if os.path.basename(path) == POLICY_DIR else path
-
-
 def run(ns, methods: Sequence[Method], log=print) -> dict:
     """Evaluates, prints the table(s) and writes the outputs; returns the table."""
-    out = ns.out or (os.path.join(_run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
+    out = ns.out or (os.path.join(run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
                      else os.path.join("runs", "eval"))
     rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
     name = "eval_noise" if ns.noise_table else "eval" + "".join(

@@ -81,13 +81,17 @@ def pixel_directions(cfg: CameraConfig) -> np.ndarray:
 
     The forward component is 1, so the ray parameter t of a hit is its z-depth.
     """
+    xc, yc = _pixel_axes(cfg)
+    xx, yy = np.meshgrid(xc, yc)
+    return np.stack([np.ones_like(xx), -xx, -yy], -1).astype(np.float32)
+
+
+def _pixel_axes(cfg: CameraConfig):
+    """Normalised image coordinates of the pixel centres: xc (W,) and yc (H,), float32."""
     K = intrinsics(cfg)
-    u = np.arange(cfg.width) + 0.5
-    v = np.arange(cfg.height) + 0.5
-    uu, vv = np.meshgrid(u, v)
-    xc = (uu - K[0, 2]) / K[0, 0]
-    yc = (vv - K[1, 2]) / K[1, 1]
-    return np.stack([np.ones_like(xc), -xc, -yc], -1).astype(np.float32)
+    xc = (np.arange(cfg.width) + 0.5 - K[0, 2]) / K[0, 0]
+    yc = (np.arange(cfg.height) + 0.5 - K[1, 2]) / K[1, 1]
+    return xc.astype(np.float32), yc.astype(np.float32)
 
 
 @struct.dataclass
@@ -209,14 +213,6 @@ def cast_rays(origin, dirs, scene: RayScene, floor_id: int, max_range: float):
     t = jnp.take_along_axis(t_all, k[:, None], 1)[:, 0]
     ok = t * jnp.linalg.norm(dirs, axis=1) <= max_range
     return jnp.where(ok, t, 0.0), jnp.where(ok, ids[k], -1)
-
-
-def _pixel_axes(cfg: CameraConfig):
-    """Normalised image coordinates of the pixel centres: xc (W,) and yc (H,), float32."""
-    K = intrinsics(cfg)
-    xc = (np.arange(cfg.width) + 0.5 - K[0, 2]) / K[0, 0]
-    yc = (np.arange(cfg.height) + 0.5 - K[1, 2]) / K[1, 1]
-    return xc.astype(np.float32), yc.astype(np.float32)
 
 
 def _interval(lo, hi):
