@@ -14,7 +14,10 @@ Update (one frame, :func:`update_map`):
 
 * Hits: pixels with depth > 0 whose back-projected point lies in the height band
   ``[z_min, z_max]`` and within ``max_range`` (horizontal), moved to the world frame, are
-  counted per cell (scatter-add).
+  counted per cell (scatter-add). Pixels in the optional ``exclude`` mask (the detected
+  target's box, see perception/pipeline.py) give no hits: the target moves, and its pixels
+  would otherwise leave an occupied trail along its path. They still bound free space like
+  any other ray (the space in front of the target is seen free).
 * Free space: a virtual 2-D laser scan, one ray per image column (every pixel of a column
   lies in one vertical plane through the camera, so a column has one azimuth). The column's
   free length is the horizontal distance of its nearest in-band hit; a column without one is
@@ -142,7 +145,7 @@ def _count(idx: jax.Array, valid: jax.Array, size: int) -> jax.Array:
 
 
 def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Array,
-               cfg: GridMapConfig) -> GridMapState:
+               cfg: GridMapConfig, exclude: jax.Array | None = None) -> GridMapState:
     """Fuse one depth image into the map.
 
     Args:
@@ -151,6 +154,7 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
         pose: (3,) tracker pose estimate (x, y, yaw) used to place the points.
         k: (3, 3) intrinsics.
         cfg: map config.
+        exclude: optional (H, W) bool, pixels that give no hit (a moving object's).
     """
     h, w = depth.shape
     size = cfg.world_cells * cfg.world_cells
@@ -161,6 +165,8 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     valid = depth > 0
     hdist = depth * horiz
     in_band = valid & (pts[..., 2] >= cfg.z_min) & (pts[..., 2] <= cfg.z_max) & (hdist <= cfg.max_range)
+    if exclude is not None:
+        in_band = in_band & ~exclude
     hit_idx, _ = world_cell_index(ego_to_world(pose, pts[..., :2]), cfg)
     hits = _count(hit_idx, in_band, size)
 

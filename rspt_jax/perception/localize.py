@@ -140,6 +140,17 @@ def mask_bbox(hit_id: jax.Array, target_geom_id: int | jax.Array) -> tuple[jax.A
     return jnp.where(count > 0, bbox, 0.0), count
 
 
+def bbox_mask(bbox: jax.Array, found: jax.Array, image_hw: tuple[int, int]) -> jax.Array:
+    """(H, W) bool, the pixels whose centres lie inside ``bbox`` (pixel-edge coordinates
+    ``(u_min, v_min, u_max, v_max)``); all False when not ``found``."""
+    h, w = image_hw
+    u = jnp.arange(w, dtype=jnp.float32) + 0.5
+    v = jnp.arange(h, dtype=jnp.float32) + 0.5
+    cols = (u >= bbox[0]) & (u < bbox[2])
+    rows = (v >= bbox[1]) & (v < bbox[3])
+    return rows[:, None] & cols[None, :] & found
+
+
 def jitter_detection(key: jax.Array, det: Detection, image_hw: tuple[int, int],
                      cfg: DetectorConfig) -> Detection:
     """Detector noise: centre jitter, independent width / height scale jitter, misses.

@@ -31,6 +31,10 @@ class PerceptionConfig:
       depth_noise: ICL-NUIM depth noise switch and parameters.
       pose_noise: pose noise switch and parameters (sigma 0.5 m, paper).
       history_length: H past target positions kept (10, DESIGN.md).
+      map_excludes_target: pixels inside the detected target box give no occupied cells in
+        the grid map (default True; the target moves, and without this its path is drawn
+        into M0_t as an occupied trail). With an external ``detection`` the box of the true
+        target pixels is used.
     """
 
     gridmap: gridmap.GridMapConfig = gridmap.GridMapConfig(world_cells=160)
@@ -38,6 +42,7 @@ class PerceptionConfig:
     depth_noise: noise.DepthNoiseConfig = noise.DepthNoiseConfig()
     pose_noise: noise.PoseNoiseConfig = noise.PoseNoiseConfig()
     history_length: int = 10
+    map_excludes_target: bool = True
 
 
 @struct.dataclass
@@ -105,11 +110,15 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
     depth = noise.add_depth_noise(k_depth, depth, cfg.depth_noise)
     pose_est = noise.noisy_pose(k_pose, pose, cfg.pose_noise)
     if detection is None:
-        p01, found, _ = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize)
+        p01, found, det = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize)
+        box, box_found = det.bbox, det.found
     else:
         p01, found = detection
+        box, count = localize.mask_bbox(hit_id, target_geom_id)
+        box_found = count > 0
     vis = localize.update_vis(state.vis, p01, found, state.pose_est, pose_est)
-    grid = gridmap.update_map(state.grid, depth, pose_est, K, cfg.gridmap)
+    exclude = localize.bbox_mask(box, box_found, depth.shape) if cfg.map_excludes_target else None
+    grid = gridmap.update_map(state.grid, depth, pose_est, K, cfg.gridmap, exclude)
     hist = history.push_history(state.history, p01, found, pose_est)
     local = gridmap.local_map(grid, pose_est, cfg.gridmap)
     hist_xy, hist_mask = history.history_readout(hist, pose_est)

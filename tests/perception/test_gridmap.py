@@ -142,3 +142,21 @@ def test_floor_only_scene_is_free_not_occupied():
     assert (m[..., 0] > 0.5).sum() == 0
     # free along the optical axis up to the range
     assert m[cell(0.1):cell(9.4), cell(0.1), 1].all()
+
+
+def test_excluded_target_pixels_leave_no_occupied_cells():
+    """A target 2 m ahead of a wall: its pixels, excluded, mark nothing occupied, and the
+    cells in front of it are still seen free; without the mask its cells are occupied."""
+    target = (2.0, 0.0, 0.3, 1.6, 7)
+    depth, ids = scene.render((0.0, 0.0, 0.0), walls=WALL, cylinders=[target])
+    depth, mask = jnp.asarray(depth), jnp.asarray(ids == 7)
+    assert int(mask.sum()) > 20
+    read = lambda st: np.asarray(_read(st, jnp.zeros(3), CFG))  # noqa: E731
+    plain = read(_update(gm.init_map(CFG), depth, jnp.zeros(3), K, CFG))
+    masked = read(jax.jit(gm.update_map, static_argnums=4)(gm.init_map(CFG), depth, jnp.zeros(3), K, CFG, mask))
+    i_t, j_t = cell(target[0] - target[2] + 0.05), cell(0.0)
+    assert plain[i_t, j_t, 0] > 0.6 and plain[i_t, j_t, 1] == 1
+    occupied = (masked[..., 0] > 0.5) & (masked[..., 1] == 1)
+    assert set(np.nonzero(occupied)[0]) == {cell(WALL_X + 0.1)}, "only the wall is occupied"
+    for i in range(cell(0.6), cell(1.5)):
+        assert masked[i, j_t, 1] == 1 and masked[i, j_t, 0] < 0.45, i

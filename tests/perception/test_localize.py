@@ -170,3 +170,11 @@ def test_min_pixels_threshold():
     det = _source(jax.random.key(0), jnp.asarray(depth), jnp.asarray(ids), TARGET,
                                loc.DetectorConfig(min_pixels=2))
     assert bool(det.found)
+
+
+def test_bbox_mask_covers_the_pixels_inside_the_box():
+    m = np.asarray(loc.bbox_mask(jnp.array([2.0, 1.0, 5.0, 3.0]), jnp.array(True), (4, 8)))
+    want = np.zeros((4, 8), bool)
+    want[1:3, 2:5] = True
+    np.testing.assert_array_equal(m, want)
+    assert not np.asarray(loc.bbox_mask(jnp.array([2.0, 1.0, 5.0, 3.0]), jnp.array(False), (4, 8))).any()
