@@ -72,7 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rspt_jax.control.loop import TrainConfig
-from rspt_jax.sim.camera import CASTERS, CameraConfig, pixel_directions
+from rspt_jax.sim.camera import CASTERS, CameraConfig, world_directions
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 
 
@@ -328,16 +328,22 @@ def default_rate_sizes(platform_name: str) -> RateSizes:
                      matmul_n=8192, bf16=True)
 
 
+def _timed_repeats(call: Callable[[int], Any], repeats: int) -> tuple[Any, list[float]]:
+    """One warm-up ``call(0)``, then ``repeats`` timed calls ``call(1)`` .. ``call(repeats)``,
+    each waited for; returns the last call's result and the timed calls' seconds."""
+    out = jax.block_until_ready(call(0))
+    times = []
+    for r in range(1, repeats + 1):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(call(r))
+        times.append(time.perf_counter() - t0)
+    return out, times
+
+
 def _time_calls(fn: Callable, args: tuple, repeats: int) -> list[float]:
     """Compiles ``fn`` apart, runs one warm-up call, returns ``repeats`` timed calls (s)."""
     compiled = jax.jit(fn).lower(*args).compile()
-    jax.block_until_ready(compiled(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t0)
-    return times
+    return _timed_repeats(lambda _: compiled(*args), repeats)[1]
 
 
 def measure_rates(repeats: int = 5, sizes: RateSizes | None = None) -> dict:
@@ -420,15 +426,13 @@ def _stage_depth_mjx(env: TrackingEnv, steps: int) -> Callable:
 
     from rspt_jax.sim.model import apply_layout_mjx
 
-    ego = jnp.asarray(pixel_directions(env.cfg.camera)).reshape(-1, 3)
     group = (1, 0, 0, 0, 0, 0)
     body_id = env.index.tracker_body
 
     def render_one(s: EnvState):
         model = apply_layout_mjx(env.mjx_model, s.layout, env.index)
         pose = s.data.qpos[0:3]
-        c, sn = jnp.cos(pose[2]), jnp.sin(pose[2])
-        dirs = jnp.stack([c * ego[:, 0] - sn * ego[:, 1], sn * ego[:, 0] + c * ego[:, 1], ego[:, 2]], -1)
+        dirs = world_directions(env.cfg.camera, pose[2])
         origin = jnp.stack([pose[0], pose[1], jnp.float32(env.cfg.camera.mount_height)])
         dist, gid = jax.vmap(lambda v: mjx.ray(model, s.data, origin, v, group, True, body_id))(dirs)
         return dist, gid
@@ -603,15 +607,13 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     t0 = time.perf_counter()
     compiled = run.lower(state, key).compile()
     compile_s = time.perf_counter() - t0
-    state, acc = compiled(state, key)
-    jax.block_until_ready(acc)
-    times = []
-    for r in range(args.repeats):
-        k = jax.random.fold_in(key, r + 1)
-        t0 = time.perf_counter()
-        state, acc = compiled(state, k)
-        jax.block_until_ready(acc)
-        times.append(time.perf_counter() - t0)
+
+    def call(r):
+        nonlocal state
+        state, acc = compiled(state, jax.random.fold_in(key, r) if r else key)
+        return acc
+
+    acc, times = _timed_repeats(call, args.repeats)
     sps = [num_envs * args.steps / t for t in times]
     facts = env_step_facts(env)
     return {
@@ -641,14 +643,13 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     t0 = time.perf_counter()
     compiled = run.lower(runner).compile()
     compile_s = time.perf_counter() - t0
-    runner, out = compiled(runner)
-    jax.block_until_ready(out)
-    times = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
+
+    def call(_):
+        nonlocal runner
         runner, out = compiled(runner)
-        jax.block_until_ready(out)
-        times.append(time.perf_counter() - t0)
+        return out
+
+    out, times = _timed_repeats(call, args.repeats)
     sps = [num_envs * args.steps / t for t in times]
     finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
                  if np.asarray(x).dtype.kind == "f")
@@ -769,7 +770,7 @@ def time_predictor_stage(cfg, mode: str, batch: int, args: BenchArgs) -> dict:
     compiled = lower().compile()
     compile_s = time.perf_counter() - t0
 
-    def call():
+    def call(_):
         nonlocal state
         if mode == "forward":
             return compiled(state.params, data)
@@ -779,12 +780,7 @@ def time_predictor_stage(cfg, mode: str, batch: int, args: BenchArgs) -> dict:
             acc = acc + nll
         return acc
 
-    acc = jax.block_until_ready(call())
-    times = []
-    for _ in range(args.repeats):
-        t0 = time.perf_counter()
-        acc = jax.block_until_ready(call())
-        times.append(time.perf_counter() - t0)
+    acc, times = _timed_repeats(call, args.repeats)
     sps = [batch * steps / t for t in times]
     return {"stage": PREDICTOR_STAGE, "kind": cfg.kind, "mode": mode,
             "num_envs": batch if mode == "forward" else None, "batch": batch, "steps": steps,
@@ -933,7 +929,7 @@ def main(argv=None) -> int:
                         "general: full 3-D test per ray); default: %(default)s")
     p.add_argument("--family", default=d.family, help="scene family; default: %(default)s")
     p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--json", default=d.json, help="write header (device, rates) and rows to this JSON file")
+    p.add_argument("--json", default=d.json, help="write header (device, rates) and rows to this JSON file (rewritten after every row)")
     p.add_argument("--predictor", nargs="+", default=list(d.predictor), choices=["mdn", "kf", "regression"],
                    help="predictor stage: PredictorConfig.kind(s) to time; default: %(default)s")
     p.add_argument("--predictor-batch", nargs="+", type=int, default=list(d.predictor_batch),
@@ -992,6 +988,11 @@ def main(argv=None) -> int:
           f"{'max':>12} {'floor':>14} {'% floor':>7} {'compile s':>9} {'peak MiB':>9}")
     rows = []
 
+    def save() -> None:
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump({"header": header, "rows": rows}, f, indent=2)
+
     def record(tag: str, fn: Callable[[], dict], failed: dict) -> None:
         try:
             row = _finish_row(fn(), rates)
@@ -999,8 +1000,10 @@ def main(argv=None) -> int:
             row = {**failed, "error": f"{type(e).__name__}: {str(e)[:200]}"}
             print(f"{tag} failed: {row['error']}", flush=True)
             rows.append(row)
+            save()
             return
         rows.append(row)
+        save()
         _print_row(tag, row)
 
     for stage in args.stages:
@@ -1034,9 +1037,7 @@ def main(argv=None) -> int:
                             fn = functools.partial(time_stage, stage, n, size, args, mgp, sub, caster)
                         record(tag, fn, {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
                                          "substeps": sub, "caster": caster if size else None})
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"header": header, "rows": rows}, f, indent=2)
+    save()
     if args.plot:
         try:
             plot_rows(rows, args.plot, _plot_title(header))

@@ -285,10 +285,16 @@ def _render_prism(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
     return jnp.where(ok, t, 0.0), jnp.where(ok, ids, -1).astype(jnp.int32)
 
 
-def _render_general(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
+def world_directions(cfg: CameraConfig, yaw) -> jax.Array:
+    """(H * W, 3) world-frame ray directions of the pixels (row-major) for a camera at heading
+    ``yaw`` (rad): :func:`pixel_directions` rotated about z."""
     ego = jnp.asarray(pixel_directions(cfg)).reshape(-1, 3)
-    c, s = jnp.cos(pose[2]), jnp.sin(pose[2])
-    dirs = jnp.stack([c * ego[:, 0] - s * ego[:, 1], s * ego[:, 0] + c * ego[:, 1], ego[:, 2]], -1)
+    c, s = jnp.cos(yaw), jnp.sin(yaw)
+    return jnp.stack([c * ego[:, 0] - s * ego[:, 1], s * ego[:, 0] + c * ego[:, 1], ego[:, 2]], -1)
+
+
+def _render_general(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
+    dirs = world_directions(cfg, pose[2])
     origin = jnp.stack([pose[0], pose[1], jnp.asarray(cfg.mount_height, pose.dtype)])
     t, ids = cast_rays(origin, dirs, scene, floor_id, cfg.max_range)
     return t.reshape(cfg.height, cfg.width), ids.reshape(cfg.height, cfg.width)
