@@ -72,7 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rspt_jax.control.loop import TrainConfig
-from rspt_jax.sim.camera import CASTERS, CameraConfig, world_directions
+from rspt_jax.sim.camera import CASTERS, CameraConfig, resolve_caster, world_directions
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 
 
@@ -82,7 +82,7 @@ from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 # the compare of the two, the select of the hit distance, the running min over primitives,
 # plus about three for the per-ray share of the footprint and height intervals. This is what
 # the "prism" caster does per pixel and primitive (its per-column and per-row interval tests
-# are W x P and H x P, small beside H x W x P); the default "general" caster does several
+# are W x P and H x P, small beside H x W x P); the "general" caster does several
 # times more (three slabs per box, a quadratic and two caps per cylinder).
 RAY_OPS_PER_TEST = 8
 
@@ -496,7 +496,7 @@ class BenchArgs:
       steps: env steps per timed call (one jitted scan); predictor forwards per timed call.
       repeats: timed calls per configuration (after one warm-up).
       max_geom_pairs: collision-pair budgets to compare (physics-only stages).
-      casters: depth casters to compare in the rendering stages ("prism", "general"; see
+      casters: depth casters to compare in the rendering stages ("auto", "prism", "general"; see
         rspt_jax/sim/camera.py).
       substeps: physics substeps per control step to compare (physics-only stages).
       family: scene family.
@@ -618,7 +618,7 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     facts = env_step_facts(env)
     return {
         "stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps,
-        "max_geom_pairs": max_geom_pairs, "substeps": substeps, "caster": caster if size else None,
+        "max_geom_pairs": max_geom_pairs, "substeps": substeps, "caster": resolve_caster(caster) if size else None,
         "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
         "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(),
         "checksum_finite": bool(np.isfinite(float(acc))),
@@ -654,7 +654,7 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
                  if np.asarray(x).dtype.kind == "f")
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
-            "substeps": cfg.env.substeps, "caster": caster, "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
+            "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
             "_work": work}
 
@@ -926,7 +926,7 @@ def main(argv=None) -> int:
     p.add_argument("--substeps", nargs="+", type=int, default=list(d.substeps), help="physics stage only")
     p.add_argument("--casters", nargs="+", default=list(d.casters), choices=list(CASTERS),
                    help="depth casters of the rendering stages (prism: separable vertical-prism tests; "
-                        "general: full 3-D test per ray); default: %(default)s")
+                        "general: full 3-D test per ray; auto: prism on a GPU, general on the CPU); default: %(default)s")
     p.add_argument("--family", default=d.family, help="scene family; default: %(default)s")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--json", default=d.json, help="write header (device, rates) and rows to this JSON file (rewritten after every row)")
@@ -1036,7 +1036,7 @@ def main(argv=None) -> int:
                         else:
                             fn = functools.partial(time_stage, stage, n, size, args, mgp, sub, caster)
                         record(tag, fn, {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
-                                         "substeps": sub, "caster": caster if size else None})
+                                         "substeps": sub, "caster": resolve_caster(caster) if size else None})
     save()
     if args.plot:
         try:

@@ -569,7 +569,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", type=int, default=None, metavar="PX",
                    help="baselines only: square camera size (default 64)")
     p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/eval, or runs/eval for baselines)")
+    p.add_argument("--merge", nargs="+", default=[], metavar="JSON",
+                   help="evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family "
+                        "on one GPU, so that the compiles run in parallel) into one table in --out")
     return p
+
+
+def merge(ns, log=print) -> dict:
+    """``--merge``: reads the tables, writes the joined one (and its SR plot) to ``--out``."""
+    if ns.checkpoint or ns.method:
+        raise UsageError("--merge joins finished tables: drop --checkpoint / --method")
+    tables = []
+    for path in ns.merge:
+        try:
+            with open(path) as f:
+                tables.append(M.from_json(f.read()))
+        except OSError as e:
+            raise UsageError(f"--merge: cannot read {path}: {e.strerror}") from None
+        except ValueError as e:
+            raise UsageError(f"--merge: {path} is {e}; pass eval.json files written by eval.py") from None
+    try:
+        table = M.merge_tables(tables)
+    except ValueError as e:
+        raise UsageError(f"--merge: {e}; pass each (method, family) once") from None
+    out = ns.out or os.path.join("runs", "eval")
+    log(M.to_markdown(table))
+    paths = write_tables(table, out) + [plot_sr(table, os.path.join(out, "eval_sr.png"))]
+    log("wrote " + ", ".join(paths))
+    return table
 
 
 def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -> None:
@@ -705,6 +732,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         ns = build_parser().parse_args(argv)
+        if ns.merge:
+            merge(ns)
+            return 0
         methods = load_methods(ns)
     except (UsageError, CheckpointError, scenes.FamilyError) as e:
         print(f"eval.py: error: {e}", file=sys.stderr)

@@ -333,3 +333,36 @@ def to_json(table: Table, families: Sequence[str] | None = None, with_mean: bool
             if cell is not None
         }
     return json.dumps({"families": cols, "methods": methods}, indent=indent, ensure_ascii=False)
+
+
+def from_json(text: str) -> dict[str, dict[str, Summary]]:
+    """The table of a :func:`to_json` text (its "Mean" cells dropped: they follow from the rest).
+
+    Raises:
+        ValueError: the text is not such a table.
+    """
+    try:
+        d = json.loads(text)
+        fields = [f.name for f in dataclasses.fields(Summary)]
+        return {str(m): {str(f): Summary(**{k: cell[k] for k in fields}) for f, cell in fams.items() if f != MEAN_COLUMN}
+                for m, fams in d["methods"].items()}
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"not an eval table ({type(e).__name__}: {e})") from None
+
+
+def merge_tables(tables: Sequence[Table]) -> dict[str, dict[str, Summary]]:
+    """One table from several (e.g. one per family, run as parallel processes); methods and
+    families keep their first-seen order.
+
+    Raises:
+        ValueError: two tables hold the same (method, family) cell.
+    """
+    out: dict[str, dict[str, Summary]] = {}
+    for t in tables:
+        for m, fams in t.items():
+            row = out.setdefault(m, {})
+            for f, cell in fams.items():
+                if f in row:
+                    raise ValueError(f"two tables hold the cell ({m}, {f})")
+                row[f] = cell
+    return out

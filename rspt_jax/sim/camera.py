@@ -15,10 +15,14 @@ each other and against ``mj_ray``):
   per-column footprint interval (2-D slab or circle test, W x P) and a per-row height
   interval (H x P); the per-pixel work is two max/min, two compares and the nearest-hit
   reduction, against a full 3-D slab or quadric test per pixel and primitive.
-- ``"general"`` (default): :func:`cast_rays`, a full 3-D test per ray (slab test for boxes, circle +
+- ``"general"``: :func:`cast_rays`, a full 3-D test per ray (slab test for boxes, circle +
   caps for cylinders, the plane for the floor); it takes any ray directions. The result agrees with
 MuJoCo's ``mj_ray`` on the same model (tested): the reference ray caster, but ``mjx.ray``
 is slower for this scene and skips cylinders (see BENCHMARKS.md).
+
+The default ``"auto"`` takes the prism caster on a GPU or TPU (1.0-1.5x the general one's
+env steps/s on an H100, more the larger the batch and the image; BENCHMARKS.md) and the
+general one on the CPU (where the prism caster measured slower). Same image either way.
 
 Conventions (shared with ``rspt_jax.perception``):
 - pinhole K with fx = fy = (W/2)/tan(hfov/2), cx = W/2, cy = H/2; pixel (row r, col c)
@@ -49,9 +53,10 @@ class CameraConfig:
       hfov_deg: horizontal field of view in degrees (90, the visible fan of the paper).
       max_range: metres; rays hitting nothing closer read depth 0 (the map spans +-10 m).
       mount_height: camera height above the floor in metres (0.8, DESIGN.md).
-      caster: "general" (full 3-D test per ray, default: the one measured on the GPU) or
-        "prism" (separable vertical-prism caster, fewer operations per pixel, its GPU speed
-        not yet measured); both give the same image, see the module docstring.
+      caster: "prism" (separable vertical-prism caster, fewer operations per pixel),
+        "general" (full 3-D test per ray) or "auto" (default: prism on a GPU / TPU, general
+        on the CPU, by :func:`resolve_caster`); all give the same image, see the module
+        docstring.
     """
 
     height: int = 64
@@ -59,7 +64,7 @@ class CameraConfig:
     hfov_deg: float = 90.0
     max_range: float = 10.0
     mount_height: float = CAMERA_HEIGHT
-    caster: str = "general"
+    caster: str = "auto"
 
     def __post_init__(self):
         if self.caster not in CASTERS:
@@ -68,7 +73,15 @@ class CameraConfig:
             raise ValueError(f"camera height and width must be positive, got {self.height}x{self.width}")
 
 
-CASTERS = ("prism", "general")
+CASTERS = ("auto", "prism", "general")
+
+
+def resolve_caster(caster: str, backend: str | None = None) -> str:
+    """The caster ``"auto"`` stands for on ``backend`` (default: JAX's default backend):
+    ``"prism"`` on an accelerator, ``"general"`` on the CPU; other names are returned as is."""
+    if caster != "auto":
+        return caster
+    return "general" if (backend or jax.default_backend()) == "cpu" else "prism"
 
 def intrinsics(cfg: CameraConfig) -> np.ndarray:
     """Pinhole matrix K (3, 3) float32 of the camera."""
@@ -304,7 +317,7 @@ def render_depth(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
     """Depth and hit-id image of one env's tracker camera.
 
     Args:
-      cfg: camera config (static); ``cfg.caster`` picks the caster.
+      cfg: camera config (static); ``cfg.caster`` picks the caster (:func:`resolve_caster`).
       pose: (3,) tracker pose [x, y, yaw] in the world, m / rad.
       scene: primitives (from :func:`ray_scene`).
       floor_id: geom id of the floor.
@@ -312,5 +325,5 @@ def render_depth(cfg: CameraConfig, pose, scene: RayScene, floor_id: int):
     Returns:
       depth (H, W) float32 z-depth in m (0 = no hit) and hit_id (H, W) int32 (-1 = no hit).
     """
-    render = _render_prism if cfg.caster == "prism" else _render_general
+    render = _render_prism if resolve_caster(cfg.caster) == "prism" else _render_general
     return render(cfg, pose, scene, floor_id)

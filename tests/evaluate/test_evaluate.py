@@ -7,6 +7,7 @@ one policy rollout (30 steps, navigating target, first episode recorded; also hi
 round trip and by tests/evaluate/test_deploy.py).
 """
 
+import dataclasses
 import json
 import math
 import os
@@ -205,3 +206,26 @@ def test_cli_missing_checkpoint_and_unknown_family_exit_2():
         assert "Traceback" not in outs[k][1] and len(err) == 1, outs[k][1]
     assert "does not exist" in outs["missing"][1] and "runs/<name>" in outs["missing"][1]
     assert "no_such_family" in outs["family"][1] and "Known families" in outs["family"][1]
+
+
+def test_cli_merge_joins_tables_and_names_bad_files(tmp_path, capsys):
+    cell = M.Summary(ar=300.0, ar_std=1.0, el=500.0, el_std=0.0, sr=1.0, sr_std=0.0, num_episodes=50)
+    paths = []
+    for i, fam in enumerate(("garden", "garage")):
+        paths += [p for p in E.write_tables({"VT+Rule": {fam: dataclasses.replace(cell, ar=300.0 + 100 * i)}},
+                                            str(tmp_path / fam)) if p.endswith(".json")]
+    out = tmp_path / "all"
+    assert E.main(["--merge", *paths, "--out", str(out)]) == 0
+    data = json.loads((out / "eval.json").read_text())
+    assert data["families"] == ["garden", "garage"]
+    assert data["methods"]["VT+Rule"]["Mean"]["ar"] == 350.0
+    assert (out / "eval_sr.png").stat().st_size > 0
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    for args, msg in ((["--merge", str(bad)], "bad.json is not an eval table"),
+                      (["--merge", str(tmp_path / "none.json")], "cannot read"),
+                      (["--merge", paths[0], paths[0]], "each (method, family) once"),
+                      (["--merge", paths[0], "--method", "rule"], "drop --checkpoint")):
+        capsys.readouterr()
+        assert E.main([*args, "--out", str(out)]) == 2
+        assert msg in capsys.readouterr().err

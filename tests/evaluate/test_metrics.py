@@ -143,3 +143,17 @@ def test_table_from_stats():
     rewards, valid = _records()
     table = M.table_from_stats({"m": {"f": M.stats_from_rewards(jnp.asarray(rewards), valid, max_length=6)}})
     assert M.format_cell(table["m"]["f"]) == "2/3/0.33"
+
+
+def test_from_json_inverts_to_json_and_merge_joins_per_family_tables():
+    t = _table()
+    assert M.from_json(M.to_json(t)) == t
+    per_family = [{m: {f: c} for m, fams in t.items() for f, c in fams.items() if f == fam}
+                  for fam in ("garden", "snow_forest")]
+    merged = M.merge_tables([M.from_json(M.to_json(p)) for p in per_family])
+    assert merged == t
+    assert M.to_markdown(merged) == M.to_markdown(t)
+    with pytest.raises(ValueError, match="RSPT, garden"):
+        M.merge_tables([t, per_family[0]])
+    with pytest.raises(ValueError, match="not an eval table"):
+        M.from_json('{"rows": []}')

@@ -12,7 +12,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import sim_helpers as H
 
 from rspt_jax.sim import camera
-from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.camera import CameraConfig, resolve_caster
 from rspt_jax.sim.env import TrackingEnv
 
 ENVS_PER_FAMILY = 2
@@ -70,7 +70,7 @@ def test_prism_caster_equals_general_caster(cam16, random_scenes):
     the tests above hold to mj_ray."""
     (state, depth, ids), n = random_scenes
     env = cam16.env
-    assert env.cfg.camera.caster == "general"
+    assert resolve_caster(env.cfg.camera.caster) == "general"  # tests run on the CPU
     prism = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="prism")))
     p_depth, p_ids = jax.jit(jax.vmap(prism.render))(state)
     assert p_depth.dtype == np.float32 and p_ids.dtype == np.int32
@@ -78,6 +78,13 @@ def test_prism_caster_equals_general_caster(cam16, random_scenes):
     assert (ids[:n] >= 0).mean() > 0.5  # mostly hits: a real comparison
     np.testing.assert_array_equal(ids[:n], p_ids[:n])
     np.testing.assert_allclose(depth[:n], p_depth[:n], rtol=1e-5, atol=1e-5)
+
+
+def test_auto_caster_is_prism_on_accelerators_general_on_cpu():
+    assert CameraConfig().caster == "auto"
+    assert resolve_caster("auto", "gpu") == "prism" and resolve_caster("auto", "tpu") == "prism"
+    assert resolve_caster("auto", "cpu") == "general"
+    assert resolve_caster("general", "gpu") == "general" and resolve_caster("prism", "cpu") == "prism"
 
 
 def test_unknown_caster_is_rejected():
