@@ -102,8 +102,18 @@ def _dataclass_from_dict(cls: type, d: dict, where: str) -> Any:
     return cls(**kwargs)
 
 
+# Fields added after runs were saved, with the value that reproduces those runs (a field
+# missing from a saved config takes this, not today's default).
+LEGACY_DEFAULTS = {("perception", "map_excludes_target"): False}
+
+
 def config_from_dict(d: dict) -> TrainConfig:
-    """Inverse of :func:`config_to_dict` (fields missing from ``d`` take today's defaults)."""
+    """Inverse of :func:`config_to_dict`. Fields missing from ``d`` take today's defaults,
+    except those of :data:`LEGACY_DEFAULTS`, which take the value older runs were trained with."""
+    d = dict(d)
+    for (section, field), value in LEGACY_DEFAULTS.items():
+        if isinstance(d.get(section), dict) and field not in d[section]:
+            d[section] = {**d[section], field: value}
     return _dataclass_from_dict(TrainConfig, d, "config")
 
 

@@ -618,7 +618,8 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     facts = env_step_facts(env)
     return {
         "stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps,
-        "max_geom_pairs": max_geom_pairs, "substeps": substeps, "caster": resolve_caster(caster) if size else None,
+        "max_geom_pairs": max_geom_pairs, "substeps": substeps,
+        "caster": resolve_caster(caster) if size and stage != "depth_mjx" else None,
         "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
         "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(),
         "checksum_finite": bool(np.isfinite(float(acc))),
@@ -989,9 +990,14 @@ def main(argv=None) -> int:
     rows = []
 
     def save() -> None:
+        """Rewrites ``--json`` (to a temporary file, then renamed: a kill never leaves half a file)."""
         if args.json:
-            with open(args.json, "w") as f:
+            tmp = args.json + ".tmp"
+            with open(tmp, "w") as f:
                 json.dump({"header": header, "rows": rows}, f, indent=2)
+            os.replace(tmp, args.json)
+
+    save()
 
     def record(tag: str, fn: Callable[[], dict], failed: dict) -> None:
         try:
@@ -1024,7 +1030,9 @@ def main(argv=None) -> int:
         renders = stage in TRAIN_STAGES or STAGES[stage][1]
         sizes = args.depth_sizes if renders else (None,)
         physics = [(8, EnvConfig().substeps)] if renders else [(g, s) for g in args.max_geom_pairs for s in args.substeps]
-        casters = args.casters if renders and stage != "depth_mjx" else (CameraConfig().caster,)
+        # casters by the one they resolve to on this backend ("auto" and "prism" are one on a GPU)
+        casters = tuple(dict.fromkeys(resolve_caster(c) for c in args.casters)) \
+            if renders and stage != "depth_mjx" else (CameraConfig().caster,)
         for size in sizes:
             for caster in casters:
                 for mgp, sub in physics:
@@ -1036,7 +1044,8 @@ def main(argv=None) -> int:
                         else:
                             fn = functools.partial(time_stage, stage, n, size, args, mgp, sub, caster)
                         record(tag, fn, {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
-                                         "substeps": sub, "caster": resolve_caster(caster) if size else None})
+                                         "substeps": sub,
+                                         "caster": resolve_caster(caster) if size and stage != "depth_mjx" else None})
     save()
     if args.plot:
         try:

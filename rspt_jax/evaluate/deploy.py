@@ -98,11 +98,11 @@ class DeployedTracker:
     def _frame_fn(self, tracker_params, predictor_params, state, depth, bbox, found, pose, k, key):
         depth = jnp.asarray(depth, jnp.float32)
         p01, ok = localize.ct(k, depth, bbox, self.perception_cfg.localize)
-        found = found & ok
-        detection = (jnp.where(found, p01, 0.0), found)
+        detection = (jnp.where(found & ok, p01, 0.0), found & ok)
         k_p, k_a = jax.random.split(key)
         state, percept = perception.step(self.perception_cfg, k, -1, state, k_p, depth,
-                                         jnp.zeros(depth.shape, jnp.int32), pose, detection=detection)
+                                         jnp.zeros(depth.shape, jnp.int32), pose, detection=detection,
+                                         target_box=(bbox, found))
         one = jax.tree_util.tree_map(lambda x: x[None], percept)
         pred = None
         if self.use_pred:

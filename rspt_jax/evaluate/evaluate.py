@@ -594,7 +594,10 @@ def merge(ns, log=print) -> dict:
         raise UsageError(f"--merge: {e}; pass each (method, family) once") from None
     out = ns.out or os.path.join("runs", "eval")
     log(M.to_markdown(table))
-    paths = write_tables(table, out) + [plot_sr(table, os.path.join(out, "eval_sr.png"))]
+    try:
+        paths = write_tables(table, out) + [plot_sr(table, os.path.join(out, "eval_sr.png"))]
+    except OSError as e:
+        raise UsageError(f"--merge: cannot write to {out}: {e.strerror}; pass another --out") from None
     log("wrote " + ", ".join(paths))
     return table
 

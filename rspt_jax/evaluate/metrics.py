@@ -335,6 +335,9 @@ def to_json(table: Table, families: Sequence[str] | None = None, with_mean: bool
     return json.dumps({"families": cols, "methods": methods}, indent=indent, ensure_ascii=False)
 
 
+_FLOAT_FIELDS = ("ar", "ar_std", "el", "el_std", "sr", "sr_std")
+
+
 def from_json(text: str) -> dict[str, dict[str, Summary]]:
     """The table of a :func:`to_json` text (its "Mean" cells dropped: they follow from the rest).
 
@@ -343,10 +346,14 @@ def from_json(text: str) -> dict[str, dict[str, Summary]]:
     """
     try:
         d = json.loads(text)
-        fields = [f.name for f in dataclasses.fields(Summary)]
-        return {str(m): {str(f): Summary(**{k: cell[k] for k in fields}) for f, cell in fams.items() if f != MEAN_COLUMN}
-                for m, fams in d["methods"].items()}
-    except (json.JSONDecodeError, KeyError, TypeError, AttributeError) as e:
+        order = {f: i for i, f in enumerate(d.get("families", []))}
+        table = {}
+        for m, fams in d["methods"].items():
+            names = sorted((f for f in fams if f != MEAN_COLUMN), key=lambda f: order.get(f, len(order)))
+            table[str(m)] = {str(f): Summary(**{k: float(fams[f][k]) for k in _FLOAT_FIELDS},
+                                             num_episodes=int(fams[f]["num_episodes"])) for f in names}
+        return table
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as e:
         raise ValueError(f"not an eval table ({type(e).__name__}: {e})") from None
 
 

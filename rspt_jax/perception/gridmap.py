@@ -16,8 +16,10 @@ Update (one frame, :func:`update_map`):
   ``[z_min, z_max]`` and within ``max_range`` (horizontal), moved to the world frame, are
   counted per cell (scatter-add). Pixels in the optional ``exclude`` mask (the detected
   target's box, see perception/pipeline.py) give no hits: the target moves, and its pixels
-  would otherwise leave an occupied trail along its path. They still bound free space like
-  any other ray (the space in front of the target is seen free).
+  would otherwise leave an occupied trail along its path. They still end their column's
+  free space like any other hit, and a cell holding one of their points gets no evidence
+  this frame: the space in front of the target is seen free, while the target's cells, what
+  it hides, and background inside a loose box keep their earlier evidence.
 * Free space: a virtual 2-D laser scan, one ray per image column (every pixel of a column
   lies in one vertical plane through the camera, so a column has one azimuth). The column's
   free length is the horizontal distance of its nearest in-band hit; a column without one is
@@ -165,10 +167,9 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     valid = depth > 0
     hdist = depth * horiz
     in_band = valid & (pts[..., 2] >= cfg.z_min) & (pts[..., 2] <= cfg.z_max) & (hdist <= cfg.max_range)
-    if exclude is not None:
-        in_band = in_band & ~exclude
+    hit_px = in_band if exclude is None else in_band & ~exclude
     hit_idx, _ = world_cell_index(ego_to_world(pose, pts[..., :2]), cfg)
-    hits = _count(hit_idx, in_band, size)
+    hits = _count(hit_idx, hit_px, size)
 
     slope = -yn / horiz
     exit_up = (cfg.z_max - cfg.mount_height) / jnp.where(slope > 0, slope, 1.0)
@@ -190,6 +191,8 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
 
     hit = hits >= cfg.min_hits
     seen_free = (free > 0) & ~hit
+    if exclude is not None:
+        seen_free = seen_free & (_count(hit_idx, in_band & exclude, size) == 0)
     delta = jnp.where(hit, cfg.l_hit, jnp.where(seen_free, cfg.l_miss, 0.0)).astype(jnp.float32)
     touched = (hit | seen_free).astype(jnp.int32)
     shape = state.logodds.shape

@@ -92,7 +92,8 @@ def init(cfg: PerceptionConfig, pose: jax.Array) -> PerceptionState:
 
 def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, key: jax.Array,
          depth: jax.Array, hit_id: jax.Array, pose: jax.Array,
-         detection: tuple[jax.Array, jax.Array] | None = None) -> tuple[PerceptionState, Percept]:
+         detection: tuple[jax.Array, jax.Array] | None = None,
+         target_box: tuple[jax.Array, jax.Array] | None = None) -> tuple[PerceptionState, Percept]:
     """Fuses one frame (one env).
 
     Args:
@@ -105,6 +106,9 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
       pose: (3,) the true tracker pose (the noise model turns it into the estimate).
       detection: optional (p01 (2,), found ()) replacing the localisation, e.g. the ground
         truth for the "RSPT with GT" variant or a real tracker's output.
+      target_box: optional (bbox (4,), found ()) kept out of the map (``map_excludes_target``),
+        e.g. a real tracker's box; default: the detector's box, or with ``detection`` the box
+        of the true target pixels.
     """
     k_depth, k_pose, k_det = jax.random.split(key, 3)
     depth = noise.add_depth_noise(k_depth, depth, cfg.depth_noise)
@@ -116,6 +120,8 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
         p01, found = detection
         box, count = localize.mask_bbox(hit_id, target_geom_id)
         box_found = count > 0
+    if target_box is not None:
+        box, box_found = target_box
     vis = localize.update_vis(state.vis, p01, found, state.pose_est, pose_est)
     exclude = localize.bbox_mask(box, box_found, depth.shape) if cfg.map_excludes_target else None
     grid = gridmap.update_map(state.grid, depth, pose_est, K, cfg.gridmap, exclude)

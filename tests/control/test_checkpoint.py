@@ -57,6 +57,15 @@ def test_config_json_round_trip():
     assert isinstance(back.env.nav_speed, tuple) and isinstance(back.env.camera, CameraConfig)
 
 
+def test_old_config_keeps_the_behaviour_it_was_trained_with():
+    """A config saved before ``map_excludes_target`` existed loads with it off (as trained);
+    one that has the field keeps its value."""
+    d = ckpt.config_to_dict(small_config())
+    assert d["perception"].pop("map_excludes_target") is True
+    assert ckpt.config_from_dict(d).perception.map_excludes_target is False
+    assert ckpt.config_from_dict(ckpt.config_to_dict(small_config())).perception.map_excludes_target is True
+
+
 def test_resume_is_identical(trained, tmp_path):
     cfg, init, step = trained
     runner = jax.jit(init)(jax.random.PRNGKey(3))

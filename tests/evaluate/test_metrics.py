@@ -157,3 +157,7 @@ def test_from_json_inverts_to_json_and_merge_joins_per_family_tables():
         M.merge_tables([t, per_family[0]])
     with pytest.raises(ValueError, match="not an eval table"):
         M.from_json('{"rows": []}')
+    bad = json.loads(M.to_json(t))
+    bad["methods"]["RSPT"]["garden"]["ar"] = "many"
+    with pytest.raises(ValueError, match="not an eval table"):
+        M.from_json(json.dumps(bad))

@@ -145,18 +145,46 @@ def test_floor_only_scene_is_free_not_occupied():
 
 
 def test_excluded_target_pixels_leave_no_occupied_cells():
-    """A target 2 m ahead of a wall: its pixels, excluded, mark nothing occupied, and the
-    cells in front of it are still seen free; without the mask its cells are occupied."""
+    """A target 2 m ahead of a wall: its pixels, excluded, mark nothing occupied, the cells in
+    front of it are still seen free, and it still hides what is behind it (those cells stay
+    unknown); without the mask its cells are occupied."""
     target = (2.0, 0.0, 0.3, 1.6, 7)
     depth, ids = scene.render((0.0, 0.0, 0.0), walls=WALL, cylinders=[target])
     depth, mask = jnp.asarray(depth), jnp.asarray(ids == 7)
     assert int(mask.sum()) > 20
+    update = jax.jit(gm.update_map, static_argnums=4)
     read = lambda st: np.asarray(_read(st, jnp.zeros(3), CFG))  # noqa: E731
-    plain = read(_update(gm.init_map(CFG), depth, jnp.zeros(3), K, CFG))
-    masked = read(jax.jit(gm.update_map, static_argnums=4)(gm.init_map(CFG), depth, jnp.zeros(3), K, CFG, mask))
+    plain = read(update(gm.init_map(CFG), depth, jnp.zeros(3), K, CFG))
+    state = update(gm.init_map(CFG), depth, jnp.zeros(3), K, CFG, mask)
+    masked = read(state)
     i_t, j_t = cell(target[0] - target[2] + 0.05), cell(0.0)
     assert plain[i_t, j_t, 0] > 0.6 and plain[i_t, j_t, 1] == 1
     occupied = (masked[..., 0] > 0.5) & (masked[..., 1] == 1)
     assert set(np.nonzero(occupied)[0]) == {cell(WALL_X + 0.1)}, "only the wall is occupied"
     for i in range(cell(0.6), cell(1.5)):
         assert masked[i, j_t, 1] == 1 and masked[i, j_t, 0] < 0.45, i
+    # world cells (0.25 m) straight behind the target's front, up to the wall: never observed
+    a = lambda x: int((x + CFG.world_cells * CFG.world_cell_m / 2) // CFG.world_cell_m)  # noqa: E731
+    b0 = a(0.0)
+    for x in (1.8, 2.1, 2.4, 2.7):
+        assert int(state.n_obs[a(x), b0]) == 0, x
+
+
+def test_a_padded_target_box_does_not_erase_the_wall_behind():
+    """A detector box wider than the target (jitter, a real tracker) covers wall pixels too:
+    they give no hits this frame, and the wall cells keep the evidence they had (free-space
+    samples reach the wall's cells: tracker at x = 0.1, samples at x = 0.1 + 0.25 k)."""
+    pose = (0.1, 0.0, 0.0)
+    target = (2.0, 0.0, 0.3, 1.6, 7)
+    walls = [(3.7, -30.0, 3.7, 30.0, 3.0, 5)]
+    depth, ids = scene.render(pose, walls=walls, cylinders=[target])
+    cols = np.nonzero((ids == 7).any(axis=0))[0]
+    box = np.zeros(ids.shape, bool)
+    box[:, max(cols[0] - 4, 0): cols[-1] + 5] = True
+    update = jax.jit(gm.update_map, static_argnums=4)
+    p = jnp.asarray(pose)
+    first = update(gm.init_map(CFG), jnp.asarray(depth), p, K, CFG, jnp.asarray(ids == 7))
+    second = update(first, jnp.asarray(depth), p, K, CFG, jnp.asarray(box))
+    wall = np.asarray(first.logodds) > 0
+    assert wall.sum() > 10
+    np.testing.assert_array_less(np.asarray(first.logodds)[wall] - 1e-6, np.asarray(second.logodds)[wall] + 1e-6)
