@@ -11,6 +11,8 @@ See :mod:`rspt_jax.evaluate.evaluate` for what runs and what is written.
 import sys
 
 if __name__ == "__main__":
+    from rspt_jax import enable_compilation_cache
     from rspt_jax.evaluate.evaluate import main
 
+    enable_compilation_cache()  # a family's rollout compiles once per config, then loads from disk
     sys.exit(main())

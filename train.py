@@ -34,11 +34,10 @@ def main(argv: list[str] | None = None) -> int:
         jax.distributed.initialize()
     import jax
 
-    # Recompiling the update takes minutes: keep compiled programs across runs (JAX's persistent
-    # cache in ~/.cache/rspt_jax; JAX_COMPILATION_CACHE_DIR overrides the folder, RSPT_NO_JAX_CACHE=1 turns it off).
-    if not jax.config.jax_compilation_cache_dir and os.environ.get("RSPT_NO_JAX_CACHE") != "1":
-        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/rspt_jax/jax"))
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # Recompiling the update takes minutes: keep compiled programs across runs
+    from rspt_jax import enable_compilation_cache
+
+    enable_compilation_cache()
 
     from rspt_jax.control import cli
 

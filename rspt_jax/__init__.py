@@ -8,3 +8,22 @@ pictures, deployment, benchmark).
 """
 
 __version__ = "0.1.0"
+
+
+def enable_compilation_cache() -> str | None:
+    """Turns on JAX's persistent compilation cache for the command-line entry points
+    (``train.py``, ``eval.py``), so a program compiled once (minutes for the training update
+    or an evaluation rollout) loads from disk in later runs of the same config. Folder
+    ``~/.cache/rspt_jax/jax``; ``JAX_COMPILATION_CACHE_DIR`` overrides it, and
+    ``RSPT_NO_JAX_CACHE=1`` turns it off. Returns the folder in use, or None when off.
+    """
+    import os
+
+    import jax
+
+    if os.environ.get("RSPT_NO_JAX_CACHE") == "1":
+        return None
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", os.path.expanduser("~/.cache/rspt_jax/jax"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return jax.config.jax_compilation_cache_dir

@@ -571,7 +571,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/eval, or runs/eval for baselines)")
     p.add_argument("--merge", nargs="+", default=[], metavar="JSON",
                    help="evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family "
-                        "on one GPU, so that the compiles run in parallel) into one table in --out")
+                        "on one GPU, so that the compiles run in parallel) into one table in --out "
+                        "(their families and episodes, whatever --families / --episodes say)")
     return p
 
 
@@ -579,6 +580,11 @@ def merge(ns, log=print) -> dict:
     """``--merge``: reads the tables, writes the joined one (and its SR plot) to ``--out``."""
     if ns.checkpoint or ns.method:
         raise UsageError("--merge joins finished tables: drop --checkpoint / --method")
+    evaluating = [f for f, on in (("--noise-table", ns.noise_table), ("--depth-noise", ns.depth_noise),
+                                  ("--pose-noise", ns.pose_noise), ("--render", ns.render), ("--sample", ns.sample))
+                  if on]
+    if evaluating:
+        raise UsageError(f"--merge joins finished tables and evaluates nothing: drop {evaluating[0]}")
     tables = []
     for path in ns.merge:
         try:

@@ -225,7 +225,8 @@ def test_cli_merge_joins_tables_and_names_bad_files(tmp_path, capsys):
     for args, msg in ((["--merge", str(bad)], "bad.json is not an eval table"),
                       (["--merge", str(tmp_path / "none.json")], "cannot read"),
                       (["--merge", paths[0], paths[0]], "each (method, family) once"),
-                      (["--merge", paths[0], "--method", "rule"], "drop --checkpoint")):
+                      (["--merge", paths[0], "--method", "rule"], "drop --checkpoint"),
+                      (["--merge", paths[0], "--render", "1"], "drop --render")):
         capsys.readouterr()
         assert E.main([*args, "--out", str(out)]) == 2
         assert msg in capsys.readouterr().err

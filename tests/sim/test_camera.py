@@ -66,11 +66,13 @@ def test_matches_mj_ray_on_every_family(cam16, random_scenes):
 
 
 def test_prism_caster_equals_general_caster(cam16, random_scenes):
-    """The separable vertical-prism caster gives the default (full 3-D) caster's image, which
-    the tests above hold to mj_ray."""
+    """The separable vertical-prism caster gives the general (full 3-D) caster's image (the
+    default on the CPU, which the tests above hold to mj_ray)."""
     (state, depth, ids), n = random_scenes
     env = cam16.env
-    assert resolve_caster(env.cfg.camera.caster) == "general"  # tests run on the CPU
+    if resolve_caster(env.cfg.camera.caster) != "general":  # on an accelerator "auto" is prism
+        general = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="general")))
+        depth, ids = (np.asarray(x) for x in jax.jit(jax.vmap(general.render))(state))
     prism = TrackingEnv(dataclasses.replace(env.cfg, camera=dataclasses.replace(env.cfg.camera, caster="prism")))
     p_depth, p_ids = jax.jit(jax.vmap(prism.render))(state)
     assert p_depth.dtype == np.float32 and p_ids.dtype == np.int32
