@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 
 from rspt_jax.evaluate import evaluate as E
@@ -46,3 +47,26 @@ def test_deployed_tracker_replays_the_simulator_actions():
             seen.add(a)
     assert len(seen) > 1  # not a constant policy: the comparison means something
     assert tr.det_found.any()  # frames with a detection were replayed
+
+
+def test_from_checkpoint_of_an_export_acts_like_the_runner(tmp_path):
+    """A policy export on disk gives the tracker the runner gives: same parameters, same
+    actions and logits on the same frames."""
+    from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.sim.camera import intrinsics
+
+    runner = tiny_runner()
+    ckpt.export_policy(str(tmp_path / "policy"), POLICY_CFG, runner)
+    loaded = DeployedTracker.from_checkpoint(str(tmp_path))
+    direct = DeployedTracker.from_runner(POLICY_CFG, runner)
+    for a, b in zip(jax.tree_util.tree_leaves(loaded.tracker_params), jax.tree_util.tree_leaves(direct.tracker_params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    cam = POLICY_CFG.env.camera
+    K = intrinsics(cam)
+    rng = np.random.default_rng(0)
+    for t in range(3):
+        depth = rng.uniform(0.5, 8.0, (cam.height, cam.width)).astype(np.float32)
+        bbox = None if t == 1 else np.array([4.0, 5.0, 9.0, 12.0], np.float32)
+        pose = np.array([0.3 * t, -0.2 * t, 0.1 * t], np.float32)
+        assert loaded.act(depth, bbox, pose, K) == direct.act(depth, bbox, pose, K)
+        np.testing.assert_allclose(np.asarray(loaded.last_logits), np.asarray(direct.last_logits), atol=1e-6)
