@@ -167,9 +167,12 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     valid = depth > 0
     hdist = depth * horiz
     in_band = valid & (pts[..., 2] >= cfg.z_min) & (pts[..., 2] <= cfg.z_max) & (hdist <= cfg.max_range)
-    hit_px = in_band if exclude is None else in_band & ~exclude
     hit_idx, _ = world_cell_index(ego_to_world(pose, pts[..., :2]), cfg)
-    hits = _count(hit_idx, hit_px, size)
+    if exclude is None:
+        hits, held = _count(hit_idx, in_band, size), None
+    else:  # one scatter: channel 0 counts hit points, channel 1 the excluded pixels' points
+        both = _count(2 * hit_idx + exclude.astype(jnp.int32), in_band, 2 * size).reshape(size, 2)
+        hits, held = both[:, 0], both[:, 1] > 0
 
     slope = -yn / horiz
     exit_up = (cfg.z_max - cfg.mount_height) / jnp.where(slope > 0, slope, 1.0)
@@ -191,8 +194,8 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
 
     hit = hits >= cfg.min_hits
     seen_free = (free > 0) & ~hit
-    if exclude is not None:
-        seen_free = seen_free & (_count(hit_idx, in_band & exclude, size) == 0)
+    if held is not None:
+        seen_free = seen_free & ~held
     delta = jnp.where(hit, cfg.l_hit, jnp.where(seen_free, cfg.l_miss, 0.0)).astype(jnp.float32)
     touched = (hit | seen_free).astype(jnp.int32)
     shape = state.logodds.shape
