@@ -394,6 +394,14 @@ def policy_dir(path: str) -> str | None:
     return None
 
 
+def run_dir_of(path: str) -> str:
+    """The run directory of ``path``: the parent of a ``runs/<name>/policy`` export, else ``path``."""
+    path = os.path.abspath(path)
+    if os.path.basename(path) == POLICY_DIR and policy_dir(path) == path:
+        return os.path.dirname(path)
+    return path
+
+
 def _first_mismatch(want, got, where: str = "") -> str | None:
     """Key path and shapes of the first leaf where two nested dicts of arrays differ."""
     if isinstance(want, dict) or isinstance(got, dict):
@@ -434,7 +442,7 @@ def load_policy(path: str, check: bool = False) -> tuple[TrainConfig, dict, dict
         raise CheckpointError(f"no policy export in {path} (expected {os.path.join(path, POLICY_DIR, PARAMS_FILE)}): "
                               "pass a run directory train.py has saved, or export one with "
                               "python -m rspt_jax.control.checkpoint export runs/<name>")
-    run_dir = os.path.dirname(os.path.abspath(d)) if os.path.basename(os.path.abspath(d)) == POLICY_DIR else None
+    run_dir = run_dir_of(d) if os.path.basename(os.path.abspath(d)) == POLICY_DIR else None
     try:
         with open(os.path.join(d, PARAMS_FILE), "rb") as f:
             blob = serialization.msgpack_restore(f.read())

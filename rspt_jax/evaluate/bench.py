@@ -592,6 +592,11 @@ def train_stage_work(stage: str, cfg: TrainConfig, facts: dict, nets: dict) -> l
     return env_stage_work(stage, facts["physics_bytes"], facts["ray_ops"], facts["grid_bytes"], net, learn)
 
 
+def _row_caster(stage: str, size: int | None, caster: str) -> str | None:
+    """The caster a row renders with: None without depth or with ``mjx.ray``."""
+    return resolve_caster(caster) if size and stage != "depth_mjx" else None
+
+
 def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
                max_geom_pairs: int = 8, substeps: int = EnvConfig().substeps,
                caster: str = CameraConfig().caster) -> dict:
@@ -618,8 +623,7 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     facts = env_step_facts(env)
     return {
         "stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps,
-        "max_geom_pairs": max_geom_pairs, "substeps": substeps,
-        "caster": resolve_caster(caster) if size and stage != "depth_mjx" else None,
+        "max_geom_pairs": max_geom_pairs, "substeps": substeps, "caster": _row_caster(stage, size, caster),
         "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
         "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(),
         "checksum_finite": bool(np.isfinite(float(acc))),
@@ -1044,8 +1048,7 @@ def main(argv=None) -> int:
                         else:
                             fn = functools.partial(time_stage, stage, n, size, args, mgp, sub, caster)
                         record(tag, fn, {"stage": stage, "num_envs": n, "depth": size, "max_geom_pairs": mgp,
-                                         "substeps": sub,
-                                         "caster": resolve_caster(caster) if size and stage != "depth_mjx" else None})
+                                         "substeps": sub, "caster": _row_caster(stage, size, caster)})
     save()
     if args.plot:
         try:

@@ -98,7 +98,8 @@ class DeployedTracker:
     def _frame_fn(self, tracker_params, predictor_params, state, depth, bbox, found, pose, k, key):
         depth = jnp.asarray(depth, jnp.float32)
         p01, ok = localize.ct(k, depth, bbox, self.perception_cfg.localize)
-        detection = (jnp.where(found & ok, p01, 0.0), found & ok)
+        located = found & ok
+        detection = (jnp.where(located, p01, 0.0), located)
         k_p, k_a = jax.random.split(key)
         state, percept = perception.step(self.perception_cfg, k, -1, state, k_p, depth,
                                          jnp.zeros(depth.shape, jnp.int32), pose, detection=detection,

@@ -110,13 +110,10 @@ def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | No
 
 
 def run_dir_of(path: str) -> str:
-    """The run directory of ``path``: the parent of a ``runs/<name>/policy`` export, else ``path``."""
-    from rspt_jax.control.checkpoint import POLICY_DIR, policy_dir
+    """The run directory of ``path`` (see ``rspt_jax.control.checkpoint.run_dir_of``)."""
+    from rspt_jax.control.checkpoint import run_dir_of as of
 
-    path = os.path.abspath(path)
-    if os.path.basename(path) == POLICY_DIR and policy_dir(path) == path:
-        return os.path.dirname(path)
-    return path
+    return of(path)
 
 
 def run_label(path: str) -> str:

@@ -115,15 +115,17 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
     pose_est = noise.noisy_pose(k_pose, pose, cfg.pose_noise)
     if detection is None:
         p01, found, det = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize)
-        box, box_found = det.bbox, det.found
+        if target_box is None:
+            target_box = (det.bbox, det.found)
     else:
         p01, found = detection
-        box, count = localize.mask_bbox(hit_id, target_geom_id)
-        box_found = count > 0
-    if target_box is not None:
-        box, box_found = target_box
     vis = localize.update_vis(state.vis, p01, found, state.pose_est, pose_est)
-    exclude = localize.bbox_mask(box, box_found, depth.shape) if cfg.map_excludes_target else None
+    exclude = None
+    if cfg.map_excludes_target:
+        if target_box is None:  # an external detection without a box: the true target pixels'
+            bbox, count = localize.mask_bbox(hit_id, target_geom_id)
+            target_box = (bbox, count > 0)
+        exclude = localize.bbox_mask(*target_box, depth.shape)
     grid = gridmap.update_map(state.grid, depth, pose_est, K, cfg.gridmap, exclude)
     hist = history.push_history(state.history, p01, found, pose_est)
     local = gridmap.local_map(grid, pose_est, cfg.gridmap)
