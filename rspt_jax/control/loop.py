@@ -232,22 +232,27 @@ def gt_detection(env_cfg: EnvConfig, env_state: EnvState):
 def perceive(sys: System, p_state: perception.PerceptionState, env_state: EnvState, key):
     """Renders the camera and runs the perception stage (one env)."""
     env = sys.env
-    depth, hit_id = env.render(env_state)
-    detection = gt_detection(env.cfg, env_state) if sys.cfg.gt_target else None
-    return perception.step(sys.cfg.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
-                           env_state.data.qpos[0:3], detection=detection)
+    with jax.named_scope("render"):
+        depth, hit_id = env.render(env_state)
+    with jax.named_scope("perception"):
+        detection = gt_detection(env.cfg, env_state) if sys.cfg.gt_target else None
+        return perception.step(sys.cfg.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
+                               env_state.data.qpos[0:3], detection=detection)
 
 
 def observe(sys: System, predictor_params, percept: perception.Percept, env_state: EnvState) -> Observation:
     """Both agents' observations for a batch (N,) of envs."""
     pred = None
     if sys.cfg.use_pred:
-        gmm = sys.predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
-        pred = jax.lax.stop_gradient(as_features(gmm))
+        with jax.named_scope("predict"):
+            gmm = sys.predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
+            pred = jax.lax.stop_gradient(as_features(gmm))
     tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if sys.cfg.use_map else None, pred=pred)
-    tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
-    rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq), jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
-    gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
+    with jax.named_scope("ground_truth"):
+        tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
+        rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),
+                               jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
+        gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
     return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map))
 
 
@@ -295,14 +300,16 @@ def make_train_parts(cfg: TrainConfig) -> dict:
     def env_step(runner: RunnerState, key):
         k_a0, k_a1, k_p = jax.random.split(key, 3)
         obs = observe(sys, runner.predictor.params, runner.percept, runner.env)
-        logits0, v0 = sys.tracker_net.apply(runner.tracker.params, obs.tracker)
-        logits1, v1 = sys.target_net.apply(runner.target.params, obs.target)
-        a0, lp0 = ppo.sample_action(k_a0, logits0)
-        a1, lp1 = ppo.sample_action(k_a1, logits1)
+        with jax.named_scope("policies"):
+            logits0, v0 = sys.tracker_net.apply(runner.tracker.params, obs.tracker)
+            logits1, v1 = sys.target_net.apply(runner.target.params, obs.target)
+            a0, lp0 = ppo.sample_action(k_a0, logits0)
+            a1, lp1 = ppo.sample_action(k_a1, logits1)
         action = jnp.stack([a0, a1], -1)
         es = runner.env
         est_world = estimated_target_world(runner.percept)
-        stepped = jax.vmap(env.step)(es, action)
+        with jax.named_scope("physics"):
+            stepped = jax.vmap(env.step)(es, action)
         record = StepRecord(
             obs=obs, action=action, log_prob=jnp.stack([lp0, lp1], -1), value=jnp.stack([v0, v1], -1),
             reward=stepped.reward, terminated=stepped.terminated, truncated=stepped.truncated,
@@ -310,16 +317,18 @@ def make_train_parts(cfg: TrainConfig) -> dict:
             found=runner.percept.found, local_map=runner.percept.local_map,
             episode_return=stepped.episode_return, episode_length=stepped.t)
         done = stepped.done
-        reset = jax.vmap(env.auto_reset)(stepped)
-        p_fresh = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(reset)
-        p_state = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), p_fresh, runner.percept_state)
+        with jax.named_scope("reset"):
+            reset = jax.vmap(env.auto_reset)(stepped)
+            p_fresh = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(reset)
+            p_state = jax.tree_util.tree_map(
+                lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), p_fresh, runner.percept_state)
         p_state, percept = jax.vmap(lambda p, s, k: perceive(sys, p, s, k))(p_state, reset, jax.random.split(k_p, n))
         return runner.replace(env=reset, percept_state=p_state, percept=percept), record
 
     def agent_batch(rec: StepRecord, last_value, i: int, obs, pcfg: ppo.PPOConfig):
-        adv, ret = ppo.compute_gae(rec.reward[..., i], rec.value[..., i], rec.terminated, rec.truncated,
-                                   last_value, pcfg.gamma, pcfg.gae_lambda)
+        with jax.named_scope("gae"):
+            adv, ret = ppo.compute_gae(rec.reward[..., i], rec.value[..., i], rec.terminated, rec.truncated,
+                                       last_value, pcfg.gamma, pcfg.gae_lambda)
         return ppo.Transition(obs=obs, action=rec.action[..., i], log_prob=rec.log_prob[..., i],
                               value=rec.value[..., i], advantage=adv, returns=ret,
                               mask=1.0 - rec.truncated.astype(jnp.float32))
@@ -333,7 +342,8 @@ def make_train_parts(cfg: TrainConfig) -> dict:
                               history_world=rec.est_world, history_valid=rec.found)
         idx = jax.random.choice(key, windows.future_mask.shape[0], (cfg.predictor_batch,), replace=False)
         batch = jax.tree_util.tree_map(lambda x: x[idx], windows)
-        return predictor_update(pred_state, batch)
+        with jax.named_scope("predictor_update"):
+            return predictor_update(pred_state, batch)
 
     predictor_update = make_update(cfg.predictor, sys.predictor)
 
@@ -344,12 +354,16 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         _, lv0 = sys.tracker_net.apply(runner.tracker.params, last.tracker)
         _, lv1 = sys.target_net.apply(runner.target.params, last.target)
         tr_batch = agent_batch(rec, lv0, 0, rec.obs.tracker, cfg.tracker_ppo)
-        tracker, tr_metrics = ppo.ppo_update(runner.tracker, tr_batch, k_tr, sys.tracker_net.apply, cfg.tracker_ppo)
+        with jax.named_scope("ppo_tracker"):
+            tracker, tr_metrics = ppo.ppo_update(runner.tracker, tr_batch, k_tr, sys.tracker_net.apply,
+                                                 cfg.tracker_ppo)
         metrics = {f"tracker/{k}": v for k, v in tr_metrics.items()}
         target = runner.target
         if cfg.adversarial:
             tg_batch = agent_batch(rec, lv1, 1, rec.obs.target, cfg.target_ppo)
-            target, tg_metrics = ppo.ppo_update(runner.target, tg_batch, k_tg, sys.target_net.apply, cfg.target_ppo)
+            with jax.named_scope("ppo_target"):
+                target, tg_metrics = ppo.ppo_update(runner.target, tg_batch, k_tg, sys.target_net.apply,
+                                                    cfg.target_ppo)
             metrics.update({f"target/{k}": v for k, v in tg_metrics.items()})
         predictor, p_metrics = predictor_step(runner.predictor, rec, k_pred)
         metrics.update({f"predictor/{k}": v for k, v in p_metrics.items()})

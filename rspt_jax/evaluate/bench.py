@@ -508,6 +508,8 @@ class BenchArgs:
       floors: measure the device's rates and give each row its floor.
       plot: path of a PNG of SPS against num_envs ('' = none).
       plot_from: draw ``plot`` from this JSON (written by ``--json``) and measure nothing.
+      profile: directory for a ``jax.profiler`` trace of one timed call of each train-stage row
+        and its per-stage summary (rspt_jax/evaluate/profile.py; '' = none).
     """
 
     stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train", PREDICTOR_STAGE)
@@ -527,6 +529,7 @@ class BenchArgs:
     floors: bool = True
     plot: str = ""
     plot_from: str = ""
+    profile: str = ""
 
 
 def _peak_bytes():
@@ -656,12 +659,25 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
 
     out, times = _timed_repeats(call, args.repeats)
     sps = [num_envs * args.steps / t for t in times]
+    profiled = None
+    if args.profile:
+        from rspt_jax.evaluate import profile
+
+        tag = f"{stage}_{num_envs}_{size}_{resolve_caster(caster)}"
+        try:
+            summary = profile.profile_call(lambda: call(None), compiled.as_text(), args.profile, tag)
+        except Exception as e:  # noqa: BLE001 - the timed row stands without its profile
+            profiled = {"tag": tag, "error": f"{type(e).__name__}: {str(e)[:200]}"}
+            print(f"# profile {tag} failed: {profiled['error']}", flush=True)
+        else:
+            profiled = {"tag": tag, "device_ms": summary["device_ms"], "wall_ms": summary["wall_ms"],
+                        "stages": summary["stages"]}
     finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
                  if np.asarray(x).dtype.kind == "f")
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
             "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
-            "_work": work}
+            "_work": work, **({"profile": profiled} if profiled else {})}
 
 
 # ============================================================================= predictor stage
@@ -947,6 +963,9 @@ def main(argv=None) -> int:
     p.add_argument("--plot", default=d.plot, help="write a PNG of SPS against num_envs (log-log, floors dashed)")
     p.add_argument("--plot-from", default=d.plot_from, metavar="JSON",
                    help="with --plot: draw from this --json file and measure nothing")
+    p.add_argument("--profile", default=d.profile, metavar="DIR",
+                   help="train stages: trace one more call of each row with jax.profiler and write its "
+                        "per-stage summary (DIR/<row>.md, .json, optimised HLO) beside the trace")
     ns = p.parse_args(argv)
     if ns.plot:
         out_dir = os.path.dirname(os.path.abspath(ns.plot))
@@ -971,7 +990,8 @@ def main(argv=None) -> int:
                      steps=ns.steps, repeats=ns.repeats, max_geom_pairs=tuple(ns.max_geom_pairs),
                      substeps=tuple(ns.substeps), casters=tuple(ns.casters), family=ns.family, seed=ns.seed, json=ns.json,
                      predictor=tuple(ns.predictor), predictor_batch=tuple(ns.predictor_batch),
-                     predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot)
+                     predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot,
+                     profile=ns.profile)
     dev = jax.devices()[0]
     header = {"device": getattr(dev, "device_kind", str(dev)), "platform": dev.platform,
               "jax": jax.__version__, "python": platform.python_version(),
