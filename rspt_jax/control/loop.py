@@ -149,7 +149,9 @@ class StepRecord:
       tracker_pose: (T, N, 3) true tracker pose at the observation.
       est_world: (T, N, 2) localised target position in the world (via the pose estimate).
       found: (T, N) bool target localised at the observation.
-      local_map: (T, N, 40, 40, 2) tracker map at the observation (predictor input).
+      local_map: (T, N, 40, 40, 2) tracker map at the observation (predictor input; also the
+        tracker's map input, which ``obs.tracker.local_map`` leaves out (None) so that the
+        rollout stores the maps once: see :func:`tracker_batch_obs`).
       episode_return: (T, N, 2) episode return when the step ended an episode.
       episode_length: (T, N) int32 episode length when the step ended an episode.
     """
@@ -256,6 +258,12 @@ def observe(sys: System, predictor_params, percept: perception.Percept, env_stat
     return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map))
 
 
+def tracker_batch_obs(cfg: TrainConfig, rec: StepRecord) -> TrackerObs:
+    """The tracker's observations of a rollout, with the map put back from ``rec.local_map``
+    (the rollout stores each map once)."""
+    return rec.obs.tracker.replace(local_map=rec.local_map if cfg.use_map else None)
+
+
 def estimated_target_world(percept: perception.Percept) -> jax.Array:
     """(N, 2) the localised target P01 moved to the world with the pose estimate."""
     return jax.vmap(ego_to_world)(percept.pose_est, percept.vis[:, :2])
@@ -311,7 +319,8 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         with jax.named_scope("physics"):
             stepped = jax.vmap(env.step)(es, action)
         record = StepRecord(
-            obs=obs, action=action, log_prob=jnp.stack([lp0, lp1], -1), value=jnp.stack([v0, v1], -1),
+            obs=obs.replace(tracker=obs.tracker.replace(local_map=None)), action=action,
+            log_prob=jnp.stack([lp0, lp1], -1), value=jnp.stack([v0, v1], -1),
             reward=stepped.reward, terminated=stepped.terminated, truncated=stepped.truncated,
             target_world=es.data.qpos[:, 3:5], tracker_pose=es.data.qpos[:, 0:3], est_world=est_world,
             found=runner.percept.found, local_map=runner.percept.local_map,
@@ -353,7 +362,7 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         last = observe(sys, runner.predictor.params, runner.percept, runner.env)
         _, lv0 = sys.tracker_net.apply(runner.tracker.params, last.tracker)
         _, lv1 = sys.target_net.apply(runner.target.params, last.target)
-        tr_batch = agent_batch(rec, lv0, 0, rec.obs.tracker, cfg.tracker_ppo)
+        tr_batch = agent_batch(rec, lv0, 0, tracker_batch_obs(cfg, rec), cfg.tracker_ppo)
         with jax.named_scope("ppo_tracker"):
             tracker, tr_metrics = ppo.ppo_update(runner.tracker, tr_batch, k_tr, sys.tracker_net.apply,
                                                  cfg.tracker_ppo)
