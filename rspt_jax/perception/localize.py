@@ -24,6 +24,7 @@ detection (raw count, float32; normalise in the network if needed).
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Protocol
 
 import jax
@@ -183,6 +184,27 @@ def mask_bbox_source(key: jax.Array, depth: jax.Array, hit_id: jax.Array,
     return jitter_detection(key, det, hit_id.shape, cfg)
 
 
+def _patch_window(size: int, centre, center_fraction: float):
+    """Start (a function of the patch's half extent) and static length of the image window
+    along one axis that holds every pixel whose centre lies within ``half`` of ``centre``.
+
+    A box spans at most the image (``size`` pixels), so the half extent is at most
+    ``center_fraction * size / 2`` and the patch covers at most ``2 half + 1`` pixel centres;
+    two pixels of margin absorb the rounding of the start. The window is the whole axis when
+    that is not smaller. :func:`ct` clamps the half extent to ``center_fraction * size / 2``,
+    which only a box larger than the image exceeds.
+    """
+    length = min(size, int(math.floor(center_fraction * size)) + 3)
+    if length == size:
+        return (lambda half: 0), size
+
+    def start(half):
+        first = jnp.floor(centre - half - 0.5).astype(jnp.int32)
+        return jnp.clip(first, 0, size - length)
+
+    return start, length
+
+
 def ct(k: jax.Array, depth: jax.Array, bbox: jax.Array, cfg: LocalizeConfig) -> tuple[jax.Array, jax.Array]:
     """CT(K, D_t, B_t): box centre and a robust depth to the target's ego (x, y).
 
@@ -199,14 +221,18 @@ def ct(k: jax.Array, depth: jax.Array, bbox: jax.Array, cfg: LocalizeConfig) -> 
     h, w = depth.shape
     uc = 0.5 * (bbox[0] + bbox[2])
     vc = 0.5 * (bbox[1] + bbox[3])
-    half_u = jnp.maximum(0.5 * cfg.center_fraction * (bbox[2] - bbox[0]), 0.5)
-    half_v = jnp.maximum(0.5 * cfg.center_fraction * (bbox[3] - bbox[1]), 0.5)
-    u = jnp.arange(w, dtype=jnp.float32) + 0.5
-    v = jnp.arange(h, dtype=jnp.float32) + 0.5
+    (r0, sh), (c0, sw) = _patch_window(h, vc, cfg.center_fraction), _patch_window(w, uc, cfg.center_fraction)
+    cf = cfg.center_fraction
+    half_u = jnp.clip(0.5 * cf * (bbox[2] - bbox[0]), 0.5, max(0.5, 0.5 * cf * w))
+    half_v = jnp.clip(0.5 * cf * (bbox[3] - bbox[1]), 0.5, max(0.5, 0.5 * cf * h))
+    # the central patch lies inside a window of sh x sw pixels: sort that, not the image
+    win = jax.lax.dynamic_slice(depth, (r0(half_v), c0(half_u)), (sh, sw))
+    u = (c0(half_u) + jnp.arange(sw)).astype(jnp.float32) + 0.5
+    v = (r0(half_v) + jnp.arange(sh)).astype(jnp.float32) + 0.5
     inside = (jnp.abs(v - vc) <= half_v)[:, None] & (jnp.abs(u - uc) <= half_u)[None, :]
-    sel = inside & (depth > 0)
+    sel = inside & (win > 0)
     n = jnp.sum(sel, dtype=jnp.int32)
-    ordered = jnp.sort(jnp.where(sel, depth, jnp.inf).ravel())
+    ordered = jnp.sort(jnp.where(sel, win, jnp.inf).ravel())
     d = ordered[jnp.maximum((n - 1) // 2, 0)]
     ok = n > 0
     xn = (uc - k[0, 2]) / k[0, 0]

@@ -1,3 +1,4 @@
+import dataclasses
 import functools
 import importlib.util
 import math
@@ -6,6 +7,7 @@ import pathlib
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rspt_jax.perception import camera_model as cm
 from rspt_jax.perception import localize as loc
@@ -178,3 +180,45 @@ def test_bbox_mask_covers_the_pixels_inside_the_box():
     want[1:3, 2:5] = True
     np.testing.assert_array_equal(m, want)
     assert not np.asarray(loc.bbox_mask(jnp.array([2.0, 1.0, 5.0, 3.0]), jnp.array(False), (4, 8))).any()
+
+
+def _ct_reference(depth, bbox, center_fraction):
+    """The median depth of CT over the whole image in float64 NumPy (the definition): pixels
+    whose centres lie within the central patch, valid depth, the lower median."""
+    h, w = depth.shape
+    uc, vc = 0.5 * (bbox[0] + bbox[2]), 0.5 * (bbox[1] + bbox[3])
+    half_u = max(0.5 * center_fraction * (bbox[2] - bbox[0]), 0.5)
+    half_v = max(0.5 * center_fraction * (bbox[3] - bbox[1]), 0.5)
+    v, u = np.arange(h) + 0.5, np.arange(w) + 0.5
+    sel = (np.abs(v - vc) <= half_v)[:, None] & (np.abs(u - uc) <= half_u)[None, :] & (depth > 0)
+    vals = np.sort(depth[sel])
+    return (vals[(len(vals) - 1) // 2], True) if len(vals) else (0.0, False)
+
+
+@pytest.mark.parametrize("size,center_fraction", [((64, 64), 0.5), ((48, 80), 0.3), ((16, 16), 1.0)])
+def test_ct_window_median_equals_the_whole_image_median(size, center_fraction):
+    """ct sorts only a window around the box centre; its depth equals the median over every
+    pixel of the image for random boxes anywhere (edges, one pixel, the whole image)."""
+    h, w = size
+    rng = np.random.default_rng(h + w)
+    cfg = dataclasses.replace(CFG, center_fraction=center_fraction, target_radius=0.0)
+    k = jnp.asarray(cm.intrinsics(h, w, 90.0))
+    boxes, depths = [], []
+    for i in range(96):
+        depth = rng.uniform(0.5, 9.0, (h, w)).astype(np.float32) * (rng.uniform(size=(h, w)) > 0.2)
+        if i % 3 == 0:  # whole columns without depth, like a thin target over the sky
+            depth[:, rng.integers(0, w, 5)] = 0.0
+        if i % 4 == 0:
+            bw, bh = w, h  # the whole image
+        else:
+            bw, bh = rng.integers(1, w + 1), rng.integers(1, h + 1)
+        c0, r0 = rng.integers(0, w - bw + 1), rng.integers(0, h - bh + 1)
+        boxes.append([c0, r0, c0 + bw, r0 + bh] if i % 5 else rng.uniform(0, [w, h, w, h]))
+        depths.append(depth)
+    boxes = np.asarray(boxes, np.float32)
+    boxes[:, 2:] = np.maximum(boxes[:, 2:], boxes[:, :2] + 0.25)
+    p, ok = jax.jit(jax.vmap(lambda d, b: loc.ct(k, d, b, cfg)))(jnp.asarray(np.stack(depths)), jnp.asarray(boxes))
+    for i, (d, b) in enumerate(zip(depths, boxes)):
+        ref, ref_ok = _ct_reference(d.astype(np.float64), b.astype(np.float64), center_fraction)
+        assert bool(ok[i]) == ref_ok, i
+        assert float(p[i, 0]) == pytest.approx(ref, rel=0, abs=0), (i, b)
