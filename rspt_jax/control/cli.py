@@ -29,6 +29,7 @@ from rspt_jax.control.loop import TrainConfig, validate
 from rspt_jax.control.ppo import PPOConfig
 from rspt_jax.sim import scenes
 from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import resolve_slots
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,7 +79,7 @@ def check(cfg: TrainConfig, run: RunArgs, num_devices: int) -> None:
     """All checks that can run before compiling. Raises ValueError with what to change."""
     validate(cfg, num_devices)
     # unknown / broken scene family -> FamilyError (a ValueError) naming file and field
-    scenes.load_family(cfg.env.family, {"box": cfg.env.num_box_slots, "cylinder": cfg.env.num_cylinder_slots})
+    scenes.load_family(cfg.env.family, resolve_slots(cfg.env))
     if cfg.env.camera.height < 1 or cfg.env.camera.width < 1:
         raise ValueError("--env.camera.height and --env.camera.width must be positive")
     if run.checkpoint_every < 1 or run.log_every < 1:

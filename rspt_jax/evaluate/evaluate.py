@@ -55,6 +55,7 @@ from rspt_jax.perception import localize
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import density_on_grid
 from rspt_jax.sim import actions, scenes
+from rspt_jax.sim.env import resolve_slots
 
 KINDS = ("policy", "rule", "planner")
 BASELINES = ("rule", "planner")
@@ -608,11 +609,12 @@ def merge(ns, log=print) -> dict:
 def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -> None:
     seen = set()
     for cfg in cfgs:
-        slots = {"box": cfg.env.num_box_slots, "cylinder": cfg.env.num_cylinder_slots}
         for fam in families:
-            if (fam, repr(slots)) not in seen:
-                scenes.load_family(fam, slots)  # FamilyError names the file / field / known families
-                seen.add((fam, repr(slots)))
+            env_cfg = dataclasses.replace(cfg.env, family=fam)
+            key = (fam, env_cfg.num_box_slots, env_cfg.num_cylinder_slots)
+            if key not in seen:  # FamilyError names the file / field / known families
+                scenes.load_family(fam, resolve_slots(env_cfg))
+                seen.add(key)
     labels = [family_label(f) for f in families]
     if len(set(labels)) != len(labels):
         raise UsageError(f"--families has duplicate names {labels}: give each family once")

@@ -136,8 +136,8 @@ def ray_scene(geom_pos, geom_quat, geom_size, target_xy, idx: ModelIndex) -> Ray
       target_xy: (2,) target position from qpos, m.
       idx: geom ids of the arena.
     """
-    boxes = np.asarray(idx.boxes)
-    cyls = np.asarray(idx.cylinders)
+    boxes = np.asarray(idx.boxes, np.int32)
+    cyls = np.asarray(idx.cylinders, np.int32)
     q = geom_quat[boxes]
     yaw = 2.0 * jnp.arctan2(q[:, 3], q[:, 0])
     r, hh = idx.target_visual_size

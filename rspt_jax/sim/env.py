@@ -47,8 +47,13 @@ class EnvConfig:
 
     Attributes:
       family: scene family name or path of a family TOML file (train: flexible_room).
-      num_box_slots: box obstacle slots (walls come on top), 24: the largest shipped family.
-      num_cylinder_slots: cylinder obstacle slots, 16.
+      num_box_slots: box obstacle slots (walls come on top). None (default): as many as the
+        family can draw (``Family.slot_counts``: 12 for flexible_room), so that the camera,
+        the contacts and the ground-truth map test no empty slot; a number reserves that many
+        (24 holds every shipped family; configs saved before this field had a default of None
+        load with 24).
+      num_cylinder_slots: cylinder obstacle slots; None (default): the family's (8 for
+        flexible_room); configs saved earlier load with 16.
       control_dt: seconds per env step (0.1 s = 10 Hz, gym-unrealcv reference fps).
       substeps: MJX physics steps per control step (timestep = control_dt / substeps). 4:
         contacts act only once geoms overlap, so the first contact of a step overshoots by
@@ -76,8 +81,8 @@ class EnvConfig:
     """
 
     family: str = scenes.TRAIN_FAMILY
-    num_box_slots: int = 24
-    num_cylinder_slots: int = 16
+    num_box_slots: int | None = None
+    num_cylinder_slots: int | None = None
     control_dt: float = 0.1
     substeps: int = 4
     max_geom_pairs: int = 8
@@ -102,8 +107,11 @@ class EnvConfig:
         if self.target_mode not in TARGET_MODES:
             raise ValueError(f"EnvConfig.target_mode must be one of {TARGET_MODES}, got {self.target_mode!r}")
         for name in ("substeps", "episode_length", "lost_steps", "num_box_slots", "num_cylinder_slots"):
-            if getattr(self, name) < 1 and not (name.startswith("num_") and getattr(self, name) == 0):
-                raise ValueError(f"EnvConfig.{name} must be positive, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if value is None and name.startswith("num_"):
+                continue
+            if value < 1 and not (name.startswith("num_") and value == 0):
+                raise ValueError(f"EnvConfig.{name} must be positive, got {value}")
 
 
 @struct.dataclass
@@ -226,13 +234,24 @@ def _obstacle_distances(layout: scenes.Layout, p):
     return dist, normal
 
 
+def resolve_slots(cfg: EnvConfig) -> dict[str, int]:
+    """Obstacle slots of an env, per shape ({"box": NB_obs, "cylinder": NC}): the config's, or
+    where it says None the family's own need (raises FamilyError for a broken family)."""
+    explicit = {"box": cfg.num_box_slots, "cylinder": cfg.num_cylinder_slots}
+    if None not in explicit.values():
+        return explicit
+    need = scenes.load_family(cfg.family).slot_counts()
+    return {k: need[k] if v is None else v for k, v in explicit.items()}
+
+
 class TrackingEnv:
     """Batched MJX active-tracking environment. See the module docstring."""
 
     def __init__(self, cfg: EnvConfig = EnvConfig()):
         self.cfg = cfg
-        self.family = scenes.load_family(cfg.family, {"box": cfg.num_box_slots, "cylinder": cfg.num_cylinder_slots})
-        self.mj_model, self.index = build_model(cfg.num_box_slots, cfg.num_cylinder_slots,
+        self.slots = resolve_slots(cfg)
+        self.family = scenes.load_family(cfg.family, self.slots)
+        self.mj_model, self.index = build_model(self.slots["box"], self.slots["cylinder"],
                                                 cfg.max_geom_pairs, cfg.control_dt / cfg.substeps)
         self.mjx_model = mjx.put_model(self.mj_model)
         self._data0 = mjx.make_data(self.mj_model)
@@ -253,7 +272,7 @@ class TrackingEnv:
 
     # ------------------------------------------------------------------ reset
     def sample_layout(self, key) -> scenes.Layout:
-        return scenes.sample_layout(key, self.family, self.cfg.num_box_slots, self.cfg.num_cylinder_slots)
+        return scenes.sample_layout(key, self.family, self.slots["box"], self.slots["cylinder"])
 
     def _new_goal(self, u, p):
         """A goal uniform in the arena (inside the margin) and a cruise speed, from u (3,) ~ U[0, 1)."""
@@ -408,7 +427,7 @@ def make_mujoco_reference(env: TrackingEnv, state: EnvState):
     reference computations with MuJoCo's C code (``mj_ray``, ``mj_step``)."""
     from rspt_jax.sim.model import apply_layout_mujoco
 
-    m = build_model(env.cfg.num_box_slots, env.cfg.num_cylinder_slots, env.cfg.max_geom_pairs,
+    m = build_model(env.slots["box"], env.slots["cylinder"], env.cfg.max_geom_pairs,
                     env.cfg.control_dt / env.cfg.substeps)[0]
     apply_layout_mujoco(m, state.layout, env.index)
     d = mujoco.MjData(m)

@@ -136,9 +136,9 @@ def layout_geom_arrays(layout: Layout, geom_pos, geom_quat, geom_size, geom_rbou
 
     Works on JAX arrays (``xp=jnp``, inside jit/vmap) and NumPy arrays (``xp=np``).
     """
-    boxes = np.asarray(idx.boxes)
-    cyls = np.asarray(idx.cylinders)
-    prox = np.asarray(idx.cylinder_proxies)
+    boxes = np.asarray(idx.boxes, np.int32)
+    cyls = np.asarray(idx.cylinders, np.int32)
+    prox = np.asarray(idx.cylinder_proxies, np.int32)
     if xp is jnp:
         def put(a, i, v):
             return a.at[i].set(v)

@@ -91,7 +91,7 @@ def test_rule_centres_and_approaches_a_static_target():
     """Empty 20 x 20 m room, target standing 5 m ahead at +-25 deg: after 80 steps the rule
     holds it at rho* = 2.5 m (+-0.6) and within 10 deg of the image centre."""
     cfg, sys_, _, _ = E.prepare(E.baseline("rule", RULE_CFG), FAMILY, record=1, target_mode="policy")
-    nb, nc = cfg.env.num_box_slots, cfg.env.num_cylinder_slots
+    nb, nc = sys_.env.slots["box"], sys_.env.slots["cylinder"]
     layouts = []
     for sign in (1.0, -1.0):
         a = math.radians(25.0) * sign

@@ -20,7 +20,7 @@ from rspt_jax.sim import scenes
 from rspt_jax.sim.camera import CameraConfig, pixel_directions
 from rspt_jax.sim.env import EnvConfig, TrackingEnv, make_mujoco_reference
 
-NB, NC = 24, 16  # default slot budget of EnvConfig
+NB, NC = 24, 16  # the slot budget that holds every shipped family (EnvConfig's default: the family's)
 BATCH = 16  # every vmapped env call uses this batch size (one compile per function)
 NUM_LAYOUTS = 1000  # layouts sampled per family
 FAMILIES = ("flexible_room", "urban_city", "urban_road", "garage", "garage_plus", "garden", "snow_forest")
@@ -41,7 +41,8 @@ class Jitted:
 @functools.cache
 def get_env(target_mode: str = "policy", cam: int = 16) -> Jitted:
     """One env per (target_mode, square camera size), with jitted vmapped functions."""
-    env = TrackingEnv(EnvConfig(target_mode=target_mode, camera=CameraConfig(height=cam, width=cam)))
+    env = TrackingEnv(EnvConfig(target_mode=target_mode, camera=CameraConfig(height=cam, width=cam),
+                                num_box_slots=NB, num_cylinder_slots=NC))
     return Jitted(env=env,
                   reset_with_layout=jax.jit(jax.vmap(env.reset_with_layout)),
                   step=jax.jit(jax.vmap(env.step)),
