@@ -5,7 +5,7 @@
 # Each version is a snapshot of a commit's rspt_jax/ and scenes/ under .variants/<name>/, made
 # here with `bash docs/gpu/variants.sh --make NAME COMMIT` (.variants/ is kept out of git; carry it).
 # On the GPU machine, after the wheel install, from the repository root:
-#   PROFILE="8192" NUM_ENVS="8192 2048" bash docs/gpu/variants.sh v1_scopes v2_dedupe ...
+#   PROFILE="v1_scopes v4_slots" NUM_ENVS="8192" bash docs/gpu/variants.sh v1_scopes v2_dedupe ...
 # Writes $OUT/<name>.json (bench rows) and $OUT/profile.tgz (summaries + optimised HLO).
 set -u
 if [ "${1:-}" = "--make" ]; then
@@ -15,20 +15,18 @@ if [ "${1:-}" = "--make" ]; then
 fi
 export PYTHONUNBUFFERED=1
 NUM_ENVS=${NUM_ENVS:-8192}
-PROFILE=${PROFILE:-}          # num_envs to profile (first variant only), '' = none
+PROFILE=" ${PROFILE:-} "      # names of the variants to profile (jax.profiler trace of one update)
 LIMIT=${LIMIT:-200}           # seconds per variant
 STEPS=${STEPS:-32}
 site=${SITE:-/tmp/site}
-first=1
 for v in "$@"; do
   prof=()
-  if [ -n "$PROFILE" ] && [ $first = 1 ]; then prof=(--profile "/tmp/prof/$v"); fi
+  case "$PROFILE" in *" $v "*) prof=(--profile "/tmp/prof/$v") ;; esac
   echo "== $v"
   # shellcheck disable=SC2086
   PYTHONPATH="$site:$PWD/.variants/$v" timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train \
     --num-envs $NUM_ENVS --depth-sizes 64 --steps "$STEPS" --no-floors --json "$OUT/$v.json" "${prof[@]}" 2>&1 \
     | grep -v "import warp\|import mujoco_warp"
-  first=0
 done
 if [ -d /tmp/prof ]; then
   (cd /tmp/prof && tar czf "$OUT/profile.tgz" --exclude='trace_*' . && cat ./*/*.md)
