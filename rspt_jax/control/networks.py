@@ -176,7 +176,8 @@ class SeqEncoder(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         cell = nn.OptimizedLSTMCell(self.features)
-        (_, h), _ = nn.RNN(cell, return_carry=True)(x)
+        # unrolled: a short fixed-length sequence is straight-line code, no device loop
+        (_, h), _ = nn.RNN(cell, return_carry=True, unroll=x.shape[-2])(x)
         return h
 
 

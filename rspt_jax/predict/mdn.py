@@ -169,7 +169,7 @@ class TrajEncoder(nn.Module):
         if mask is not None:
             m = mask.reshape(x.shape[:2] + (1,)).astype(jnp.float32)
             x = jnp.concatenate([jnp.where(m > 0, x, 0.0), m], axis=-1)
-        out = nn.RNN(nn.OptimizedLSTMCell(self.hidden))(x)
+        out = nn.RNN(nn.OptimizedLSTMCell(self.hidden), unroll=x.shape[1])(x)  # unrolled: no device loop
         return out[:, -1].reshape(lead + (self.hidden,))
 
 
@@ -198,7 +198,7 @@ class RecurrentDecoder(nn.Module):
         step_id = jnp.broadcast_to(jnp.eye(self.steps, dtype=context.dtype), (b, self.steps, self.steps))
         inputs = jnp.concatenate(
             [jnp.broadcast_to(context[:, None], (b, self.steps, context.shape[-1])), step_id], axis=-1)
-        out = nn.RNN(nn.OptimizedLSTMCell(self.hidden))(inputs, initial_carry=(c0, h0))
+        out = nn.RNN(nn.OptimizedLSTMCell(self.hidden), unroll=self.steps)(inputs, initial_carry=(c0, h0))
         return nn.Dense(self.out_dim, name="head")(out)
 
 
