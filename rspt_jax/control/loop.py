@@ -255,7 +255,8 @@ def observe(sys: System, predictor_params, percept: perception.Percept, env_stat
         rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),
                                jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
         gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
-    return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map))
+    # the ground-truth map holds 0 / 1 only: uint8 stores it exactly in a quarter of the bytes
+    return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map.astype(jnp.uint8)))
 
 
 def tracker_batch_obs(cfg: TrainConfig, rec: StepRecord) -> TrackerObs:

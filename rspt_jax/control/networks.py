@@ -70,8 +70,9 @@ class TargetObs:
       rel_pose: (..., 10) float32. ``[x, y, cos, sin, dist]`` of the tracker seen from the
         target (target frame; x, y, dist in m; cos/sin of the tracker's yaw minus the
         target's), then the same five for the target seen from the tracker (tracker frame).
-      local_map: (..., 40, 40, C) float32 with C in {1, 2}. Ground-truth local map around the
-        target (occupancy in [0, 1], optional observed-mask channel).
+      local_map: (..., 40, 40, C) with C in {1, 2}. Ground-truth local map around the
+        target (occupancy in [0, 1], optional observed-mask channel); float32, or uint8 for
+        a 0 / 1 map (the training loop's; the net casts it to float32).
     """
 
     rel_pose: jax.Array
