@@ -114,6 +114,8 @@ class TrackerNetConfig:
       c_inv_scale: ``C_inv`` is divided by this inside the net (default 50 steps = the lost
         termination patience, DESIGN.md, so the input lies in [0, 1] before termination).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7, paper).
+      conv_dtype: dtype the map CNN computes in: "float32" (default) or "bfloat16"
+        (parameters and the features after the CNN stay float32).
     """
 
     use_map: bool = True
@@ -124,6 +126,7 @@ class TrackerNetConfig:
     mlp_features: Sequence[int] = (256, 256)
     c_inv_scale: float = 50.0
     num_actions: int = NUM_ACTIONS
+    conv_dtype: str = "float32"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,6 +142,7 @@ class TargetNetConfig:
       dist_scale: distances/positions of ``rel_pose`` are divided by this (default 2.5 m =
         the expected tracking distance rho*, DESIGN.md).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7).
+      conv_dtype: dtype the map CNN computes in (as the tracker's).
     """
 
     use_map: bool = True
@@ -147,6 +151,7 @@ class TargetNetConfig:
     mlp_features: Sequence[int] = (256, 256)
     dist_scale: float = 2.5
     num_actions: int = NUM_ACTIONS
+    conv_dtype: str = "float32"
 
 
 def _ortho(scale: float) -> nn.initializers.Initializer:
@@ -154,18 +159,24 @@ def _ortho(scale: float) -> nn.initializers.Initializer:
 
 
 class MapEncoder(nn.Module):
-    """CNN ``(B, H, W, C) -> (B, map_features)``: conv3x3/2 + ReLU layers, dense + ReLU."""
+    """CNN ``(B, H, W, C) -> (B, map_features)``: conv3x3/2 + ReLU layers, dense + ReLU.
+
+    ``conv_dtype`` is the dtype the convolutions compute in (parameters stay float32; the
+    features come out as float32)."""
 
     conv_features: Sequence[int] = (16, 32, 32)
     map_features: int = 128
+    conv_dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
+        dtype = jnp.dtype(self.conv_dtype)
+        x = x.astype(dtype)
         for f in self.conv_features:
-            x = nn.Conv(f, (3, 3), strides=(2, 2), padding="SAME",
+            x = nn.Conv(f, (3, 3), strides=(2, 2), padding="SAME", dtype=dtype,
                         kernel_init=_ortho(math.sqrt(2.0)))(x)
             x = nn.relu(x)
-        x = x.reshape(x.shape[0], -1)
+        x = x.reshape(x.shape[0], -1).astype(jnp.float32)
         return nn.relu(nn.Dense(self.map_features, kernel_init=_ortho(math.sqrt(2.0)))(x))
 
 
@@ -216,7 +227,7 @@ class TrackerNet(nn.Module):
         feats = [vis]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, name="map_enc")(m))
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, name="map_enc")(m))
         if cfg.use_pred:
             p = _flat(obs.pred, 2).astype(jnp.float32)
             feats.append(SeqEncoder(cfg.rnn_features, name="traj_enc")(p))
@@ -239,7 +250,7 @@ class TargetNet(nn.Module):
         feats = [jnp.where(is_length, pose / cfg.dist_scale, pose)]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, name="map_enc")(m))
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, name="map_enc")(m))
         logits, value = _ActorCriticHead(cfg.mlp_features, cfg.num_actions, name="head")(
             jnp.concatenate(feats, axis=-1))
         return logits.reshape(*lead, cfg.num_actions), value.reshape(lead)
