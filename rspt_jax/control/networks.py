@@ -37,6 +37,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from rspt_jax.layers import StridedConv
 from rspt_jax.sim.actions import NUM_ACTIONS
 
 
@@ -116,6 +117,8 @@ class TrackerNetConfig:
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7, paper).
       conv_dtype: dtype the map CNN computes in: "float32" (default) or "bfloat16"
         (parameters and the features after the CNN stay float32).
+      conv_impl: how its convolutions are computed: "lax" (default, cuDNN on a GPU) or
+        "im2col" (a matmul over the nine taps; the same function, rspt_jax/layers.py).
     """
 
     use_map: bool = True
@@ -127,6 +130,7 @@ class TrackerNetConfig:
     c_inv_scale: float = 50.0
     num_actions: int = NUM_ACTIONS
     conv_dtype: str = "float32"
+    conv_impl: str = "lax"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,6 +147,7 @@ class TargetNetConfig:
         the expected tracking distance rho*, DESIGN.md).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7).
       conv_dtype: dtype the map CNN computes in (as the tracker's).
+      conv_impl: how its convolutions are computed (as the tracker's).
     """
 
     use_map: bool = True
@@ -152,6 +157,7 @@ class TargetNetConfig:
     dist_scale: float = 2.5
     num_actions: int = NUM_ACTIONS
     conv_dtype: str = "float32"
+    conv_impl: str = "lax"
 
 
 def _ortho(scale: float) -> nn.initializers.Initializer:
@@ -162,19 +168,19 @@ class MapEncoder(nn.Module):
     """CNN ``(B, H, W, C) -> (B, map_features)``: conv3x3/2 + ReLU layers, dense + ReLU.
 
     ``conv_dtype`` is the dtype the convolutions compute in (parameters stay float32; the
-    features come out as float32)."""
+    features come out as float32); ``conv_impl`` how (:class:`rspt_jax.layers.StridedConv`)."""
 
     conv_features: Sequence[int] = (16, 32, 32)
     map_features: int = 128
     conv_dtype: str = "float32"
+    conv_impl: str = "lax"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         dtype = jnp.dtype(self.conv_dtype)
         x = x.astype(dtype)
-        for f in self.conv_features:
-            x = nn.Conv(f, (3, 3), strides=(2, 2), padding="SAME", dtype=dtype,
-                        kernel_init=_ortho(math.sqrt(2.0)))(x)
+        for i, f in enumerate(self.conv_features):
+            x = StridedConv(f, _ortho(math.sqrt(2.0)), self.conv_impl, dtype, name=f"Conv_{i}")(x)
             x = nn.relu(x)
         x = x.reshape(x.shape[0], -1).astype(jnp.float32)
         return nn.relu(nn.Dense(self.map_features, kernel_init=_ortho(math.sqrt(2.0)))(x))
@@ -227,7 +233,7 @@ class TrackerNet(nn.Module):
         feats = [vis]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, name="map_enc")(m))
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl, name="map_enc")(m))
         if cfg.use_pred:
             p = _flat(obs.pred, 2).astype(jnp.float32)
             feats.append(SeqEncoder(cfg.rnn_features, name="traj_enc")(p))
@@ -250,7 +256,7 @@ class TargetNet(nn.Module):
         feats = [jnp.where(is_length, pose / cfg.dist_scale, pose)]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, name="map_enc")(m))
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl, name="map_enc")(m))
         logits, value = _ActorCriticHead(cfg.mlp_features, cfg.num_actions, name="head")(
             jnp.concatenate(feats, axis=-1))
         return logits.reshape(*lead, cfg.num_actions), value.reshape(lead)

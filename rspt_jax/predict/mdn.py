@@ -31,6 +31,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from rspt_jax.layers import StridedConv
 from rspt_jax.predict.gmm import GMM
 
 KINDS = ("mdn", "kf", "regression")
@@ -76,6 +77,8 @@ class PredictorConfig:
         learning_rate: Adam step size of the predictor's own optimizer. Default 3e-4 (our
             choice; the paper gives none).
         max_grad_norm: global-norm gradient clip. Default 1.0 (our choice).
+        conv_impl: how E_map's convolutions are computed: "lax" (default, cuDNN on a GPU) or
+            "im2col" (a matmul over the nine taps; the same function, rspt_jax/layers.py).
     """
 
     kind: str = "mdn"
@@ -99,6 +102,7 @@ class PredictorConfig:
     kf_init_vel_std: float = 1.5
     learning_rate: float = 3e-4
     max_grad_norm: float = 1.0
+    conv_impl: str = "lax"
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -135,17 +139,19 @@ class MapEncoder(nn.Module):
     Attributes:
         channels: output channels of the 3x3 stride-2 convolutions (ReLU).
         features: size of the final dense layer (ReLU).
+        conv_impl: how the convolutions are computed (:class:`rspt_jax.layers.StridedConv`).
     """
 
     channels: tuple[int, ...] = (16, 32, 32)
     features: int = 128
+    conv_impl: str = "lax"
 
     @nn.compact
     def __call__(self, grid_map: jax.Array) -> jax.Array:
         x, lead = _flatten_lead(grid_map.astype(jnp.float32), 3)
         x = jnp.concatenate([2.0 * x[..., :1] - 1.0, x[..., 1:]], axis=-1)
-        for c in self.channels:
-            x = nn.relu(nn.Conv(c, (3, 3), strides=(2, 2), padding="SAME")(x))
+        for i, c in enumerate(self.channels):
+            x = nn.relu(StridedConv(c, impl=self.conv_impl, name=f"Conv_{i}")(x))
         x = nn.relu(nn.Dense(self.features)(x.reshape((x.shape[0], -1))))
         return x.reshape(lead + (self.features,))
 
@@ -229,7 +235,7 @@ class ContextEncoder(nn.Module):
         cfg = self.cfg
         anchor, anyv = last_valid(history, mask)
         rel = (history - anchor[:, None]) / cfg.pos_scale
-        fm = MapEncoder(cfg.map_channels, cfg.map_features, name="E_map")(grid_map)
+        fm = MapEncoder(cfg.map_channels, cfg.map_features, cfg.conv_impl, name="E_map")(grid_map)
         ft = TrajEncoder(cfg.traj_hidden, name="E_traj")(rel, mask)
         ctx = jnp.concatenate(
             [fm, ft, anchor / cfg.pos_scale, anyv[:, None].astype(jnp.float32)], axis=-1)

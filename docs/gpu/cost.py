@@ -1,0 +1,54 @@
+"""XLA's own account of one training update, without running it: FLOPs, bytes accessed and
+memory of the compiled program (``jit(update).lower(runner).compile()``'s ``cost_analysis()``
+and ``memory_analysis()``), on whatever backend JAX sees (the CPU where no GPU is lent).
+
+    PYTHONPATH=.variants/<name> python docs/gpu/cost.py --num-envs 2048 --json out.json
+
+Works with any version of the code that has ``rspt_jax.control.loop.make_train_parts``, so a
+snapshot of each commit (docs/gpu/variants.sh --make) can be compared with the same script.
+"""
+
+import argparse
+import json
+import os
+import time
+
+import jax
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--num-envs", type=int, default=2048)
+    p.add_argument("--rollout-steps", type=int, default=32)
+    p.add_argument("--depth", type=int, default=64)
+    p.add_argument("--json", default="")
+    a = p.parse_args()
+    from rspt_jax.control.loop import TrainConfig, make_train_parts
+    from rspt_jax.sim.camera import CameraConfig
+    from rspt_jax.sim.env import EnvConfig
+
+    cfg = TrainConfig(env=EnvConfig(target_mode="policy", camera=CameraConfig(height=a.depth, width=a.depth)),
+                      num_envs=a.num_envs, rollout_steps=a.rollout_steps)
+    parts = make_train_parts(cfg)
+    runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
+    t0 = time.perf_counter()
+    compiled = jax.jit(parts["update"], donate_argnums=0).lower(runner).compile()
+    compile_s = time.perf_counter() - t0
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    mem = compiled.memory_analysis()
+    row = {"code": os.environ.get("PYTHONPATH", ""), "backend": jax.default_backend(), "num_envs": a.num_envs,
+           "rollout_steps": a.rollout_steps, "depth": a.depth, "compile_s": round(compile_s, 1),
+           "flops": cost.get("flops"), "bytes_accessed": cost.get("bytes accessed"),
+           "transcendentals": cost.get("transcendentals"),
+           "temp_bytes": getattr(mem, "temp_size_in_bytes", None),
+           "argument_bytes": getattr(mem, "argument_size_in_bytes", None),
+           "output_bytes": getattr(mem, "output_size_in_bytes", None)}
+    print(json.dumps(row))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(row, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
