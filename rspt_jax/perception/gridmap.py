@@ -31,7 +31,9 @@ Update (one frame, :func:`update_map`):
   Cells behind a short obstacle that higher rays pass over therefore stay unknown.
 * Per cell and frame, at most one observation: ``+l_hit`` if it got at least ``min_hits``
   hit points, else ``+l_miss`` if a free sample fell in it (a hit wins over free space, so
-  a ray never clears the cell it ends in), else nothing; log-odds are clamped to
+  a ray never clears the cell it ends in), else nothing (with ``min_hits = 1`` one scatter
+  decides all of it: each point and sample writes a code by maximum, hit > held > free;
+  :func:`frame_evidence_max`); log-odds are clamped to
   ``[l_min, l_max]``; ``n_obs`` counts the frames that touched the cell. Unseen cells keep
   the prior 0 and ``n_obs = 0``.
 
@@ -146,6 +148,43 @@ def _count(idx: jax.Array, valid: jax.Array, size: int) -> jax.Array:
     return jnp.zeros(size, jnp.int32).at[flat].add(1, mode="drop")
 
 
+def frame_evidence_counts(hit_idx, in_band, exclude, free_idx, free_ok, size: int, min_hits: int):
+    """One frame's evidence per cell from counts: ``(hit, seen_free)`` (size,) bool.
+
+    A cell is hit with at least ``min_hits`` hit points (pixels outside ``exclude``), held (no
+    evidence) when it holds an excluded pixel's point and is not hit, seen free when a free
+    sample fell in it and it is neither. Indices ``size`` (outside the grid) are dropped.
+    """
+    if exclude is None:
+        hits, held = _count(hit_idx, in_band, size), None
+    else:  # one scatter: channel 0 counts hit points, channel 1 the excluded pixels' points
+        both = _count(2 * hit_idx + exclude.astype(jnp.int32), in_band, 2 * size).reshape(size, 2)
+        hits, held = both[:, 0], both[:, 1] > 0
+    hit = hits >= min_hits
+    seen_free = (_count(free_idx, free_ok, size) > 0) & ~hit
+    if held is not None:
+        seen_free = seen_free & ~held
+    return hit, seen_free
+
+
+_FREE, _HELD, _HIT = 1, 2, 3  # evidence codes of frame_evidence_max, in order of precedence
+
+
+def frame_evidence_max(hit_idx, in_band, exclude, free_idx, free_ok, size: int, min_hits: int = 1):
+    """:func:`frame_evidence_counts` for ``min_hits == 1`` with one scatter: every hit point,
+    excluded point and free sample writes its code (hit 3 > held 2 > free 1) into one array by
+    maximum, so a cell's code says which evidence wins there."""
+    if min_hits != 1:
+        raise ValueError("frame_evidence_max needs min_hits == 1; use frame_evidence_counts")
+    point_code = jnp.full(hit_idx.shape, _HIT, jnp.int32)
+    if exclude is not None:
+        point_code = jnp.where(exclude, _HELD, point_code)
+    idx = jnp.concatenate([jnp.where(in_band, hit_idx, size).ravel(), jnp.where(free_ok, free_idx, size).ravel()])
+    code = jnp.concatenate([point_code.ravel(), jnp.full(free_idx.size, _FREE, jnp.int32)])
+    best = jnp.zeros(size, jnp.int32).at[idx].max(code, mode="drop")
+    return best == _HIT, best == _FREE
+
+
 def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Array,
                cfg: GridMapConfig, exclude: jax.Array | None = None) -> GridMapState:
     """Fuse one depth image into the map.
@@ -168,11 +207,6 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     hdist = depth * horiz
     in_band = valid & (pts[..., 2] >= cfg.z_min) & (pts[..., 2] <= cfg.z_max) & (hdist <= cfg.max_range)
     hit_idx, _ = world_cell_index(ego_to_world(pose, pts[..., :2]), cfg)
-    if exclude is None:
-        hits, held = _count(hit_idx, in_band, size), None
-    else:  # one scatter: channel 0 counts hit points, channel 1 the excluded pixels' points
-        both = _count(2 * hit_idx + exclude.astype(jnp.int32), in_band, 2 * size).reshape(size, 2)
-        hits, held = both[:, 0], both[:, 1] > 0
 
     slope = -yn / horiz
     exit_up = (cfg.z_max - cfg.mount_height) / jnp.where(slope > 0, slope, 1.0)
@@ -190,12 +224,9 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     dir_col = jnp.stack([jnp.ones_like(xn_col), -xn_col], -1) / horiz[0][:, None]
     samples = s[None, :, None] * dir_col[:, None, :]
     free_idx, _ = world_cell_index(ego_to_world(pose, samples), cfg)
-    free = _count(free_idx, s[None, :] < free_len[:, None], size)
-
-    hit = hits >= cfg.min_hits
-    seen_free = (free > 0) & ~hit
-    if held is not None:
-        seen_free = seen_free & ~held
+    evidence = frame_evidence_max if cfg.min_hits == 1 else frame_evidence_counts
+    hit, seen_free = evidence(hit_idx, in_band, exclude, free_idx, s[None, :] < free_len[:, None], size,
+                              cfg.min_hits)
     delta = jnp.where(hit, cfg.l_hit, jnp.where(seen_free, cfg.l_miss, 0.0)).astype(jnp.float32)
     touched = (hit | seen_free).astype(jnp.int32)
     shape = state.logodds.shape

@@ -188,3 +188,22 @@ def test_a_padded_target_box_does_not_erase_the_wall_behind():
     wall = np.asarray(first.logodds) > 0
     assert wall.sum() > 10
     np.testing.assert_array_less(np.asarray(first.logodds)[wall] - 1e-6, np.asarray(second.logodds)[wall] + 1e-6)
+
+
+def test_one_scatter_evidence_equals_the_counts():
+    """The map update's one-scatter evidence (codes by maximum) gives the per-cell hit / seen-free
+    masks of the counting rule, with and without an excluded box, on random frames whose points
+    crowd into few cells (duplicates, every precedence case) and partly leave the grid."""
+    rng = np.random.default_rng(0)
+    size = 200
+    for trial in range(20):
+        hit_idx = jnp.asarray(rng.integers(0, size + 1, (16, 16)), jnp.int32)  # size = outside
+        in_band = jnp.asarray(rng.uniform(size=(16, 16)) < 0.3)
+        exclude = None if trial % 2 else jnp.asarray(rng.uniform(size=(16, 16)) < 0.3)
+        free_idx = jnp.asarray(rng.integers(0, size + 1, (16, 40)), jnp.int32)
+        free_ok = jnp.asarray(rng.uniform(size=(16, 40)) < 0.5)
+        ref = gm.frame_evidence_counts(hit_idx, in_band, exclude, free_idx, free_ok, size, 1)
+        got = gm.frame_evidence_max(hit_idx, in_band, exclude, free_idx, free_ok, size, 1)
+        for a, b in zip(got, ref):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert 0 < int(ref[0].sum()) < size and int(ref[1].sum()) > 0
