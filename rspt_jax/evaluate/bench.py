@@ -510,6 +510,7 @@ class BenchArgs:
       plot_from: draw ``plot`` from this JSON (written by ``--json``) and measure nothing.
       profile: directory for a ``jax.profiler`` trace of one timed call of each train-stage row
         and its per-stage summary (rspt_jax/evaluate/profile.py; '' = none).
+      sets: ``KEY=VALUE`` overrides of the train stages' TrainConfig (dotted field paths).
     """
 
     stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train", PREDICTOR_STAGE)
@@ -530,6 +531,7 @@ class BenchArgs:
     plot: str = ""
     plot_from: str = ""
     profile: str = ""
+    sets: tuple[str, ...] = ()
 
 
 def _peak_bytes():
@@ -634,6 +636,49 @@ def time_stage(stage: str, num_envs: int, size: int | None, args: BenchArgs,
     }
 
 
+def _parse_value(text: str, current: Any) -> Any:
+    """``text`` as a value of the type of ``current`` (bool, int, float, str; None: a number if
+    it reads as one, ``none`` for None, else the string)."""
+    if text.lower() == "none":
+        return None
+    if isinstance(current, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"expected true or false, got {text!r}")
+        return text.lower() in ("true", "1")
+    if isinstance(current, (int, float)) or current is None:
+        for conv in ((int, float) if not isinstance(current, float) else (float,)):
+            try:
+                return conv(text)
+            except ValueError:
+                pass
+        if current is not None:
+            raise ValueError(f"expected a number, got {text!r}")
+    return text
+
+
+def apply_overrides(cfg: Any, sets: Sequence[str]) -> Any:
+    """``cfg`` (a frozen dataclass tree) with ``KEY=VALUE`` overrides, KEY a dotted field path
+    (``tracker_net.conv_impl=im2col``, ``env.substeps=2``); raises ValueError naming the key."""
+    for item in sets:
+        key, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+        path = key.split(".")
+
+        def replace(node, names):
+            if not dataclasses.is_dataclass(node) or names[0] not in {f.name for f in dataclasses.fields(node)}:
+                raise ValueError(f"--set {item!r}: no field {names[0]!r} in {type(node).__name__}")
+            value = getattr(node, names[0])
+            try:
+                new = _parse_value(text, value) if len(names) == 1 else replace(value, names[1:])
+            except ValueError as e:
+                raise ValueError(f"--set {item!r}: {e}") from None if len(names) == 1 else e
+            return dataclasses.replace(node, **{names[0]: new})
+
+        cfg = replace(cfg, path)
+    return cfg
+
+
 def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
                      caster: str = CameraConfig().caster) -> dict:
     """Times the acting rollout ("policies") or the whole update ("train") of make_train."""
@@ -642,6 +687,7 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
                                     camera=CameraConfig(height=size, width=size, caster=caster)),
                       num_envs=num_envs, rollout_steps=args.steps, seed=args.seed)
+    cfg = apply_overrides(cfg, args.sets)
     parts = make_train_parts(cfg)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
     run = jax.jit(fn, donate_argnums=(0,))
@@ -677,7 +723,8 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
             "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
-            "_work": work, **({"profile": profiled} if profiled else {})}
+            "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
+            **({"profile": profiled} if profiled else {})}
 
 
 # ============================================================================= predictor stage
@@ -966,6 +1013,9 @@ def main(argv=None) -> int:
     p.add_argument("--profile", default=d.profile, metavar="DIR",
                    help="train stages: trace one more call of each row with jax.profiler and write its "
                         "per-stage summary (DIR/<row>.md, .json, optimised HLO) beside the trace")
+    p.add_argument("--set", dest="sets", nargs="+", default=list(d.sets), metavar="KEY=VALUE",
+                   help="train stages: override TrainConfig fields by dotted path, e.g. "
+                        "tracker_net.conv_impl=im2col env.substeps=2")
     ns = p.parse_args(argv)
     if ns.plot:
         out_dir = os.path.dirname(os.path.abspath(ns.plot))
@@ -991,7 +1041,11 @@ def main(argv=None) -> int:
                      substeps=tuple(ns.substeps), casters=tuple(ns.casters), family=ns.family, seed=ns.seed, json=ns.json,
                      predictor=tuple(ns.predictor), predictor_batch=tuple(ns.predictor_batch),
                      predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot,
-                     profile=ns.profile)
+                     profile=ns.profile, sets=tuple(ns.sets))
+    try:
+        apply_overrides(TrainConfig(), args.sets)
+    except ValueError as e:
+        p.error(str(e))
     dev = jax.devices()[0]
     header = {"device": getattr(dev, "device_kind", str(dev)), "platform": dev.platform,
               "jax": jax.__version__, "python": platform.python_version(),

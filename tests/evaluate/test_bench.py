@@ -262,3 +262,18 @@ def test_plot_flag_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         B.main(["--plot-from", src, "--plot", str(tmp_path / "no" / "dir" / "x.png")])
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_set_overrides_reach_the_train_config_and_reject_nonsense():
+    from rspt_jax.control.loop import TrainConfig
+    from rspt_jax.evaluate.bench import apply_overrides
+
+    cfg = apply_overrides(TrainConfig(), ["tracker_net.conv_impl=im2col", "env.substeps=2", "adversarial=false",
+                                          "env.num_box_slots=24", "tracker_ppo.lr=1e-3"])
+    assert (cfg.tracker_net.conv_impl, cfg.env.substeps, cfg.adversarial) == ("im2col", 2, False)
+    assert (cfg.env.num_box_slots, cfg.tracker_ppo.lr) == (24, 1e-3)
+    assert TrainConfig().tracker_net.conv_impl == "lax"  # the default is untouched
+    for bad, msg in ((["nope=1"], "no field 'nope'"), (["env.substeps=x"], "expected a number"),
+                     (["env"], "KEY=VALUE"), (["adversarial=maybe"], "true or false")):
+        with pytest.raises(ValueError, match=msg):
+            apply_overrides(TrainConfig(), bad)
