@@ -22,6 +22,8 @@ def main():
     p.add_argument("--rollout-steps", type=int, default=32)
     p.add_argument("--depth", type=int, default=64)
     p.add_argument("--json", default="")
+    p.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE",
+                   help="TrainConfig overrides (as the benchmark's --set)")
     a = p.parse_args()
     from rspt_jax.control.loop import TrainConfig, make_train_parts
     from rspt_jax.sim.camera import CameraConfig
@@ -29,6 +31,10 @@ def main():
 
     cfg = TrainConfig(env=EnvConfig(target_mode="policy", camera=CameraConfig(height=a.depth, width=a.depth)),
                       num_envs=a.num_envs, rollout_steps=a.rollout_steps)
+    if a.sets:
+        from rspt_jax.evaluate.bench import apply_overrides
+
+        cfg = apply_overrides(cfg, a.sets)
     parts = make_train_parts(cfg)
     runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
     t0 = time.perf_counter()
@@ -37,7 +43,7 @@ def main():
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     mem = compiled.memory_analysis()
-    row = {"code": os.environ.get("PYTHONPATH", ""), "backend": jax.default_backend(), "num_envs": a.num_envs,
+    row = {"code": os.path.basename(os.environ.get("PYTHONPATH", "").rstrip("/")), "sets": a.sets, "backend": jax.default_backend(), "num_envs": a.num_envs,
            "rollout_steps": a.rollout_steps, "depth": a.depth, "compile_s": round(compile_s, 1),
            "flops": cost.get("flops"), "bytes_accessed": cost.get("bytes accessed"),
            "transcendentals": cost.get("transcendentals"),

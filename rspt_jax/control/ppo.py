@@ -280,7 +280,9 @@ def ppo_update(train_state: TrainState, batch: Transition, key: jax.Array,
     if axis_name is not None:
         key = jax.random.fold_in(key, jax.lax.axis_index(axis_name))
 
-    def grad_step(state: TrainState, mb: Transition):
+    def grad_step(state: TrainState, idx: jax.Array):
+        # the minibatch is gathered here, by index: no permuted copy of the whole batch per epoch
+        mb = jax.tree_util.tree_map(lambda x: jnp.take(x, idx, axis=0), flat)
         (_, metrics), grads = jax.value_and_grad(
             lambda p: ppo_loss(apply_fn, p, mb, cfg), has_aux=True)(state.params)
         if axis_name is not None:
@@ -291,10 +293,7 @@ def ppo_update(train_state: TrainState, batch: Transition, key: jax.Array,
 
     def epoch(state: TrainState, epoch_key: jax.Array):
         perm = jax.random.permutation(epoch_key, n)
-        minibatches = jax.tree_util.tree_map(
-            lambda x: jnp.take(x, perm, axis=0).reshape(
-                (cfg.num_minibatches, mb_size) + x.shape[1:]), flat)
-        return jax.lax.scan(grad_step, state, minibatches)
+        return jax.lax.scan(grad_step, state, perm.reshape(cfg.num_minibatches, mb_size))
 
     train_state, metrics = jax.lax.scan(epoch, train_state,
                                         jax.random.split(key, cfg.num_epochs))
