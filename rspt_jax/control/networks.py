@@ -113,7 +113,7 @@ class TrackerNetConfig:
       rnn_features: LSTM hidden size of the prediction encoder (default 64, our choice).
       mlp_features: hidden widths of the shared MLP torso (default (256, 256), our choice).
       c_inv_scale: ``C_inv`` is divided by this inside the net (default 50 steps = the lost
-        termination patience, DESIGN.md, so the input lies in [0, 1] before termination).
+        termination patience, docs/design.md, so the input lies in [0, 1] before termination).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7, paper).
       conv_dtype: dtype the map CNN computes in: "float32" (default) or "bfloat16"
         (parameters and the features after the CNN stay float32).
@@ -138,13 +138,13 @@ class TargetNetConfig:
     """Architecture of :class:`TargetNet`.
 
     Fields:
-      use_map: feed the CNN features of the ground-truth local map (default True, DESIGN.md:
+      use_map: feed the CNN features of the ground-truth local map (default True, docs/design.md:
         target sees "ground-truth relative poses (+ local GT map)").
       conv_features: conv channels of the map CNN (default (16, 32, 32), as the tracker).
       map_features: dense width after the CNN (default 128, as the tracker).
       mlp_features: hidden widths of the MLP torso (default (256, 256), as the tracker).
       dist_scale: distances/positions of ``rel_pose`` are divided by this (default 2.5 m =
-        the expected tracking distance rho*, DESIGN.md).
+        the expected tracking distance rho*, docs/design.md).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7).
       conv_dtype: dtype the map CNN computes in (as the tracker's).
       conv_impl: how its convolutions are computed (as the tracker's).

@@ -78,12 +78,12 @@ class GridMapConfig:
         l_max: upper log-odds clamp. Default 3.476 = logit(0.97) (OctoMap).
         min_hits: hit points a cell needs in one frame to count as hit. Default 1.
         z_min: lower edge of the point height band above the floor, metres. Default 0.1
-            (DESIGN.md).
-        z_max: upper edge of the height band, metres. Default 2.0 (DESIGN.md).
+            (docs/design.md).
+        z_max: upper edge of the height band, metres. Default 2.0 (docs/design.md).
         max_range: horizontal range of the evidence, metres. Default 10 (camera range).
         free_step_m: spacing of the free-space samples along a scan ray, metres. Default
             0.25 (one world cell).
-        mount_height: camera height above the floor, metres. Default 0.8 (DESIGN.md).
+        mount_height: camera height above the floor, metres. Default 0.8 (docs/design.md).
         local_cells: readout cells per side. Default 40 (paper: 40 x 40).
         local_cell_m: readout cell size, metres. Default 0.5 (paper: 50 cm, +-10 m).
         readout_subsamples: sub-samples per readout cell and axis. Default 2

@@ -36,7 +36,7 @@ class HistoryState:
 
 
 def init_history(length: int = 10) -> HistoryState:
-    """Empty history of ``length`` rows (default H = 10, DESIGN.md); also the reset."""
+    """Empty history of ``length`` rows (default H = 10, docs/design.md); also the reset."""
     return HistoryState(pos_world=jnp.zeros((length, 2), jnp.float32), mask=jnp.zeros(length, bool))
 
 

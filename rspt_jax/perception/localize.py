@@ -66,8 +66,8 @@ class LocalizeConfig:
         center_fraction: share of the box width / height around its centre whose depths
             feed the median in :func:`ct`. Default 0.5 (chosen).
         target_radius: metres added along the horizontal ray from the front surface to the
-            target centre. Default 0.3 (the target cylinder's radius, DESIGN.md).
-        mount_height: camera height above the floor, metres. Default 0.8 (DESIGN.md); only
+            target centre. Default 0.3 (the target cylinder's radius, docs/design.md).
+        mount_height: camera height above the floor, metres. Default 0.8 (docs/design.md); only
             used for the 3-D point, the output is 2-D.
     """
 

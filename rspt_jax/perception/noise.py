@@ -25,8 +25,8 @@ Depth noise follows ICL-NUIM (Handa et al., ICRA 2014, Sec. III-C, after Barron 
    rounds the depth to whole cm first; omitted here.)
 
 Pose noise: i.i.d. Gaussian per control step on position (sigma 0.5 m, paper: "Gaussian
-noise with a mean of 0 and a variance of 0.5 meters", read as sigma as in DESIGN.md) and on
-yaw (sigma 2 deg, DESIGN.md "a few degrees"). The noisy pose is what the grid map, the
+noise with a mean of 0 and a variance of 0.5 meters", read as sigma as in docs/design.md) and on
+yaw (sigma 2 deg, docs/design.md "a few degrees"). The noisy pose is what the grid map, the
 history and the visibility state use.
 
 Detector noise lives in :mod:`rspt_jax.perception.localize` (``DetectorConfig``).
@@ -77,7 +77,7 @@ class PoseNoiseConfig:
     Attributes:
         enabled: apply the noise at all. Default False (ground-truth pose).
         sigma_xy: std of the noise on x and on y, metres. Default 0.5 (paper, Robustness).
-        sigma_yaw_deg: std of the noise on yaw, degrees. Default 2 (DESIGN.md: a few degrees).
+        sigma_yaw_deg: std of the noise on yaw, degrees. Default 2 (docs/design.md: a few degrees).
     """
 
     enabled: bool = False

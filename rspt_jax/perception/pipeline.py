@@ -30,7 +30,7 @@ class PerceptionConfig:
       localize: target localisation (detector noise, CT).
       depth_noise: ICL-NUIM depth noise switch and parameters.
       pose_noise: pose noise switch and parameters (sigma 0.5 m, paper).
-      history_length: H past target positions kept (10, DESIGN.md).
+      history_length: H past target positions kept (10, docs/design.md).
       map_excludes_target: pixels inside the detected target box give no occupied cells in
         the grid map (default True; the target moves, and without this its path is drawn
         into M0_t as an occupied trail). With an external ``detection`` the box of the true

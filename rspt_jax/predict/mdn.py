@@ -45,11 +45,11 @@ class PredictorConfig:
         kind: "mdn" (MDN-RNN, the paper's PT), "kf" (constant-velocity Kalman filter, the
             paper's RSPT(KF)) or "regression" (encoders + decoder, one fixed-std component;
             the paper's "simple regression").
-        history_len: H, past positions fed to the predictor. Default 10 (DESIGN.md; the paper
+        history_len: H, past positions fed to the predictor. Default 10 (docs/design.md; the paper
             leaves it open).
-        future_len: F, predicted future steps. Default 10 (DESIGN.md).
+        future_len: F, predicted future steps. Default 10 (docs/design.md).
         num_components: K, mixture components per future step of the MDN. Default 5
-            (DESIGN.md). The KF and regression predictors always output K = 1.
+            (docs/design.md). The KF and regression predictors always output K = 1.
         map_cells: side of the square grid map in cells. Default 40 (paper: 40 x 40, 0.5 m).
         map_in_channels: channels of the grid map. Default 2 (occupancy prob., observed mask).
         map_channels: output channels of the stride-2 3x3 convolutions of E_map.
@@ -64,7 +64,7 @@ class PredictorConfig:
         std_max: upper bound of predicted stds, metres. Default 10 m (half the map width).
         regression_std: fixed std of the regression predictor's single component, metres.
             Default 0.5 m (one map cell); NLL with a fixed std is MSE / (2 std^2) + const.
-        dt: control step, seconds. Default 0.1 s (DESIGN.md, 10 Hz).
+        dt: control step, seconds. Default 0.1 s (docs/design.md, 10 Hz).
         kf_accel_std: KF process noise, std of the white-noise acceleration, m/s^2
             (filterpy ``Q_discrete_white_noise`` with var = kf_accel_std^2). Default 1.0
             (the target changes speed by up to ~1.2 m/s within about a second).

@@ -1,7 +1,7 @@
 """Supervised training of the trajectory predictor, and training windows cut from rollouts.
 
 The MDN-RNN TP of Eq. 1 is trained by the negative log-likelihood of the real future target
-positions collected in the RL rollouts (DESIGN.md), with its own Adam optimizer and global
+positions collected in the RL rollouts (docs/design.md), with its own Adam optimizer and global
 gradient-norm clipping. The regression predictor is trained by the same NLL (with its fixed
 std, that is MSE); the KF predictor has no parameters, its "update" only reports metrics.
 

@@ -52,7 +52,7 @@ class CameraConfig:
       width: image columns W (default 64).
       hfov_deg: horizontal field of view in degrees (90, the visible fan of the paper).
       max_range: metres; rays hitting nothing closer read depth 0 (the map spans +-10 m).
-      mount_height: camera height above the floor in metres (0.8, DESIGN.md).
+      mount_height: camera height above the floor in metres (0.8, docs/design.md).
       caster: "prism" (separable vertical-prism caster, fewer operations per pixel),
         "general" (full 3-D test per ray) or "auto" (default: prism on a GPU / TPU, general
         on the CPU, by :func:`resolve_caster`); all give the same image, see the module

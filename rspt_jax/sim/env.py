@@ -43,7 +43,7 @@ TARGET_MODES = ("policy", "navigate", "random_walk")
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-    """Environment configuration (every constant of DESIGN.md is a field).
+    """Environment configuration (every constant of docs/design.md is a field).
 
     Attributes:
       family: scene family name or path of a family TOML file (train: flexible_room).
