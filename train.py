@@ -19,7 +19,6 @@ process 0 writes logs; all processes take part in checkpointing (untested: no mu
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
@@ -44,170 +43,206 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg, run = cli.parse(argv)
         cli.check(cfg, run, jax.device_count())
+        run_dir = cli.resolve_run_dir(cfg, run)
     except ValueError as e:  # includes FamilyError and UsageError
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
-    return train(cfg, run)
+    return train(cfg, run, run_dir)
 
 
 def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
-def train(cfg, run) -> int:
+class Interrupts:
+    """SIGINT / SIGTERM while training (a context manager, installed before anything is built so a
+    Ctrl-C during initialisation or compiling is seen too). First signal: ``requested`` is set and
+    the loop stops after the current update (with a save). Second: KeyboardInterrupt, deferred
+    to the end of a save in progress (``saving``) so a checkpoint is never left half written."""
+
+    def __init__(self):
+        self.requested = False
+        self.saving = False
+        self._abort = False
+
+    def _on_signal(self, signum, frame):
+        if not self.requested:
+            self.requested = True
+            print("\nCtrl-C/SIGTERM: stopping after this update with a save (press Ctrl-C again to abort "
+                  "without saving)", file=sys.stderr)
+        elif self.saving:
+            self._abort = True
+        else:
+            raise KeyboardInterrupt
+
+    def saved(self) -> None:
+        """Ends a save: a second signal that came during it aborts now."""
+        self.saving = False
+        if self._abort:
+            raise KeyboardInterrupt
+
+    def __enter__(self):
+        self._old = (signal.signal(signal.SIGINT, self._on_signal), signal.signal(signal.SIGTERM, self._on_signal))
+        return self
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self._old[0])
+        signal.signal(signal.SIGTERM, self._old[1])
+        return False
+
+
+def initial_state(cfg, run_dir: str, resuming: bool, init):
+    """The runner to start from: restored from the run's latest checkpoint, or fresh from the seed.
+    Both are placed on the device(s) the same way (see ``checkpoint.place``), so a resumed run
+    reuses the fresh run's compiled update."""
+    import jax
+
+    from rspt_jax.control import checkpoint as ckpt
+
+    if resuming:
+        _, runner = ckpt.restore(run_dir, cfg=cfg, init=init)
+    else:
+        runner = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
+    return ckpt.place(runner)
+
+
+def _row(runner, metrics: dict, sps: float, u: int) -> dict:
+    return {"update": u, "env_steps": float(runner.env_steps), "env_steps_per_s": sps, "wall_time": time.time(),
+            **metrics}
+
+
+def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved) -> str:
+    lower = f"--tracker-ppo.lr {cfg.tracker_ppo.lr / 3:.2g} --target-ppo.lr {cfg.target_ppo.lr / 3:.2g}"
+    if last_saved is None:
+        return (f"train.py: non-finite values at update {u} ({what}) before the first checkpoint; nothing was "
+                f"saved. Start a new run under another --name with a lower learning rate, e.g. {lower}")
+    return (f"train.py: non-finite values at update {u} ({what}); stopped without saving this state. Resume from "
+            f"the last good checkpoint ({run_dir}/checkpoints/{last_saved}) with a lower learning rate: "
+            f"python train.py --resume {run_dir} {lower}")
+
+
+def train(cfg, run, run_dir: str) -> int:
     import jax
     from tqdm import tqdm
 
     from rspt_jax.control import checkpoint as ckpt
     from rspt_jax.control.loop import make_mesh, make_train, shard_runner
+    from rspt_jax.control.runlog import RunLog
 
     lead = jax.process_index() == 0
-    if run.resume is not None:
-        run_dir = run.resume.rstrip("/")
-    else:
-        run_dir = os.path.join(run.runs_dir, run.name or cli_default_name(cfg))
-        if ckpt.latest_step(run_dir) is not None:
-            print(f"train.py: error: {run_dir} already holds checkpoints: pass --resume {run_dir} to continue "
-                  "it, or pick another --name", file=sys.stderr)
-            return 2
-    if lead:
-        ckpt.save_config(run_dir, cfg)
+    resuming = run.resume is not None
     resume_hint = f"python train.py --resume {run_dir}"
-
-    _, init, update = make_train(cfg)
-    saver = ckpt.Checkpointer(run_dir, cfg)
-    try:
-        if run.resume is not None and saver.latest_step() is not None:
-            _, runner = ckpt.restore(run_dir, cfg=cfg, init=init)
-            print(f"resumed {run_dir} at update {int(runner.update)}")
-        else:
-            runner = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
-    except ckpt.CheckpointError as e:
-        print(f"train.py: error: {e}", file=sys.stderr)
-        return 2
-    if jax.device_count() > 1:
-        runner = shard_runner(runner, make_mesh())
-    step_fn = jax.jit(update, donate_argnums=0)
-
-    start = int(jax.device_get(runner.update))
-    end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)
-    if start >= end:
-        print(f"{run_dir} is already at update {start} of {cfg.num_updates}; raise --total-env-steps to go on")
-        return 0
-
-    writer = csv_file = csv_writer = None
-    if lead:
-        from tensorboardX import SummaryWriter
-
-        writer = SummaryWriter(run_dir)
-        csv_path = os.path.join(run_dir, "metrics.csv")
-        csv_file = open(csv_path, "a", newline="")
-        new_csv = csv_file.tell() == 0
-
-    # First Ctrl-C: finish the current update, save, stop. Second: abort at once.
-    stop = {"requested": False}
-
-    def on_sigint(signum, frame):
-        if stop["requested"]:
-            raise KeyboardInterrupt
-        stop["requested"] = True
-        print("\nCtrl-C/SIGTERM: saving after this update (press Ctrl-C again to abort without saving)", file=sys.stderr)
-
-    old_handler = signal.signal(signal.SIGINT, on_sigint)
-    old_term = signal.signal(signal.SIGTERM, on_sigint)  # preemption / timeout: save too
-    bar = tqdm(total=end, initial=start, unit="upd", disable=run.no_progress or not lead, dynamic_ncols=True)
-    if start == 0 and lead:
-        print(f"compiling the update ({cfg.num_envs} envs x {cfg.rollout_steps} steps); "
-              "this takes a while the first time", file=sys.stderr)
-    last_saved = saver.latest_step()
-    rc = 0
-    t_prev = time.perf_counter()
-    try:
-        for i in range(start, end):
+    runner = saver = log = bar = done = last_saved = metrics = None
+    with Interrupts() as stop:
+        try:
+            _, init, update = make_train(cfg)
             try:
-                runner, metrics = step_fn(runner)
-                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                finite = bool(ckpt.params_finite(runner))
-            except jax.errors.JaxRuntimeError as e:
-                if ckpt.is_oom(e):
-                    print(f"\ntrain.py: out of device memory with --num-envs {cfg.num_envs}: lower --num-envs "
-                          f"(e.g. {max(cfg.num_envs // 2, 1)}) or --rollout-steps; last checkpoint: "
-                          f"{_last(run_dir, last_saved)}", file=sys.stderr)
-                    rc = 3
-                    return rc
-                raise
-            bad = ckpt.nonfinite_metrics(metrics)
-            if bad or not finite:
-                what = ", ".join(bad) if bad else "parameters"
-                print(f"\ntrain.py: non-finite values at update {i + 1} ({what}); stopped without saving this "
-                      f"state. Last good checkpoint: {_last(run_dir, last_saved)}. Try a lower learning rate, "
-                      f"e.g. --tracker-ppo.lr {cfg.tracker_ppo.lr / 3:.2g} --target-ppo.lr "
-                      f"{cfg.target_ppo.lr / 3:.2g}, and resume with: {resume_hint}", file=sys.stderr)
-                rc = 4
-                return rc
-            now = time.perf_counter()
-            sps = cfg.steps_per_update / max(now - t_prev, 1e-9)
-            t_prev = now
-            u = i + 1
-            if lead:
-                bar.update(1)
-                bar.set_postfix(sps=f"{sps:.0f}", ret=_fmt(metrics["episode/return_tracker"]),
-                                succ=_fmt(metrics["episode/success"]), r=_fmt(metrics["step/reward_tracker"]))
-                if u % run.log_every == 0 or u == end:
-                    row = {"update": u, "env_steps": float(runner.env_steps), "env_steps_per_s": sps,
-                           "wall_time": time.time(), **metrics}
-                    for k, v in row.items():
-                        if k not in ("update", "wall_time"):
-                            writer.add_scalar(k, v, u)
-                    if csv_writer is None:
-                        csv_writer = csv.DictWriter(csv_file, fieldnames=list(row))
-                        if new_csv:
-                            csv_writer.writeheader()
-                    csv_writer.writerow(row)
-                    csv_file.flush()
-                    if run.no_progress:
-                        print(f"update {u}/{end} env_steps {row['env_steps']:.0f} sps {sps:.0f} "
-                              f"return {_fmt(metrics['episode/return_tracker'])} "
-                              f"success {_fmt(metrics['episode/success'])} "
-                              f"reward/step {_fmt(metrics['step/reward_tracker'])}", flush=True)
-            if u % run.checkpoint_every == 0 or u == end:
-                last_saved = saver.save(runner)
-            if stop["requested"]:
-                last_saved = saver.save(runner)
-                print(f"interrupted; resume with: {resume_hint}", file=sys.stderr)
+                runner = initial_state(cfg, run_dir, resuming, init)
+            except ckpt.CheckpointError as e:
+                print(f"train.py: error: {e}", file=sys.stderr)
+                return 2
+            if resuming:
+                print(f"resumed {run_dir} at update {int(runner.update)}")
+            if jax.device_count() > 1:
+                runner = shard_runner(runner, make_mesh())
+            step_fn = jax.jit(update, donate_argnums=0)
+
+            start = int(jax.device_get(runner.update))
+            end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)
+            if start >= end:
+                print(f"{run_dir} is already at update {start} of {cfg.num_updates}; raise --total-env-steps to go on")
+                return 0
+            if stop.requested:
+                print("interrupted before the first update: " + (f"{run_dir} is unchanged" if resuming
+                                                                 else "nothing was written"), file=sys.stderr)
                 return 130
-    except KeyboardInterrupt:
-        # second Ctrl-C (or one during compile): save only a state whose buffers are still alive
-        alive = not any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree_util.tree_leaves(runner))
-        if alive and int(jax.device_get(runner.update)) > (last_saved or 0):
-            last_saved = saver.save(runner)
-        print(f"\ninterrupted; resume with: {resume_hint}" if last_saved is not None
-              else "\ninterrupted before the first checkpoint; start again (nothing to resume)", file=sys.stderr)
-        return 130
-    finally:
-        signal.signal(signal.SIGINT, old_handler)
-        signal.signal(signal.SIGTERM, old_term)
-        bar.close()
-        saver.close()
-        if writer is not None:
-            writer.close()
-            csv_file.close()
+            if lead:
+                if not resuming:  # a resume's config.json is rewritten with its first checkpoint
+                    ckpt.save_config(run_dir, cfg)
+                log = RunLog(run_dir, start)
+            saver = ckpt.Checkpointer(run_dir, cfg)
+            last_saved = saver.latest_step()
+
+            def save(r) -> int:
+                stop.saving = True
+                if log is not None:
+                    log.flush()  # every row up to this checkpoint is on disk before the checkpoint is
+                step = saver.save(r)
+                stop.saved()
+                return step
+
+            bar = tqdm(total=end, initial=start, unit="upd", disable=run.no_progress or not lead, dynamic_ncols=True)
+            if start == 0 and lead:
+                print(f"compiling the update ({cfg.num_envs} envs x {cfg.rollout_steps} steps); "
+                      "this takes a while the first time", file=sys.stderr)
+            t_prev = time.perf_counter()
+            for i in range(start, end):
+                try:
+                    runner, metrics = step_fn(runner)
+                    metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                    finite = bool(ckpt.params_finite(runner))
+                except jax.errors.JaxRuntimeError as e:
+                    if ckpt.is_oom(e):
+                        print(f"\ntrain.py: out of device memory with --num-envs {cfg.num_envs}: lower --num-envs "
+                              f"(e.g. {max(cfg.num_envs // 2, 1)}) or --rollout-steps; last checkpoint: "
+                              f"{_last(run_dir, last_saved)}", file=sys.stderr)
+                        return 3
+                    raise
+                bad = ckpt.nonfinite_metrics(metrics)
+                if bad or not finite:
+                    print("\n" + _nonfinite_message(i + 1, ", ".join(bad) if bad else "parameters", cfg, run_dir,
+                                                    last_saved), file=sys.stderr)
+                    return 4
+                now = time.perf_counter()
+                sps = cfg.steps_per_update / max(now - t_prev, 1e-9)
+                t_prev = now
+                u = i + 1
+                done = (u, _row(runner, metrics, sps, u))
+                must_save = u % run.checkpoint_every == 0 or u == end or stop.requested
+                if lead:
+                    bar.update(1)
+                    bar.set_postfix(sps=f"{sps:.0f}", ret=_fmt(metrics["episode/return_tracker"]),
+                                    succ=_fmt(metrics["episode/success"]), r=_fmt(metrics["step/reward_tracker"]))
+                    if u % run.log_every == 0 or must_save:  # every checkpoint has its row
+                        log.write(*done)
+                        if run.no_progress:
+                            print(f"update {u}/{end} env_steps {done[1]['env_steps']:.0f} sps {sps:.0f} "
+                                  f"return {_fmt(metrics['episode/return_tracker'])} "
+                                  f"success {_fmt(metrics['episode/success'])} "
+                                  f"reward/step {_fmt(metrics['step/reward_tracker'])}", flush=True)
+                if must_save:
+                    last_saved = save(runner)
+                if stop.requested:
+                    print(f"interrupted; resume with: {resume_hint}", file=sys.stderr)
+                    return 130
+        except KeyboardInterrupt:
+            # second Ctrl-C: save only a finished update whose buffers are still alive (with its row)
+            alive = runner is not None and saver is not None and \
+                not any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree_util.tree_leaves(runner))
+            if alive and done is not None and done[0] == int(jax.device_get(runner.update)) > (last_saved or 0):
+                if log is not None and log.last_update < done[0]:
+                    log.write(*done)
+                last_saved = save(runner)
+            print(f"\ninterrupted; resume with: {resume_hint}" if last_saved is not None
+                  else "\ninterrupted before the first checkpoint; start again (nothing to resume)", file=sys.stderr)
+            return 130
+        finally:
+            if bar is not None:
+                bar.close()
+            if saver is not None:
+                saver.close()
+            if log is not None:
+                log.close()
     if lead:
         print(f"done: {end} updates, {int(float(runner.env_steps))} env steps; run dir {run_dir}")
         with open(os.path.join(run_dir, "last_metrics.json"), "w") as f:
             json.dump(metrics, f, indent=2)
-    return rc
+    return 0
 
 
 def _last(run_dir: str, step) -> str:
     return f"{run_dir}/checkpoints/{step} (resume with: python train.py --resume {run_dir})" if step is not None \
         else "none (start again)"
-
-
-def cli_default_name(cfg) -> str:
-    from rspt_jax.control.cli import default_name
-
-    return default_name(cfg)
 
 
 if __name__ == "__main__":

@@ -121,8 +121,7 @@ def save_config(run_dir: str, cfg: TrainConfig) -> str:
     """Writes ``run_dir/config.json``; returns its path."""
     os.makedirs(run_dir, exist_ok=True)
     path = os.path.join(run_dir, CONFIG_FILE)
-    with open(path, "w") as f:
-        json.dump(config_to_dict(cfg), f, indent=2)
+    _atomic_write(path, json.dumps(config_to_dict(cfg), indent=2).encode())
     return path
 
 
@@ -232,13 +231,34 @@ def _manager(run_dir: str, create: bool = True):
     return ocp.CheckpointManager(_ckpt_dir(run_dir), options=opts)
 
 
+TMP_MARK = ".orbax-checkpoint-tmp"  # orbax names an unfinished save <step>.orbax-checkpoint-tmp[-<time>]
+
+
+def remove_unfinished_saves(run_dir: str) -> list[str]:
+    """Deletes what an interrupted save left in ``run_dir/checkpoints`` (orbax's temporary step
+    folders, never listed as checkpoints); returns their names."""
+    import shutil
+
+    d = _ckpt_dir(run_dir)
+    gone = sorted(n for n in (os.listdir(d) if os.path.isdir(d) else []) if TMP_MARK in n)
+    for n in gone:
+        shutil.rmtree(os.path.join(d, n), ignore_errors=True)
+    return gone
+
+
 class Checkpointer:
     """Saves the runner state of one run (synchronously: ``update`` donates its input buffers,
-    so nothing may still read them after :meth:`save` returns). Keeps the last 3."""
+    so nothing may still read them after :meth:`save` returns). Keeps the last 3.
+
+    The writer of a run directory: on creation it removes what an interrupted save left
+    behind, and every save also rewrites ``config.json`` (so the folder's config is always the
+    one of its latest checkpoint, also after a resume with overrides)."""
 
     def __init__(self, run_dir: str, cfg: TrainConfig):
         self.run_dir = run_dir
         self.cfg = cfg
+        if jax.process_index() == 0:
+            remove_unfinished_saves(run_dir)
         self._mgr = _manager(run_dir)
 
     def save(self, runner: RunnerState) -> int:
@@ -255,6 +275,7 @@ class Checkpointer:
             meta=ocp.args.JsonSave(meta)), force=True)
         self._mgr.wait_until_finished()
         if jax.process_index() == 0:
+            save_config(self.run_dir, self.cfg)
             export_policy(os.path.join(self.run_dir, POLICY_DIR), self.cfg, runner)
         return step
 

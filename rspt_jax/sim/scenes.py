@@ -153,7 +153,24 @@ class Layout:
 
 NUM_WALLS = 4
 
-_TOP_KEYS = {"name", "split", "description", "arena", "spawn", "groups"}
+_TOP_KEYS = {"name", "split", "description", "arena", "spawn", "groups", "allow_empty"}
+
+# Accepted ranges (inclusive) of every number of a family file; a value outside, NaN or inf fails at load.
+ARENA_SIZE_M = (2.0, 500.0)       # arena.size, each side
+WALL_HEIGHT_M = (0.1, 20.0)       # arena.wall_height
+WALL_THICKNESS_M = (0.01, 5.0)    # arena.wall_thickness
+SPAWN_DISTANCE_M = (0.7, 20.0)    # spawn.distance
+SPAWN_MARGIN_M = (0.3, 50.0)      # spawn.margin
+SPAWN_CLEARANCE_M = (0.3, 20.0)   # spawn.clearance
+SPAWN_TRIES = (1, 64)             # spawn.tries (an integer)
+COUNT = (0, 256)                  # groups[i].count, each end (integers)
+SIZE_M = (0.01, 50.0)             # groups[i].size_x, size_y, height
+SPACING_M = (0.1, 500.0)          # groups[i].spacing, each
+JITTER_M = (0.0, 10.0)            # groups[i].jitter; for grid / rows also <= half the spacing
+KEEP = (0.0, 1.0)                 # groups[i].keep
+COORD_M = (-1000.0, 1000.0)       # groups[i].rows and region coordinates (also inside the arena)
+MAX_GROUP_POINTS = 10_000         # grid / row points of one group
+MAX_LAYOUT_BYTES = 1 << 20        # what drawing one layout allocates per environment (estimate)
 _ARENA_KEYS = {"size", "walls", "wall_height", "wall_thickness"}
 _SPAWN_KEYS = {"distance", "margin", "clearance", "tries"}
 _GROUP_KEYS = {f.name for f in dataclasses.fields(Group)}
@@ -210,95 +227,126 @@ def _check_keys(d: dict, allowed: set, path: str, where: str) -> None:
                        f"unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
-def _pair(v: Any, path: str, field: str, positive: bool = True, ordered: bool = True) -> tuple[float, float]:
-    if isinstance(v, (int, float)):
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _in_range(x: float, lohi, path: str, field: str, what: str = "") -> float:
+    lo, hi = lohi
+    if not math.isfinite(x):
+        raise _err(path, field, f"must be a finite number, got {x}")
+    if not lo <= x <= hi:
+        raise _err(path, field, f"{what}must be in [{lo:g}, {hi:g}], got {x:g}")
+    return float(x)
+
+
+def _pair(v: Any, path: str, field: str, lohi, ordered: bool = True) -> tuple[float, float]:
+    if _is_num(v):
         v = [v, v]
-    if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)):
+    if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(_is_num(x) for x in v)):
         raise _err(path, field, f"expected a number or [lo, hi], got {v!r}")
-    lo, hi = float(v[0]), float(v[1])
+    lo, hi = (_in_range(float(x), lohi, path, field) for x in v)
     if ordered and lo > hi:
         raise _err(path, field, f"lo {lo} > hi {hi}")
-    if positive and lo <= 0:
-        raise _err(path, field, f"sizes must be positive, got {lo}")
     return lo, hi
 
 
-def _num(d: dict, key: str, default: float, path: str, field: str, lo: float = 0.0) -> float:
+def _num(d: dict, key: str, default: float, path: str, field: str, lohi) -> float:
     v = d.get(key, default)
-    if not isinstance(v, (int, float)) or isinstance(v, bool):
+    if not _is_num(v):
         raise _err(path, field, f"expected a number, got {v!r}")
-    if v < lo:
-        raise _err(path, field, f"must be >= {lo}, got {v}")
-    return float(v)
+    return _in_range(float(v), lohi, path, field)
+
+
+def _int(v: Any, path: str, field: str, lohi, what: str) -> int:
+    if not isinstance(v, int) or isinstance(v, bool):
+        raise _err(path, field, f"expected {what}, got {v!r}")
+    if not lohi[0] <= v <= lohi[1]:
+        raise _err(path, field, f"must be in [{lohi[0]}, {lohi[1]}], got {v}")
+    return v
+
+
+def _coords(v: Any, n: int | None, path: str, field: str, what: str) -> tuple[float, ...]:
+    if not (isinstance(v, list) and (n is None or len(v) == n) and all(_is_num(r) for r in v)):
+        raise _err(path, field, f"expected {what}, got {v!r}")
+    return tuple(_in_range(float(r), COORD_M, path, field) for r in v)
+
+
+def _parse_group(g: dict, path: str, where: str) -> Group:
+    _check_keys(g, _GROUP_KEYS, path, where)
+    shape = g.get("shape")
+    if shape not in SHAPES:
+        raise _err(path, f"{where}.shape", f"must be one of {SHAPES}, got {shape!r}")
+    placement = g.get("placement", "uniform")
+    if placement not in PLACEMENTS:
+        raise _err(path, f"{where}.placement", f"must be one of {PLACEMENTS}, got {placement!r}")
+    yaw = g.get("yaw", "random")
+    if yaw not in YAWS:
+        raise _err(path, f"{where}.yaw", f"must be one of {YAWS}, got {yaw!r}")
+    count = g.get("count")
+    count = [count, count] if isinstance(count, int) and not isinstance(count, bool) else count
+    if not (isinstance(count, list) and len(count) == 2):
+        raise _err(path, f"{where}.count", f"expected an integer or [min, max], got {count!r}")
+    count = [_int(c, path, f"{where}.count", COUNT, "an integer or [min, max]") for c in count]
+    if count[0] > count[1]:
+        raise _err(path, f"{where}.count", f"need min <= max, got {count}")
+    rows = _coords(g.get("rows", []), None, path, f"{where}.rows", "a list of numbers")
+    if placement == "rows" and not rows:
+        raise _err(path, f"{where}.rows", "rows placement needs at least one row")
+    region = g.get("region")
+    if region is not None:
+        region = _coords(region, 4, path, f"{where}.region", "[xmin, xmax, ymin, ymax]")
+        if not (region[0] < region[1] and region[2] < region[3]):
+            raise _err(path, f"{where}.region", f"expected [xmin, xmax, ymin, ymax], got {list(region)}")
+    spacing = _pair(g.get("spacing", [6.0, 6.0]), path, f"{where}.spacing", SPACING_M, ordered=False)
+    jitter = _num(g, "jitter", 0.0, path, f"{where}.jitter", JITTER_M)
+    if placement != "uniform":
+        half = min(spacing) / 2 if placement == "grid" else spacing[0] / 2
+        if jitter > half:
+            raise _err(path, f"{where}.jitter", f"{jitter:g} m is more than half the spacing ({half:g} m): "
+                       "points would leave their cells")
+    return Group(
+        shape=shape,
+        count=(count[0], count[1]),
+        placement=placement,
+        size_x=_pair(g.get("size_x", [0.3, 3.0]), path, f"{where}.size_x", SIZE_M),
+        size_y=_pair(g.get("size_y", [0.3, 3.0]), path, f"{where}.size_y", SIZE_M),
+        height=_pair(g.get("height", [0.3, 3.0]), path, f"{where}.height", SIZE_M),
+        yaw=yaw,
+        spacing=spacing,
+        jitter=jitter,
+        keep=_num(g, "keep", 1.0, path, f"{where}.keep", KEEP),
+        rows=rows,
+        region=region,
+    )
 
 
 def _parse_family(raw: dict, path: str) -> Family:
+    if not raw:
+        raise FamilyError(f"{path}: the file is empty: a family needs [arena], [spawn] and [[groups]] tables "
+                          "(see scenes/families/*.toml)")
     _check_keys(raw, _TOP_KEYS, path, "")
     arena = raw.get("arena", {})
     _check_keys(arena, _ARENA_KEYS, path, "arena")
     spawn = raw.get("spawn", {})
     _check_keys(spawn, _SPAWN_KEYS, path, "spawn")
-    size = _pair(arena.get("size", [26.0, 26.0]), path, "arena.size", ordered=False)
+    size = _pair(arena.get("size", [26.0, 26.0]), path, "arena.size", ARENA_SIZE_M, ordered=False)
+    allow_empty = raw.get("allow_empty", False)
+    if not isinstance(allow_empty, bool):
+        raise _err(path, "allow_empty", f"expected true or false, got {allow_empty!r}")
     groups_raw = raw.get("groups", [])
     if not isinstance(groups_raw, list):
         raise _err(path, "groups", "must be an array of tables ([[groups]])")
-    groups = []
-    for i, g in enumerate(groups_raw):
-        where = f"groups[{i}]"
-        _check_keys(g, _GROUP_KEYS, path, where)
-        shape = g.get("shape")
-        if shape not in SHAPES:
-            raise _err(path, f"{where}.shape", f"must be one of {SHAPES}, got {shape!r}")
-        placement = g.get("placement", "uniform")
-        if placement not in PLACEMENTS:
-            raise _err(path, f"{where}.placement", f"must be one of {PLACEMENTS}, got {placement!r}")
-        yaw = g.get("yaw", "random")
-        if yaw not in YAWS:
-            raise _err(path, f"{where}.yaw", f"must be one of {YAWS}, got {yaw!r}")
-        count = g.get("count")
-        if isinstance(count, int):
-            count = [count, count]
-        if not (isinstance(count, list) and len(count) == 2 and all(isinstance(c, int) for c in count)):
-            raise _err(path, f"{where}.count", f"expected an integer or [min, max], got {count!r}")
-        if count[0] < 0 or count[0] > count[1]:
-            raise _err(path, f"{where}.count", f"need 0 <= min <= max, got {count}")
-        rows = g.get("rows", [])
-        if not (isinstance(rows, list) and all(isinstance(r, (int, float)) for r in rows)):
-            raise _err(path, f"{where}.rows", f"expected a list of numbers, got {rows!r}")
-        if placement == "rows" and not rows:
-            raise _err(path, f"{where}.rows", "rows placement needs at least one row")
-        region = g.get("region")
-        if region is not None:
-            if not (isinstance(region, list) and len(region) == 4 and all(isinstance(r, (int, float)) for r in region)
-                    and region[0] < region[1] and region[2] < region[3]):
-                raise _err(path, f"{where}.region", f"expected [xmin, xmax, ymin, ymax], got {region!r}")
-            region = tuple(float(r) for r in region)
-        keep = _num(g, "keep", 1.0, path, f"{where}.keep")
-        if keep > 1.0:
-            raise _err(path, f"{where}.keep", f"is a probability, got {keep}")
-        groups.append(Group(
-            shape=shape,
-            count=(int(count[0]), int(count[1])),
-            placement=placement,
-            size_x=_pair(g.get("size_x", [0.3, 3.0]), path, f"{where}.size_x"),
-            size_y=_pair(g.get("size_y", [0.3, 3.0]), path, f"{where}.size_y"),
-            height=_pair(g.get("height", [0.3, 3.0]), path, f"{where}.height"),
-            yaw=yaw,
-            spacing=_pair(g.get("spacing", [6.0, 6.0]), path, f"{where}.spacing", ordered=False),
-            jitter=_num(g, "jitter", 0.0, path, f"{where}.jitter"),
-            keep=keep,
-            rows=tuple(float(r) for r in rows),
-            region=region,
-        ))
+    if not groups_raw and not allow_empty:
+        raise _err(path, "groups", "no obstacle groups ([[groups]] tables): add at least one, or set "
+                   "allow_empty = true at the top for an empty room")
+    groups = [_parse_group(g, path, f"groups[{i}]") for i, g in enumerate(groups_raw)]
     split = raw.get("split", "unseen")
     if split not in ("train", "unseen"):
         raise _err(path, "split", f"must be 'train' or 'unseen', got {split!r}")
     walls = arena.get("walls", True)
     if not isinstance(walls, bool):
         raise _err(path, "arena.walls", f"expected true or false, got {walls!r}")
-    tries = spawn.get("tries", 8)
-    if not isinstance(tries, int) or tries < 1:
-        raise _err(path, "spawn.tries", f"expected a positive integer, got {tries!r}")
     return Family(
         name=str(raw.get("name", os.path.splitext(os.path.basename(path))[0])),
         path=path,
@@ -306,14 +354,25 @@ def _parse_family(raw: dict, path: str) -> Family:
         description=str(raw.get("description", "")),
         arena=size,
         walls=walls,
-        wall_height=_num(arena, "wall_height", 2.5, path, "arena.wall_height", lo=0.1),
-        wall_thickness=_num(arena, "wall_thickness", 0.2, path, "arena.wall_thickness", lo=0.01),
-        spawn_distance=_num(spawn, "distance", 2.5, path, "spawn.distance", lo=0.7),
-        spawn_margin=_num(spawn, "margin", 1.0, path, "spawn.margin", lo=0.3),
-        spawn_clearance=_num(spawn, "clearance", 0.8, path, "spawn.clearance", lo=0.3),
-        spawn_tries=tries,
+        wall_height=_num(arena, "wall_height", 2.5, path, "arena.wall_height", WALL_HEIGHT_M),
+        wall_thickness=_num(arena, "wall_thickness", 0.2, path, "arena.wall_thickness", WALL_THICKNESS_M),
+        spawn_distance=_num(spawn, "distance", 2.5, path, "spawn.distance", SPAWN_DISTANCE_M),
+        spawn_margin=_num(spawn, "margin", 1.0, path, "spawn.margin", SPAWN_MARGIN_M),
+        spawn_clearance=_num(spawn, "clearance", 0.8, path, "spawn.clearance", SPAWN_CLEARANCE_M),
+        spawn_tries=_int(spawn.get("tries", 8), path, "spawn.tries", SPAWN_TRIES, "a positive integer"),
         groups=tuple(groups),
     )
+
+
+def layout_bytes(fam: Family) -> int:
+    """Estimate of what drawing one layout of ``fam`` allocates per environment, bytes (the uniform
+    draws of every slot and the grid / row point lists with their shuffle)."""
+    total = 0
+    for g in fam.groups:
+        total += _group_slots(g, fam) * (8 + 2 * fam.spawn_tries)
+        if g.placement != "uniform":
+            total += 3 * _group_points(g, fam)
+    return 4 * total
 
 
 def _group_points(g: Group, fam: Family) -> int:
@@ -346,6 +405,16 @@ def _validate(fam: Family, slots: dict[str, int] | None) -> None:
                    f"for margin {fam.spawn_margin} m + distance {fam.spawn_distance} m")
     if fam.spawn_clearance * 2 > min(fam.arena):
         raise _err(fam.path, "spawn.clearance", f"{fam.spawn_clearance} m clearance does not fit the arena")
+    for i, g in enumerate(fam.groups):
+        if g.placement != "uniform" and _group_points(g, fam) > MAX_GROUP_POINTS:
+            raise _err(fam.path, f"groups[{i}].spacing",
+                       f"{g.spacing} m gives {_group_points(g, fam)} {g.placement} points (at most "
+                       f"{MAX_GROUP_POINTS}): raise the spacing or shrink the region")
+    need = layout_bytes(fam)
+    if need > MAX_LAYOUT_BYTES:
+        raise _err(fam.path, "groups",
+                   f"drawing one layout would need {need / 2**20:.1f} MiB per environment (at most "
+                   f"{MAX_LAYOUT_BYTES / 2**20:g} MiB): lower spawn.tries ({fam.spawn_tries}) or the counts")
     for i, g in enumerate(fam.groups):
         x0, x1, y0, y1 = _region(g, fam)
         if x0 < -hx - 1e-6 or x1 > hx + 1e-6 or y0 < -hy - 1e-6 or y1 > hy + 1e-6:
