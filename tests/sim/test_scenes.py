@@ -44,7 +44,7 @@ size = {arena}
 walls = true
 
 [spawn]
-distance = 2.5
+distance = {distance}
 
 [[groups]]
 shape = "box"
@@ -57,7 +57,7 @@ height = [0.5, 1.0]
 """
 
 GOOD = {"top": "", "arena": "[20.0, 20.0]", "count": "[2, 4]", "placement": "uniform", "size_x": "[0.5, 1.0]",
-            "group_extra": ""}
+        "group_extra": "", "distance": "2.5"}
 
 
 def _write(tmp_path, name, text):
@@ -79,6 +79,21 @@ BROKEN = {
     "too_many_for_slots": ({"count": f"[2, {SLOTS['box'] + 1}]"}, "groups"),
     "spawn_cannot_clear": ({"arena": "[5.0, 5.0]"}, "spawn"),
     "bad_placement": ({"placement": "spiral"}, "groups[0].placement"),
+    # non-finite numbers (NaN gave a nan table, inf an OverflowError traceback)
+    "nan_arena": ({"arena": "[nan, 20.0]"}, "arena.size"),
+    "inf_arena": ({"arena": "[inf, 20.0]"}, "arena.size"),
+    "nan_spawn": ({"distance": "nan"}, "spawn.distance"),
+    "inf_size": ({"size_x": "[0.5, inf]"}, "groups[0].size_x"),
+    "nan_keep": ({"group_extra": "keep = nan"}, "groups[0].keep"),
+    # wrong types and values out of their stated range
+    "bool_count": ({"count": "true"}, "groups[0].count"),
+    "huge_arena": ({"arena": "[5000.0, 20.0]"}, "arena.size"),
+    "huge_jitter": ({"placement": "grid", "group_extra": "jitter = 500.0"}, "groups[0].jitter"),
+    "jitter_over_half_spacing": ({"placement": "grid", "group_extra": "jitter = 3.5"}, "groups[0].jitter"),
+    "nan_row": ({"placement": "rows", "group_extra": "rows = [nan]"}, "groups[0].rows"),
+    # what would ask for GBs once vmapped over the envs: bounded before anything is allocated
+    "tiny_spacing": ({"placement": "grid", "group_extra": "spacing = [0.1, 0.1]"}, "groups[0].spacing"),
+    "huge_tries": ({"distance": "2.5\ntries = 1000000"}, "spawn.tries"),
 }
 
 
@@ -91,6 +106,28 @@ def test_broken_family_raises_naming_file_and_field(tmp_path, case):
     msg = str(e.value)
     assert path in msg
     assert f"'{field}'" in msg, msg
+
+
+def test_empty_family_rejected_unless_allowed(tmp_path):
+    """An empty file, or one with no [[groups]], is refused (it trained in an empty room with exit 0);
+    allow_empty = true makes an empty room explicit."""
+    with pytest.raises(FamilyError, match="the file is empty"):
+        scenes.load_family(_write(tmp_path, "empty", ""))
+    name_only = _write(tmp_path, "name_only", 'name = "x"\n')
+    with pytest.raises(FamilyError, match=r"'groups': no obstacle groups.*allow_empty = true"):
+        scenes.load_family(name_only)
+    fam = scenes.load_family(_write(tmp_path, "room", 'name = "x"\nallow_empty = true\n'), SLOTS)
+    assert fam.groups == () and fam.slot_counts() == {"box": 0, "cylinder": 0}
+
+
+def test_layout_memory_bounded_before_allocation(tmp_path):
+    """Many in-range groups together would still allocate too much per env: refused at load, with the
+    estimate; the shipped families need a few kB."""
+    group = '[[groups]]\nshape = "cylinder"\ncount = 256\nsize_x = 0.3\nheight = 1.0\n'
+    path = _write(tmp_path, "heavy", "[spawn]\ntries = 64\n" + group * 8)
+    with pytest.raises(FamilyError, match=r"'groups': drawing one layout would need 1\.1 MiB per environment"):
+        scenes.load_family(path)
+    assert max(scenes.layout_bytes(scenes.load_family(n)) for n in H.FAMILIES) < 8_000
 
 
 def test_invalid_toml(tmp_path):
