@@ -93,17 +93,15 @@ class Interrupts:
 
 def initial_state(cfg, run_dir: str, resuming: bool, init):
     """The runner to start from: restored from the run's latest checkpoint, or fresh from the seed.
-    Both are placed on the device(s) the same way (see ``checkpoint.place``), so a resumed run
-    reuses the fresh run's compiled update."""
+    Both are placed alike (``checkpoint.restore`` returns arrays as ``init`` makes them), so a resumed
+    run reuses the fresh run's compiled update."""
     import jax
 
     from rspt_jax.control import checkpoint as ckpt
 
     if resuming:
-        _, runner = ckpt.restore(run_dir, cfg=cfg, init=init)
-    else:
-        runner = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
-    return ckpt.place(runner)
+        return ckpt.restore(run_dir, cfg=cfg, init=init)[1]
+    return jax.jit(init)(jax.random.PRNGKey(cfg.seed))
 
 
 def _row(runner, metrics: dict, sps: float, u: int) -> dict:

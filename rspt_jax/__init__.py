@@ -10,6 +10,31 @@ pictures, deployment, benchmark).
 __version__ = "0.1.0"
 
 
+def _quiet_optional_backends() -> None:
+    """MuJoCo-MJX tries its optional Warp backend on import and prints two ``Failed to import warp``
+    lines when it is not installed (it is not needed here): import it once with those lines dropped,
+    so every command's output starts with its own lines. Any other output is passed on."""
+    import contextlib
+    import io
+    import sys
+
+    if "mujoco.mjx.warp" in sys.modules:
+        return
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        try:
+            import mujoco.mjx.warp  # noqa: F401
+        except Exception:  # noqa: BLE001 - mjx itself reports a broken install when it is used
+            pass
+    rest = [ln for ln in buf.getvalue().splitlines() if not ln.startswith(("Failed to import warp",
+                                                                            "Failed to import mujoco_warp"))]
+    if rest:
+        print("\n".join(rest))
+
+
+_quiet_optional_backends()
+
+
 def enable_compilation_cache() -> str | None:
     """Turns on JAX's persistent compilation cache for the command-line entry points
     (``train.py``, ``eval.py``), so a program compiled once (minutes for the training update

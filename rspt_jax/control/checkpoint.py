@@ -204,7 +204,18 @@ def _weak(x):
         return x
 
 
+def _uncommitted(x):
+    """``x`` as a fresh run's arrays are: on the default device but not bound to it. orbax returns
+    arrays committed to a device, and jit compiles (and caches on disk) a separate program for
+    committed inputs, so a resumed run would compile the update again (and once more for the mixed
+    state after its first step)."""
+    if isinstance(x, jax.Array) and getattr(x, "committed", False) and len(x.sharding.device_set) == 1:
+        return jax.device_put(np.asarray(x))
+    return x
+
+
 def _from_saveable(restored: dict, abstract):
+    restored = {k: _uncommitted(v) for k, v in restored.items()}
     leaves = []
     for name, t in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
         if _is_key(t):

@@ -91,8 +91,12 @@ def test_resume_is_identical(trained, tmp_path):
     _, restored = ckpt.restore(run_dir, init=init)
     for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(restored)):
         np.testing.assert_array_equal(a, b)
+    # placed like a fresh state (not bound to a device), so the resumed update is the fresh one's program
+    assert {x.committed for x in jax.tree_util.tree_leaves(restored)} == {False}
     res, m_res = step(restored)
-    res, m_res = _host(res), jax.device_get(m_res)
+    res_dev, res, m_res = res, _host(res), jax.device_get(m_res)
+    step(res_dev)  # and the state after a resumed step too
+    assert step._cache_size() == 1, "a resume compiled the update again"
 
     assert len(jax.tree_util.tree_leaves(res)) == len(jax.tree_util.tree_leaves(cont))
     for a, b in zip(jax.tree_util.tree_leaves(cont.tracker), jax.tree_util.tree_leaves(res.tracker)):
@@ -214,15 +218,20 @@ def test_cli_rejects_bad_flags_before_compiling(flags, message, tmp_path):
     assert out.returncode == 2, out.stderr[-2000:]
     lines = [ln for ln in out.stderr.splitlines() if ln.startswith("train.py: error:")]
     assert len(lines) == 1 and message in lines[0], out.stderr[-2000:]
-    assert "Traceback" not in out.stderr
+    # the one line is all there is (no "Failed to import warp" lines of the optional MJX backend)
+    assert out.stdout == "" and out.stderr.strip().splitlines() == lines, (out.stdout, out.stderr)
     assert not os.listdir(tmp_path)  # nothing written, nothing compiled
 
 
-def _main():
+def _train_module():
     spec = importlib.util.spec_from_file_location("train_script", os.path.join(REPO, "train.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.main
+    return mod
+
+
+def _main():
+    return _train_module().main
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -231,6 +240,15 @@ def _main():
     (["--small", "--predictor-batch", "1000"], "--predictor-batch 1000 exceeds"),
     (["--resume", "/nonexistent/run"], "not a run directory"),
     (["--checkpoint-every", "0"], "--checkpoint-every"),
+    # values that were a traceback or were accepted (each: one line naming the flag)
+    (["--tracker-ppo.num-minibatches", "0"], "--tracker-ppo.num-minibatches must be >= 1, got 0"),
+    (["--total-env-steps", "-1"], "--total-env-steps must be >= 1, got -1"),
+    (["--small", "--predictor-batch", "0"], "--predictor-batch must be >= 1, got 0"),
+    (["--target-ppo.lr", "nan"], "--target-ppo.lr must be a finite number"),
+    (["--tracker-ppo.gamma", "1.5"], "--tracker-ppo.gamma must be in (0, 1], got 1.5"),
+    (["--perception.localize.detector.miss-rate", "-0.1"], "--perception.localize.detector.miss-rate must be in"),
+    (["--env.nav-speed", "1.0", "0.5"], "--env.nav-speed is (min, max)"),
+    (["--tracker-net.mlp-features", "256", "0"], "--tracker-net.mlp-features must be >= 1"),
 ])
 def test_cli_messages_in_process(flags, message, capsys):
     assert _main()(flags) == 2
@@ -290,3 +308,179 @@ def test_train_py_end_to_end_and_resume(trained, tmp_path, capsys):
     assert sorted(int(d) for d in os.listdir(run_dir / "checkpoints") if d.isdigit()) == [1, 2, 3]
     assert any(f.startswith("events.out.tfevents") for f in os.listdir(run_dir))
     assert json.load(open(run_dir / "config.json"))["num_envs"] == 32
+
+
+# ----------------------------------------------------------------------------- nothing lost, nothing silent
+def _files(d):
+    """{relative path: bytes} of every file under d."""
+    out = {}
+    for root, _, names in os.walk(d):
+        for n in names:
+            p = os.path.join(root, n)
+            out[os.path.relpath(p, d)] = open(p, "rb").read()
+    return out
+
+
+def _updates(run_dir):
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        return [int(r["update"]) for r in csv.DictReader(f)]
+
+
+def _saved(run_dir):
+    return sorted(int(d) for d in os.listdir(os.path.join(run_dir, "checkpoints")) if d.isdigit())
+
+
+def test_folders_without_checkpoints_are_never_reused(tmp_path, capsys):
+    """A copied policy export or a run killed before its first save: --name and --resume are refused
+    and nothing in the folder changes (it used to restart at update 0 over the export)."""
+    main = _main()
+    export = tmp_path / "gpu_rspt"
+    shutil.copytree(os.path.join(REPO, "docs", "runs", "gpu_rspt"), export)
+    unsaved = tmp_path / "unsaved"
+    ckpt.save_config(str(unsaved), tiny_config())
+    (unsaved / "metrics.csv").write_text("update,x\n1,0.5\n")
+    for d in (export, unsaved):
+        before = _files(d)
+        assert main(TINY_FLAGS + ["--runs-dir", str(tmp_path), "--name", d.name]) == 2
+        err = capsys.readouterr().err
+        assert err.count("train.py: error:") == 1 and "holds no checkpoint" in err and "another --name" in err, err
+        assert main(["--resume", str(d)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("train.py: error:") == 1 and "holds no checkpoint to resume" in err, err
+        assert _files(d) == before
+
+
+def _events(run_dir):
+    """(step, tag) of every scalar and the purge steps in the run's TensorBoard files (a torn last
+    record ends a file)."""
+    import struct
+
+    from tensorboardX.proto import event_pb2
+
+    scalars, purges = [], []
+    for name in sorted(os.listdir(run_dir)):
+        if not name.startswith("events.out.tfevents"):
+            continue
+        data = open(os.path.join(run_dir, name), "rb").read()
+        pos = 0
+        while pos + 12 <= len(data):
+            (n,) = struct.unpack("<Q", data[pos:pos + 8])
+            if pos + 12 + n + 4 > len(data):
+                break
+            ev = event_pb2.Event.FromString(data[pos + 12:pos + 12 + n])
+            pos += 12 + n + 4
+            if ev.HasField("session_log") and ev.session_log.status == ev.session_log.START:
+                purges.append(ev.step)
+            scalars += [(ev.step, v.tag) for v in ev.summary.value]
+    return scalars, purges
+
+
+def test_kill_9_drill(trained, tmp_path):
+    """train.py killed with SIGKILL mid-run (after its checkpoint of update 2, with the row of update 3
+    written and a save's temporary folder left behind), then resumed: metrics.csv has each update once,
+    TensorBoard holds what was flushed with the checkpoint and purges the rest, the leftover is gone,
+    and the final parameters equal those of an uninterrupted run."""
+    import signal
+    import time
+
+    cfg, init, step = trained
+    run_dir = tmp_path / "k"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir,
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
+    proc = subprocess.Popen([sys.executable, os.path.join(REPO, "train.py"), *TINY_FLAGS, "--runs-dir", str(tmp_path),
+                             "--name", "k", "--checkpoint-every", "2", "--max-updates", "6", "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO, env=env)
+    seen, t0 = [], time.time()
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if line.startswith("update 3/"):
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+            assert time.time() - t0 < 400, "".join(seen)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert any(ln.startswith("update 3/") for ln in seen), "".join(seen[-30:])
+    assert _saved(run_dir) == [2] and _updates(run_dir) == [1, 2, 3]
+    scalars, _ = _events(run_dir)
+    assert {s for s, tag in scalars if tag == "step/reward_tracker"} >= {1, 2}  # flushed with checkpoint 2
+    leftover = run_dir / "checkpoints" / "4.orbax-checkpoint-tmp-1765000000"  # what a kill during a save leaves
+    leftover.mkdir()
+
+    assert _main()(["--resume", str(run_dir), "--max-updates", "2", "--no-progress"]) == 0
+    assert _updates(run_dir) == [1, 2, 3, 4]  # row 3 of the killed run dropped, written again once
+    assert _saved(run_dir) == [2, 4] and not leftover.exists()
+    scalars, purges = _events(run_dir)
+    assert 3 in purges  # TensorBoard drops the killed run's events from update 3 on
+    uninterrupted = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
+    for _ in range(4):
+        uninterrupted, _ = step(uninterrupted)
+    _, params, meta = ckpt.load_policy(str(run_dir))
+    assert meta["update"] == 4
+    for part in ("tracker", "target"):
+        a, b = jax.tree_util.tree_leaves(getattr(uninterrupted, part).params), jax.tree_util.tree_leaves(params[part])
+        assert len(a) == len(b) > 0
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(np.asarray(x), y)
+
+
+def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, capsys, monkeypatch):
+    """Ctrl-C during initialisation stops before training (it used to be swallowed); a double Ctrl-C
+    after an update saves that update with its metrics row; NaNs tell a fresh run to start again and a
+    resumed one to resume; a rejected resume (or one that stops before saving) keeps config.json."""
+    import signal
+
+    mod = _train_module()
+    flags = TINY_FLAGS + ["--runs-dir", str(tmp_path), "--checkpoint-every", "5", "--no-progress"]
+
+    real_initial_state = mod.initial_state
+
+    def ctrl_c_during_init(*a, **k):
+        signal.raise_signal(signal.SIGINT)
+        return real_initial_state(*a, **k)
+
+    monkeypatch.setattr(mod, "initial_state", ctrl_c_during_init)
+    assert mod.main(flags + ["--name", "init"]) == 130
+    assert "interrupted before the first update: nothing was written" in capsys.readouterr().err
+    assert not (tmp_path / "init").exists()
+    monkeypatch.setattr(mod, "initial_state", real_initial_state)
+
+    # double Ctrl-C while update 2 is being reported (after its state exists, before its row is written);
+    # the handler is called directly: a real second SIGINT lands wherever the interpreter checks signals
+    handlers, calls = [], []
+
+    class Recorded(mod.Interrupts):
+        def __enter__(self):
+            handlers.append(self)
+            return super().__enter__()
+
+    def fmt(v):
+        calls.append(v)
+        if len(calls) == 7:  # 6 per update (progress postfix, then the printed line): the first of update 2
+            handlers[-1]._on_signal(signal.SIGINT, None)
+            handlers[-1]._on_signal(signal.SIGINT, None)
+        return f"{v:.4g}"
+
+    monkeypatch.setattr(mod, "Interrupts", Recorded)
+    monkeypatch.setattr(mod, "_fmt", fmt)
+    run_dir = tmp_path / "twice"
+    assert mod.main(flags + ["--name", "twice"]) == 130
+    assert _saved(run_dir) == [2] and _updates(run_dir) == [1, 2]
+    config = (run_dir / "config.json").read_bytes()
+    capsys.readouterr()
+
+    # a resume that does not fit the checkpoint is refused before anything is written
+    assert mod.main(["--resume", str(run_dir), "--num-envs", "16"]) == 2
+    assert "could not be restored" in capsys.readouterr().err
+    assert (run_dir / "config.json").read_bytes() == config
+
+    # non-finite values: a resumed run (override accepted) stops before saving; config.json is unchanged
+    monkeypatch.setattr(ckpt, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
+    assert mod.main(["--resume", str(run_dir), "--total-env-steps", "99999999", "--no-progress"]) == 4
+    err = capsys.readouterr().err
+    assert "Resume from the last good checkpoint" in err and f"--resume {run_dir}" in err, err
+    assert (run_dir / "config.json").read_bytes() == config and _saved(run_dir) == [2]
+    assert mod.main(flags + ["--name", "nan"]) == 4
+    err = capsys.readouterr().err
+    assert "before the first checkpoint; nothing was saved" in err and "--resume" not in err, err
