@@ -7,7 +7,9 @@
 
 Writes ``runs/<name>/``: ``config.json`` (resolved config), ``metrics.csv``, TensorBoard events
 (``tensorboard --logdir runs``) and ``checkpoints/`` (orbax, last 3; evaluate with
-``python eval.py --checkpoint runs/<name>``).
+``python eval.py --checkpoint runs/<name>``). An existing non-empty folder is never written by a
+new run (``--resume`` one that holds checkpoints); on resume the log rows after the restored
+update are dropped, so a crash or ``kill -9`` leaves every update logged once.
 
 Several local devices: the env batch is sharded over all of them (``--num-envs`` must be a
 multiple of the device count). Several hosts: set ``RSPT_DISTRIBUTED=1`` and launch one process

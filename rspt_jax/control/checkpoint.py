@@ -2,7 +2,8 @@
 
 Layout of a run directory::
 
-    runs/<name>/config.json          resolved TrainConfig (dataclasses.asdict), written at start
+    runs/<name>/config.json          resolved TrainConfig (dataclasses.asdict), written at a fresh
+                                     start and with every save (that of the latest checkpoint)
     runs/<name>/checkpoints/<step>/  one orbax checkpoint per saved update (last 3 kept):
         state/   the RunnerState arrays (StandardSave)
         config/  the TrainConfig as json (so a checkpoint alone rebuilds the run)
