@@ -2,7 +2,8 @@
 
 Layout of a run directory::
 
-    runs/<name>/config.json          resolved TrainConfig (dataclasses.asdict), written at start
+    runs/<name>/config.json          resolved TrainConfig (dataclasses.asdict), written at a fresh
+                                     start and with every save (that of the latest checkpoint)
     runs/<name>/checkpoints/<step>/  one orbax checkpoint per saved update (last 3 kept):
         state/   the RunnerState arrays (StandardSave)
         config/  the TrainConfig as json (so a checkpoint alone rebuilds the run)
@@ -121,8 +122,7 @@ def save_config(run_dir: str, cfg: TrainConfig) -> str:
     """Writes ``run_dir/config.json``; returns its path."""
     os.makedirs(run_dir, exist_ok=True)
     path = os.path.join(run_dir, CONFIG_FILE)
-    with open(path, "w") as f:
-        json.dump(config_to_dict(cfg), f, indent=2)
+    _atomic_write(path, json.dumps(config_to_dict(cfg), indent=2).encode())
     return path
 
 
@@ -205,7 +205,18 @@ def _weak(x):
         return x
 
 
+def _uncommitted(x):
+    """``x`` as a fresh run's arrays are: on the default device but not bound to it. orbax returns
+    arrays committed to a device, and jit compiles (and caches on disk) a separate program for
+    committed inputs, so a resumed run would compile the update again (and once more for the mixed
+    state after its first step)."""
+    if isinstance(x, jax.Array) and getattr(x, "committed", False) and len(x.sharding.device_set) == 1:
+        return jax.device_put(np.asarray(x))
+    return x
+
+
 def _from_saveable(restored: dict, abstract):
+    restored = {k: _uncommitted(v) for k, v in restored.items()}
     leaves = []
     for name, t in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
         if _is_key(t):
@@ -232,13 +243,34 @@ def _manager(run_dir: str, create: bool = True):
     return ocp.CheckpointManager(_ckpt_dir(run_dir), options=opts)
 
 
+TMP_MARK = ".orbax-checkpoint-tmp"  # orbax names an unfinished save <step>.orbax-checkpoint-tmp[-<time>]
+
+
+def remove_unfinished_saves(run_dir: str) -> list[str]:
+    """Deletes what an interrupted save left in ``run_dir/checkpoints`` (orbax's temporary step
+    folders, never listed as checkpoints); returns their names."""
+    import shutil
+
+    d = _ckpt_dir(run_dir)
+    gone = sorted(n for n in (os.listdir(d) if os.path.isdir(d) else []) if TMP_MARK in n)
+    for n in gone:
+        shutil.rmtree(os.path.join(d, n), ignore_errors=True)
+    return gone
+
+
 class Checkpointer:
     """Saves the runner state of one run (synchronously: ``update`` donates its input buffers,
-    so nothing may still read them after :meth:`save` returns). Keeps the last 3."""
+    so nothing may still read them after :meth:`save` returns). Keeps the last 3.
+
+    The writer of a run directory: on creation it removes what an interrupted save left
+    behind, and every save also rewrites ``config.json`` (so the folder's config is always the
+    one of its latest checkpoint, also after a resume with overrides)."""
 
     def __init__(self, run_dir: str, cfg: TrainConfig):
         self.run_dir = run_dir
         self.cfg = cfg
+        if jax.process_index() == 0:
+            remove_unfinished_saves(run_dir)
         self._mgr = _manager(run_dir)
 
     def save(self, runner: RunnerState) -> int:
@@ -255,6 +287,7 @@ class Checkpointer:
             meta=ocp.args.JsonSave(meta)), force=True)
         self._mgr.wait_until_finished()
         if jax.process_index() == 0:
+            save_config(self.run_dir, self.cfg)
             export_policy(os.path.join(self.run_dir, POLICY_DIR), self.cfg, runner)
         return step
 
