@@ -37,7 +37,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from rspt_jax.layers import StridedConv
+from rspt_jax.layers import CONV_IMPLS, StridedConv
 from rspt_jax.sim.actions import NUM_ACTIONS
 
 
@@ -132,6 +132,9 @@ class TrackerNetConfig:
     conv_dtype: str = "float32"
     conv_impl: str = "lax"
 
+    def __post_init__(self):
+        _check_conv(self)
+
 
 @dataclasses.dataclass(frozen=True)
 class TargetNetConfig:
@@ -158,6 +161,19 @@ class TargetNetConfig:
     num_actions: int = NUM_ACTIONS
     conv_dtype: str = "float32"
     conv_impl: str = "lax"
+
+    def __post_init__(self):
+        _check_conv(self)
+
+
+CONV_DTYPES = ("float32", "bfloat16")
+
+
+def _check_conv(cfg) -> None:
+    if cfg.conv_impl not in CONV_IMPLS:
+        raise ValueError(f"conv_impl must be one of {CONV_IMPLS}, got {cfg.conv_impl!r}")
+    if cfg.conv_dtype not in CONV_DTYPES:
+        raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {cfg.conv_dtype!r}")
 
 
 def _ortho(scale: float) -> nn.initializers.Initializer:
