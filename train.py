@@ -9,6 +9,14 @@ Writes ``runs/<name>/``: ``config.json`` (resolved config), ``metrics.csv``, Ten
 (``tensorboard --logdir runs``) and ``checkpoints/`` (orbax, last 3; evaluate with
 ``python eval.py --checkpoint runs/<name>``).
 
+Several seeds in one program: ``--num-seeds S`` trains seeds ``--seed``, ``--seed`` + 1, ...
+side by side (one compiled update vmapped over the seeds; each seed equals its single-seed
+run). ``metrics.csv`` then has one row per update and seed with a ``seed`` column, TensorBoard
+events and ``last_metrics.json`` go to ``runs/<name>/seed<s>/``, each checkpoint holds all
+seeds, and each seed's policy export is ``runs/<name>/seed<s>/policy/`` (``eval.py
+--checkpoint runs/<name>/seed<s>``; ``runs/<name>`` evaluates every seed). The progress line's
+SPS is summed over seeds, its return and success are means over seeds.
+
 Several local devices: the env batch is sharded over all of them (``--num-envs`` must be a
 multiple of the device count). Several hosts: set ``RSPT_DISTRIBUTED=1`` and launch one process
 per host with the usual ``jax.distributed`` environment (coordinator address, process count and
@@ -59,7 +67,8 @@ def train(cfg, run) -> int:
     from tqdm import tqdm
 
     from rspt_jax.control import checkpoint as ckpt
-    from rspt_jax.control.loop import make_mesh, make_train, shard_runner
+    from rspt_jax.control import seeds
+    from rspt_jax.control.loop import make_mesh, shard_runner
 
     lead = jax.process_index() == 0
     if run.resume is not None:
@@ -74,14 +83,14 @@ def train(cfg, run) -> int:
         ckpt.save_config(run_dir, cfg)
     resume_hint = f"python train.py --resume {run_dir}"
 
-    _, init, update = make_train(cfg)
+    _, init, update = seeds.make_seeded_train(cfg)
     saver = ckpt.Checkpointer(run_dir, cfg)
     try:
         if run.resume is not None and saver.latest_step() is not None:
             _, runner = ckpt.restore(run_dir, cfg=cfg, init=init)
-            print(f"resumed {run_dir} at update {int(runner.update)}")
+            print(f"resumed {run_dir} at update {int(seeds.counter(runner.update))}")
         else:
-            runner = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
+            runner = jax.jit(init)(seeds.init_keys(cfg))
     except ckpt.CheckpointError as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
@@ -89,20 +98,13 @@ def train(cfg, run) -> int:
         runner = shard_runner(runner, make_mesh())
     step_fn = jax.jit(update, donate_argnums=0)
 
-    start = int(jax.device_get(runner.update))
+    start = int(seeds.counter(runner.update))
     end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)
     if start >= end:
         print(f"{run_dir} is already at update {start} of {cfg.num_updates}; raise --total-env-steps to go on")
         return 0
 
-    writer = csv_file = csv_writer = None
-    if lead:
-        from tensorboardX import SummaryWriter
-
-        writer = SummaryWriter(run_dir)
-        csv_path = os.path.join(run_dir, "metrics.csv")
-        csv_file = open(csv_path, "a", newline="")
-        new_csv = csv_file.tell() == 0
+    log = MetricsLog(run_dir, cfg) if lead else None
 
     # First Ctrl-C: finish the current update, save, stop. Second: abort at once.
     stop = {"requested": False}
@@ -126,7 +128,8 @@ def train(cfg, run) -> int:
         for i in range(start, end):
             try:
                 runner, metrics = step_fn(runner)
-                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                per_seed = seeds.split_metrics(metrics, cfg.num_seeds)
+                metrics = per_seed[0] if cfg.num_seeds == 1 else _mean_over_seeds(per_seed)
                 finite = bool(ckpt.params_finite(runner))
             except jax.errors.JaxRuntimeError as e:
                 if ckpt.is_oom(e):
@@ -136,7 +139,7 @@ def train(cfg, run) -> int:
                     rc = 3
                     return rc
                 raise
-            bad = ckpt.nonfinite_metrics(metrics)
+            bad = sorted({k for m in per_seed for k in ckpt.nonfinite_metrics(m)})
             if bad or not finite:
                 what = ", ".join(bad) if bad else "parameters"
                 print(f"\ntrain.py: non-finite values at update {i + 1} ({what}); stopped without saving this "
@@ -146,7 +149,7 @@ def train(cfg, run) -> int:
                 rc = 4
                 return rc
             now = time.perf_counter()
-            sps = cfg.steps_per_update / max(now - t_prev, 1e-9)
+            sps = cfg.num_seeds * cfg.steps_per_update / max(now - t_prev, 1e-9)  # summed over seeds
             t_prev = now
             u = i + 1
             if lead:
@@ -154,22 +157,15 @@ def train(cfg, run) -> int:
                 bar.set_postfix(sps=f"{sps:.0f}", ret=_fmt(metrics["episode/return_tracker"]),
                                 succ=_fmt(metrics["episode/success"]), r=_fmt(metrics["step/reward_tracker"]))
                 if u % run.log_every == 0 or u == end:
-                    row = {"update": u, "env_steps": float(runner.env_steps), "env_steps_per_s": sps,
-                           "wall_time": time.time(), **metrics}
-                    for k, v in row.items():
-                        if k not in ("update", "wall_time"):
-                            writer.add_scalar(k, v, u)
-                    if csv_writer is None:
-                        csv_writer = csv.DictWriter(csv_file, fieldnames=list(row))
-                        if new_csv:
-                            csv_writer.writeheader()
-                    csv_writer.writerow(row)
-                    csv_file.flush()
+                    env_steps = seeds.counter(runner.env_steps)
+                    log.write(u, env_steps, sps, per_seed)
                     if run.no_progress:
-                        print(f"update {u}/{end} env_steps {row['env_steps']:.0f} sps {sps:.0f} "
+                        print(f"update {u}/{end} env_steps {env_steps:.0f} sps {sps:.0f} "
                               f"return {_fmt(metrics['episode/return_tracker'])} "
                               f"success {_fmt(metrics['episode/success'])} "
-                              f"reward/step {_fmt(metrics['step/reward_tracker'])}", flush=True)
+                              f"reward/step {_fmt(metrics['step/reward_tracker'])}"
+                              + (f" ({cfg.num_seeds} seeds: sps summed, others mean)" if cfg.num_seeds > 1 else ""),
+                              flush=True)
             if u % run.checkpoint_every == 0 or u == end:
                 last_saved = saver.save(runner)
             if stop["requested"]:
@@ -179,7 +175,7 @@ def train(cfg, run) -> int:
     except KeyboardInterrupt:
         # second Ctrl-C (or one during compile): save only a state whose buffers are still alive
         alive = not any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree_util.tree_leaves(runner))
-        if alive and int(jax.device_get(runner.update)) > (last_saved or 0):
+        if alive and int(seeds.counter(runner.update)) > (last_saved or 0):
             last_saved = saver.save(runner)
         print(f"\ninterrupted; resume with: {resume_hint}" if last_saved is not None
               else "\ninterrupted before the first checkpoint; start again (nothing to resume)", file=sys.stderr)
@@ -189,14 +185,73 @@ def train(cfg, run) -> int:
         signal.signal(signal.SIGTERM, old_term)
         bar.close()
         saver.close()
-        if writer is not None:
-            writer.close()
-            csv_file.close()
+        if log is not None:
+            log.close()
     if lead:
-        print(f"done: {end} updates, {int(float(runner.env_steps))} env steps; run dir {run_dir}")
-        with open(os.path.join(run_dir, "last_metrics.json"), "w") as f:
-            json.dump(metrics, f, indent=2)
+        print(f"done: {end} updates, {int(seeds.counter(runner.env_steps))} env steps"
+              + (f" per seed ({cfg.num_seeds} seeds)" if cfg.num_seeds > 1 else "") + f"; run dir {run_dir}")
+        for folder, m in zip(MetricsLog.seed_folders(run_dir, cfg), per_seed):
+            with open(os.path.join(folder, "last_metrics.json"), "w") as f:
+                json.dump(m, f, indent=2)
     return rc
+
+
+class MetricsLog:
+    """``metrics.csv`` and TensorBoard events of a run (process 0 only).
+
+    One seed: one csv row per logged update (``update, env_steps, env_steps_per_s, wall_time``
+    and the update's metrics), events in the run directory. Several seeds (long format, for
+    ``pandas.read_csv(...).pivot(index="update", columns="seed", values=...)`` or
+    ``groupby("seed")``): one row per logged update and seed, with a ``seed`` column (the seed's
+    value, as in its ``seed<s>/`` folder) after ``update``; ``env_steps`` and ``env_steps_per_s``
+    are that seed's own (sum the rows of an update for the total); events per seed in
+    ``seed<s>/`` (TensorBoard shows each seed as a run).
+    """
+
+    def __init__(self, run_dir: str, cfg):
+        from tensorboardX import SummaryWriter
+
+        from rspt_jax.control import seeds
+
+        self.cfg = cfg
+        self.seed_values = [None] if cfg.num_seeds == 1 else list(seeds.seed_values(cfg))
+        self.writers = [SummaryWriter(d) for d in self.seed_folders(run_dir, cfg)]
+        self.file = open(os.path.join(run_dir, "metrics.csv"), "a", newline="")
+        self.new_file = self.file.tell() == 0
+        self.csv = None
+
+    @staticmethod
+    def seed_folders(run_dir: str, cfg) -> list[str]:
+        """Where each seed's events and ``last_metrics.json`` go: the run dir for one seed."""
+        if cfg.num_seeds == 1:
+            return [run_dir]
+        from rspt_jax.control import seeds
+
+        return [os.path.join(run_dir, seeds.SEED_DIR.format(s)) for s in seeds.seed_values(cfg)]
+
+    def write(self, update: int, env_steps: float, sps: float, per_seed: list[dict]) -> None:
+        """Logs one update: ``sps`` summed over seeds, ``per_seed`` metrics in seed order."""
+        for seed, writer, metrics in zip(self.seed_values, self.writers, per_seed):
+            row = {"update": update, **({} if seed is None else {"seed": seed}), "env_steps": env_steps,
+                   "env_steps_per_s": sps / self.cfg.num_seeds, "wall_time": time.time(), **metrics}
+            for k, v in row.items():
+                if k not in ("update", "seed", "wall_time"):
+                    writer.add_scalar(k, v, update)
+            if self.csv is None:
+                self.csv = csv.DictWriter(self.file, fieldnames=list(row))
+                if self.new_file:
+                    self.csv.writeheader()
+            self.csv.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        for w in self.writers:
+            w.close()
+        self.file.close()
+
+
+def _mean_over_seeds(per_seed: list[dict]) -> dict:
+    return {k: sum(m[k] for m in per_seed) / len(per_seed) for k in per_seed[0]}
 
 
 def _last(run_dir: str, step) -> str:

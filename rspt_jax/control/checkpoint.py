@@ -12,6 +12,11 @@ Layout of a run directory::
         params.msgpack               deployment API need, and what comes back from a remote GPU
         meta.json                    (see :func:`export_policy`, :func:`load_policy`)
 
+A run of several seeds (``--num-seeds S``, rspt_jax/control/seeds.py) keeps all seeds in each
+checkpoint (every state leaf with a leading seed axis) and writes one single-seed export per
+seed, ``runs/<name>/seed<s>/policy/`` (``s`` = the seed's value, its config's ``seed``) instead
+of ``runs/<name>/policy/`` (see :func:`export_policies`, :func:`seed_run_of`).
+
 :func:`restore` rebuilds the config from the checkpoint and restores into an abstract template
 (``jax.eval_shape`` of ``init``, nothing is computed), so evaluation needs only the run dir.
 
@@ -36,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rspt_jax.control import seeds
 from rspt_jax.control.loop import RunnerState, TrainConfig
 
 MAX_TO_KEEP = 3
@@ -245,17 +251,17 @@ class Checkpointer:
         """Saves ``runner`` under its update count; returns that step."""
         import orbax.checkpoint as ocp
 
-        step = int(jax.device_get(runner.update))
+        step = int(seeds.counter(runner.update))
         if step in (self._mgr.all_steps() or []):
             return step
-        meta = {"update": step, "env_steps": float(jax.device_get(runner.env_steps))}
+        meta = {"update": step, "env_steps": seeds.counter(runner.env_steps)}
         self._mgr.save(step, args=ocp.args.Composite(
             state=ocp.args.StandardSave(_to_saveable(runner)),
             config=ocp.args.JsonSave(config_to_dict(self.cfg)),
             meta=ocp.args.JsonSave(meta)), force=True)
         self._mgr.wait_until_finished()
         if jax.process_index() == 0:
-            export_policy(os.path.join(self.run_dir, POLICY_DIR), self.cfg, runner)
+            export_policies(self.run_dir, self.cfg, runner)
         return step
 
     def latest_step(self) -> int | None:
@@ -286,8 +292,8 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
       cfg: config to restore into (default: the one saved with the checkpoint). Fields that
         change array shapes (num_envs, camera, network sizes ...) must match the saved run.
       step: update to restore (default: the latest).
-      init: ``init(key) -> RunnerState`` of ``make_train(cfg)`` (default: built here); only
-        traced with ``jax.eval_shape``.
+      init: ``init(key) -> RunnerState`` of ``seeds.make_seeded_train(cfg)`` (``make_train``'s
+        for one seed; default: built here); only traced with ``jax.eval_shape``.
 
     Raises:
       CheckpointError: no checkpoint, an unreadable one, or one that does not fit ``cfg``.
@@ -321,17 +327,15 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
                     f"Delete that directory to resume from an earlier one (saved: {steps}), "
                     "or start a new run without --resume") from e
         if init is None:
-            from rspt_jax.control.loop import make_train
-
-            _, init, _ = make_train(cfg)
-        abstract = jax.eval_shape(init, jax.random.PRNGKey(0))
+            _, init, _ = seeds.make_seeded_train(cfg)
+        abstract = jax.eval_shape(init, seeds.init_keys(cfg))
         try:
             out = mgr.restore(step, args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(_abstract_saveable(abstract))))
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(
                 f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "
-                "changed array shapes (--num-envs, camera, network sizes, method), resume with the saved config; "
+                "changed array shapes (--num-envs, --num-seeds, camera, network sizes, method), resume with the saved config; "
                 f"if the files are damaged, delete that directory to fall back to an earlier one (saved: {steps}) "
                 "or start a new run without --resume") from e
     finally:
@@ -384,6 +388,42 @@ def export_policy(out_dir: str, cfg: TrainConfig, runner: RunnerState) -> str:
     _atomic_write(os.path.join(out_dir, CONFIG_FILE), config.encode())
     _atomic_write(os.path.join(out_dir, META_FILE), json.dumps(meta).encode())
     return out_dir
+
+
+def export_policies(run_dir: str, cfg: TrainConfig, runner: RunnerState, name: str = POLICY_DIR) -> list[str]:
+    """The policy exports of a run: ``run_dir/<name>`` for one seed (:func:`export_policy`);
+    for ``cfg.num_seeds > 1`` one single-seed export per seed, ``run_dir/seed<s>/<name>``, with
+    that seed's config (``seeds.seed_config``). Returns the folders written."""
+    if cfg.num_seeds == 1:
+        return [export_policy(os.path.join(run_dir, name), cfg, runner)]
+    nets = runner.replace(env=None, percept_state=None, percept=None)  # no copies of the envs' states
+    return [export_policy(os.path.join(run_dir, seeds.SEED_DIR.format(s), name), seeds.seed_config(cfg, k),
+                          seeds.seed_runner(nets, k))
+            for k, s in enumerate(seeds.seed_values(cfg))]
+
+
+def seed_run_of(path: str) -> tuple[str, int] | None:
+    """``(run directory, seed index)`` of one seed's folder of a multi-seed run
+    (``runs/<name>/seed<s>`` or its ``policy/`` export), else None."""
+    d = run_dir_of(path)
+    m = re.fullmatch(r"seed(\d+)", os.path.basename(d))
+    parent = os.path.dirname(d)
+    if m is None or not os.path.isfile(os.path.join(parent, CONFIG_FILE)):
+        return None
+    try:
+        cfg = load_config(parent)
+    except CheckpointError:
+        return None
+    k = int(m.group(1)) - cfg.seed
+    return (parent, k) if cfg.num_seeds > 1 and 0 <= k < cfg.num_seeds else None
+
+
+def seed_dirs(run_dir: str) -> list[str]:
+    """The per-seed folders ``run_dir/seed<s>`` of a multi-seed run (each loadable like a run
+    directory by :func:`load_trained` and ``eval.py --checkpoint``); [] for a single-seed run."""
+    cfg = load_config(run_dir)
+    return [os.path.join(run_dir, seeds.SEED_DIR.format(s)) for s in seeds.seed_values(cfg)] \
+        if cfg.num_seeds > 1 else []
 
 
 def policy_dir(path: str) -> str | None:
@@ -478,12 +518,15 @@ def load_trained(path: str) -> tuple[TrainConfig, dict, int]:
 
     A run directory's ``policy/`` export is used when it holds the newest saved update (it
     is rewritten at every save; a stale or damaged one is skipped and the latest checkpoint
-    restored instead). A bare export (no checkpoints beside it) is used as it is.
+    restored instead). A bare export (no checkpoints beside it) is used as it is. One seed's
+    folder of a multi-seed run (``runs/<name>/seed<s>``) works the same way, with the run's
+    checkpoints; the run directory itself holds several policies and is refused.
 
     Raises:
-      CheckpointError: nothing loadable at ``path``.
+      CheckpointError: nothing loadable at ``path``, or a multi-seed run directory.
     """
-    latest = latest_step(path)
+    seed_run = seed_run_of(path)
+    latest = latest_step(seed_run[0] if seed_run else path)
     if policy_dir(path) is not None:
         try:
             cfg, params, meta = load_policy(path, check=True)
@@ -493,7 +536,14 @@ def load_trained(path: str) -> tuple[TrainConfig, dict, int]:
         else:
             if latest is None or meta["update"] == latest:
                 return cfg, params, meta["update"]
-    cfg, runner = restore(path)
+    if seed_run is not None:
+        run_dir, k = seed_run
+        cfg, runner = restore(run_dir)
+        cfg, runner = seeds.seed_config(cfg, k), seeds.seed_runner(runner, k)
+    elif latest is not None and load_config(path).num_seeds > 1:
+        raise CheckpointError(f"{path} trained several seeds, one policy each: pass one of {seed_dirs(path)}")
+    else:
+        cfg, runner = restore(path)
     return cfg, {k: getattr(runner, k).params for k in POLICY_PARTS}, int(jax.device_get(runner.update))
 
 
@@ -532,16 +582,20 @@ def main(argv=None) -> int:
     e.add_argument("run_dir")
     e.add_argument("--step", type=int, default=None, help="update to export (default: the latest)")
     e.add_argument("--out", default=None,
-                   help="output directory (default: <run_dir>/policy, or <run_dir>/policy-<step> with --step)")
+                   help="output directory (default: <run_dir>/policy, or <run_dir>/policy-<step> with --step; "
+                        "a multi-seed run writes <dir>/seed<s>/policy[-<step>] per seed, <dir> = --out or <run_dir>)")
     ns = p.parse_args(argv)
-    out = ns.out or os.path.join(ns.run_dir, POLICY_DIR if ns.step is None else f"{POLICY_DIR}-{ns.step}")
+    name = POLICY_DIR if ns.step is None else f"{POLICY_DIR}-{ns.step}"
     try:
         cfg, runner = restore(ns.run_dir, step=ns.step)
-        export_policy(out, cfg, runner)
+        if cfg.num_seeds == 1 and ns.out is not None:
+            outs = [export_policy(ns.out, cfg, runner)]
+        else:
+            outs = export_policies(ns.out or ns.run_dir, cfg, runner, name)
     except (CheckpointError, OSError) as err:
         print(f"export: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
-    print(f"wrote {out} (update {int(runner.update)})")
+    print(f"wrote {', '.join(outs)} (update {int(seeds.counter(runner.update))})")
     return 0
 
 

@@ -62,6 +62,8 @@ class TrainConfig:
       total_env_steps: stop after this many env steps (num_envs x T x updates).
       predictor_batch: windows per predictor update (random subset of the rollout's T x N).
       seed: PRNG seed.
+      num_seeds: independent seeds trained side by side in one program (seeds seed,
+        seed + 1, ...; see rspt_jax/control/seeds.py); 1 = one run, as before.
     """
 
     env: EnvConfig = EnvConfig(target_mode="policy")
@@ -79,6 +81,7 @@ class TrainConfig:
     total_env_steps: int = 50_000_000
     predictor_batch: int = 4096
     seed: int = 0
+    num_seeds: int = 1
 
     @property
     def use_map(self) -> bool:
@@ -109,6 +112,11 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
                          "navigate or random_walk")
     if cfg.num_envs < 1 or cfg.rollout_steps < 1:
         raise ValueError("--num-envs and --rollout-steps must be positive")
+    if cfg.num_seeds < 1:
+        raise ValueError(f"--num-seeds must be >= 1, got {cfg.num_seeds}")
+    if cfg.num_seeds > 1 and num_devices > 1:
+        raise ValueError(f"--num-seeds {cfg.num_seeds} runs on one device, not sharded over {num_devices}: "
+                         "make one device visible (e.g. CUDA_VISIBLE_DEVICES=0), or train one seed per run")
     if cfg.num_envs % num_devices:
         raise ValueError(f"--num-envs {cfg.num_envs} is not divisible by the {num_devices} devices: "
                          f"use a multiple of {num_devices}")

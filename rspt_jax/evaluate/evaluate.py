@@ -117,7 +117,13 @@ def run_dir_of(path: str) -> str:
 
 
 def run_label(path: str) -> str:
-    """Row name of a run: the name of its run directory."""
+    """Row name of a run: the name of its run directory (``<name>/seed<s>`` for one seed of a
+    multi-seed run)."""
+    from rspt_jax.control.checkpoint import seed_run_of
+
+    seed_run = seed_run_of(path)
+    if seed_run is not None:
+        return f"{os.path.basename(seed_run[0])}/{os.path.basename(run_dir_of(path))}"
     return os.path.basename(run_dir_of(path))
 
 
@@ -630,6 +636,18 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
                          + (" or evaluate --method planner / a checkpoint" if m.kind == "rule" else ""))
 
 
+def _expand_seeds(paths: list[str]) -> list[str]:
+    """``--checkpoint`` paths with each multi-seed run directory replaced by its seeds' folders
+    (``runs/<name>/seed<s>``, one policy each)."""
+    from rspt_jax.control import checkpoint as ckpt
+
+    out = []
+    for path in paths:
+        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and ckpt.policy_dir(path) is None
+        out.extend((ckpt.seed_dirs(path) or [path]) if multi else [path])
+    return out
+
+
 def load_methods(ns) -> list[Method]:
     """Checks the command line (cheap, nothing compiled) and loads the checkpoints."""
     from rspt_jax.control import checkpoint as ckpt
@@ -656,8 +674,7 @@ def load_methods(ns) -> list[Method]:
         if ns.camera is not None:
             raise UsageError("--camera applies to baselines only: a checkpoint runs with its training camera")
         cfgs = []
-        for run_dir in ns.checkpoint:
-            run_dir = run_dir.rstrip("/")
+        for run_dir in _expand_seeds([d.rstrip("/") for d in ns.checkpoint]):
             if not os.path.isdir(run_dir):
                 raise UsageError(f"checkpoint {run_dir} does not exist: pass a run directory written by train.py "
                                  "(runs/<name>)")
