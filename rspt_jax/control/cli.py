@@ -7,6 +7,7 @@ Every config field is a flag; nested configs use dotted prefixes::
     python train.py --env.family garage --tracker-ppo.lr 1e-4 --perception.pose-noise.enabled
     python train.py --method vist --no-adversarial --env.target-mode navigate
     python train.py --resume runs/<name>                     # continue a run (its saved config)
+    python train.py --num-seeds 3                            # seeds 0, 1, 2 in one compiled program
     python train.py --help                                   # every flag with its doc
 
 ``--small`` and ``--resume`` replace the *defaults* (the preset, or the saved config); other flags

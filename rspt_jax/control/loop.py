@@ -63,7 +63,7 @@ class TrainConfig:
       predictor_batch: windows per predictor update (random subset of the rollout's T x N).
       seed: PRNG seed.
       num_seeds: independent seeds trained side by side in one program (seeds seed,
-        seed + 1, ...; see rspt_jax/control/seeds.py); 1 = one run, as before.
+        seed + 1, ...; see rspt_jax/control/seeds.py); 1 = a plain single-seed run.
     """
 
     env: EnvConfig = EnvConfig(target_mode="policy")

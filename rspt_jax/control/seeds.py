@@ -61,7 +61,13 @@ def make_seeded_train(cfg: TrainConfig):
     if cfg.num_seeds == 1:
         return make_train(cfg)
     system, init, update = make_train(seed_config(cfg, 0))
-    return system, lambda keys: jax.lax.map(init, keys), jax.vmap(update)
+    return (system, *over_seeds(init, update))
+
+
+def over_seeds(init, *steps):
+    """``(init, *steps)`` of a single-seed program over a leading seed axis: ``init(keys)`` by
+    ``lax.map`` (see :func:`make_seeded_train`), each ``step(runner)`` vmapped."""
+    return (lambda keys: jax.lax.map(init, keys), *(jax.vmap(f) for f in steps))
 
 
 def num_seeds_of(runner: RunnerState) -> int | None:
@@ -74,6 +80,11 @@ def seed_runner(runner: RunnerState, k: int) -> RunnerState:
     """Seed ``k``'s runner state out of a seed-stacked one (a single-seed runner as ``init`` of
     ``seed_config(cfg, k)`` would make it)."""
     return jax.tree_util.tree_map(lambda x: x[k], runner)
+
+
+def one_seed(runner: RunnerState) -> RunnerState:
+    """Seed 0 of a seed-stacked runner; a single-seed runner as it is."""
+    return runner if num_seeds_of(runner) is None else seed_runner(runner, 0)
 
 
 def counter(x) -> float:

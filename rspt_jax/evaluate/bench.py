@@ -71,6 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rspt_jax.control import seeds
 from rspt_jax.control.loop import TrainConfig
 from rspt_jax.sim.camera import CASTERS, CameraConfig, resolve_caster, world_directions
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
@@ -508,6 +509,8 @@ class BenchArgs:
       floors: measure the device's rates and give each row its floor.
       plot: path of a PNG of SPS against num_envs ('' = none).
       plot_from: draw ``plot`` from this JSON (written by ``--json``) and measure nothing.
+      num_seeds: seeds trained side by side in one program by the ``policies`` / ``train``
+        stages (``TrainConfig.num_seeds``); their SPS is summed over seeds.
     """
 
     stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train", PREDICTOR_STAGE)
@@ -527,6 +530,7 @@ class BenchArgs:
     floors: bool = True
     plot: str = ""
     plot_from: str = ""
+    num_seeds: int = 1
 
 
 def _peak_bytes():
@@ -638,13 +642,13 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
 
     cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
                                     camera=CameraConfig(height=size, width=size, caster=caster)),
-                      num_envs=num_envs, rollout_steps=args.steps, seed=args.seed)
-    parts = make_train_parts(cfg)
+                      num_envs=num_envs, rollout_steps=args.steps, seed=args.seed, num_seeds=args.num_seeds)
+    parts = _over_seeds(make_train_parts(cfg), cfg.num_seeds)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
     run = jax.jit(fn, donate_argnums=(0,))
-    runner = jax.jit(parts["init"])(jax.random.PRNGKey(args.seed))
+    runner = jax.jit(parts["init"])(seeds.init_keys(cfg))
     work = train_stage_work(stage, cfg, env_step_facts(parts["system"].env, cfg.perception),
-                            train_network_flops(parts["system"], runner))
+                            train_network_flops(parts["system"], seeds.one_seed(runner)))
     t0 = time.perf_counter()
     compiled = run.lower(runner).compile()
     compile_s = time.perf_counter() - t0
@@ -655,13 +659,22 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
         return out
 
     out, times = _timed_repeats(call, args.repeats)
-    sps = [num_envs * args.steps / t for t in times]
+    sps = [cfg.num_seeds * num_envs * args.steps / t for t in times]  # summed over seeds
     finite = all(bool(np.all(np.isfinite(np.asarray(x)))) for x in jax.tree_util.tree_leaves(out)
                  if np.asarray(x).dtype.kind == "f")
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
             "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
-            "_work": work}
+            "num_seeds": cfg.num_seeds, "_work": work}
+
+
+def _over_seeds(parts: dict, num_seeds: int) -> dict:
+    """``make_train_parts`` with init / rollout / update over ``num_seeds`` seeds (one program;
+    rspt_jax/control/seeds.py); the parts themselves for one seed."""
+    if num_seeds == 1:
+        return parts
+    init, rollout, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"])
+    return {**parts, "init": init, "rollout": rollout, "update": update}
 
 
 # ============================================================================= predictor stage
@@ -947,6 +960,9 @@ def main(argv=None) -> int:
     p.add_argument("--plot", default=d.plot, help="write a PNG of SPS against num_envs (log-log, floors dashed)")
     p.add_argument("--plot-from", default=d.plot_from, metavar="JSON",
                    help="with --plot: draw from this --json file and measure nothing")
+    p.add_argument("--num-seeds", type=int, default=d.num_seeds,
+                   help="policies / train stages: seeds in one program (vmapped), SPS summed over them; "
+                        "default: %(default)s")
     ns = p.parse_args(argv)
     if ns.plot:
         out_dir = os.path.dirname(os.path.abspath(ns.plot))
@@ -963,15 +979,15 @@ def main(argv=None) -> int:
         print(f"wrote {ns.plot}")
         return 0
     if (min(ns.num_envs) < 1 or ns.steps < 1 or ns.repeats < 1 or min(ns.predictor_batch) < 1
-            or ns.predictor_updates < 1):
-        p.error("--num-envs, --steps, --repeats, --predictor-batch and --predictor-updates must be positive")
+            or ns.predictor_updates < 1 or ns.num_seeds < 1):
+        p.error("--num-envs, --steps, --repeats, --predictor-batch, --predictor-updates and --num-seeds must be positive")
     if min(ns.depth_sizes) < 1:
         p.error("--depth-sizes must be positive")
     args = BenchArgs(stages=tuple(ns.stages), num_envs=tuple(ns.num_envs), depth_sizes=tuple(ns.depth_sizes),
                      steps=ns.steps, repeats=ns.repeats, max_geom_pairs=tuple(ns.max_geom_pairs),
                      substeps=tuple(ns.substeps), casters=tuple(ns.casters), family=ns.family, seed=ns.seed, json=ns.json,
                      predictor=tuple(ns.predictor), predictor_batch=tuple(ns.predictor_batch),
-                     predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot)
+                     predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot, num_seeds=ns.num_seeds)
     dev = jax.devices()[0]
     header = {"device": getattr(dev, "device_kind", str(dev)), "platform": dev.platform,
               "jax": jax.__version__, "python": platform.python_version(),
