@@ -27,7 +27,7 @@ from rspt_jax.control import seeds
 from rspt_jax.control.loop import make_train, validate
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from test_checkpoint import TINY_FLAGS, _main, tiny_config  # noqa: E402
+from test_checkpoint import TINY_FLAGS, _main, tiny_config
 
 NUM_UPDATES = 3
 RTOL = ATOL = 2e-5
@@ -138,7 +138,8 @@ def test_train_py_num_seeds_end_to_end_and_resume(runs, tmp_path, capsys):
     for k, s in enumerate(seeds.seed_values(cfg)):
         seed_dir = os.path.join(run_dir, f"seed{s}")
         assert any(f.startswith("events.out.tfevents") for f in os.listdir(seed_dir))
-        assert json.load(open(os.path.join(seed_dir, "last_metrics.json")))["episodes"] >= 0
+        with open(os.path.join(seed_dir, "last_metrics.json")) as f:
+            assert json.load(f)["episodes"] >= 0
         # the export is a single-seed one of that seed, equal to the state after 3 updates
         cfg_k, params, update = ckpt.load_trained(seed_dir)
         assert cfg_k == seeds.seed_config(cfg, k) and update == 3
