@@ -11,6 +11,14 @@ Writes ``runs/<name>/``: ``config.json`` (resolved config), ``metrics.csv``, Ten
 new run (``--resume`` one that holds checkpoints); on resume the log rows after the restored
 update are dropped, so a crash or ``kill -9`` leaves every update logged once.
 
+Several seeds in one program: ``--num-seeds S`` trains seeds ``--seed``, ``--seed`` + 1, ...
+side by side (one compiled update vmapped over the seeds; each seed equals its single-seed
+run). ``metrics.csv`` then has one row per update and seed with a ``seed`` column, TensorBoard
+events and ``last_metrics.json`` go to ``runs/<name>/seed<s>/``, each checkpoint holds all
+seeds, and each seed's policy export is ``runs/<name>/seed<s>/policy/`` (``eval.py
+--checkpoint runs/<name>/seed<s>``; ``runs/<name>`` evaluates every seed). The progress line's
+SPS is summed over seeds, its return and success are means over seeds.
+
 Several local devices: the env batch is sharded over all of them (``--num-envs`` must be a
 multiple of the device count). Several hosts: set ``RSPT_DISTRIBUTED=1`` and launch one process
 per host with the usual ``jax.distributed`` environment (coordinator address, process count and
@@ -100,15 +108,27 @@ def initial_state(cfg, run_dir: str, resuming: bool, init):
     import jax
 
     from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control import seeds
 
     if resuming:
         return ckpt.restore(run_dir, cfg=cfg, init=init)[1]
-    return jax.jit(init)(jax.random.PRNGKey(cfg.seed))
+    return jax.jit(init)(seeds.init_keys(cfg))
 
 
-def _row(runner, metrics: dict, sps: float, u: int) -> dict:
-    return {"update": u, "env_steps": float(runner.env_steps), "env_steps_per_s": sps, "wall_time": time.time(),
-            **metrics}
+def _rows(cfg, runner, per_seed: list[dict], sps: float, u: int) -> list[dict]:
+    """The metrics.csv rows of update ``u``: one, or with several seeds one per seed (long format,
+    a ``seed`` column after ``update``; ``env_steps`` and ``env_steps_per_s`` are the seed's own)."""
+    from rspt_jax.control import seeds
+
+    env_steps, now = float(seeds.counter(runner.env_steps)), time.time()
+    if cfg.num_seeds == 1:
+        return [{"update": u, "env_steps": env_steps, "env_steps_per_s": sps, "wall_time": now, **per_seed[0]}]
+    return [{"update": u, "seed": s, "env_steps": env_steps, "env_steps_per_s": sps / cfg.num_seeds,
+             "wall_time": now, **m} for s, m in zip(seeds.seed_values(cfg), per_seed)]
+
+
+def _mean_over_seeds(per_seed: list[dict]) -> dict:
+    return {k: sum(m[k] for m in per_seed) / len(per_seed) for k in per_seed[0]}
 
 
 def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved) -> str:
@@ -126,28 +146,29 @@ def train(cfg, run, run_dir: str) -> int:
     from tqdm import tqdm
 
     from rspt_jax.control import checkpoint as ckpt
-    from rspt_jax.control.loop import make_mesh, make_train, shard_runner
+    from rspt_jax.control import seeds
+    from rspt_jax.control.loop import make_mesh, shard_runner
     from rspt_jax.control.runlog import RunLog
 
     lead = jax.process_index() == 0
     resuming = run.resume is not None
     resume_hint = f"python train.py --resume {run_dir}"
-    runner = saver = log = bar = done = last_saved = metrics = None
+    runner = saver = log = bar = done = last_saved = metrics = per_seed = None
     with Interrupts() as stop:
         try:
-            _, init, update = make_train(cfg)
+            _, init, update = seeds.make_seeded_train(cfg)
             try:
                 runner = initial_state(cfg, run_dir, resuming, init)
             except ckpt.CheckpointError as e:
                 print(f"train.py: error: {e}", file=sys.stderr)
                 return 2
             if resuming:
-                print(f"resumed {run_dir} at update {int(runner.update)}")
+                print(f"resumed {run_dir} at update {int(seeds.counter(runner.update))}")
             if jax.device_count() > 1:
                 runner = shard_runner(runner, make_mesh())
             step_fn = jax.jit(update, donate_argnums=0)
 
-            start = int(jax.device_get(runner.update))
+            start = int(seeds.counter(runner.update))
             end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)
             if start >= end:
                 print(f"{run_dir} is already at update {start} of {cfg.num_updates}; raise --total-env-steps to go on")
@@ -159,7 +180,7 @@ def train(cfg, run, run_dir: str) -> int:
             if lead:
                 if not resuming:  # a resume's config.json is rewritten with its first checkpoint
                     ckpt.save_config(run_dir, cfg)
-                log = RunLog(run_dir, start)
+                log = RunLog(run_dir, start, seeds.seed_folders(run_dir, cfg))
             saver = ckpt.Checkpointer(run_dir, cfg)
             last_saved = saver.latest_step()
 
@@ -179,7 +200,8 @@ def train(cfg, run, run_dir: str) -> int:
             for i in range(start, end):
                 try:
                     runner, metrics = step_fn(runner)
-                    metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                    per_seed = seeds.split_metrics(metrics, cfg.num_seeds)
+                    metrics = per_seed[0] if cfg.num_seeds == 1 else _mean_over_seeds(per_seed)
                     finite = bool(ckpt.params_finite(runner))
                 except jax.errors.JaxRuntimeError as e:
                     if ckpt.is_oom(e):
@@ -188,16 +210,16 @@ def train(cfg, run, run_dir: str) -> int:
                               f"{_last(run_dir, last_saved)}", file=sys.stderr)
                         return 3
                     raise
-                bad = ckpt.nonfinite_metrics(metrics)
+                bad = sorted({k for m in per_seed for k in ckpt.nonfinite_metrics(m)})
                 if bad or not finite:
                     print("\n" + _nonfinite_message(i + 1, ", ".join(bad) if bad else "parameters", cfg, run_dir,
                                                     last_saved), file=sys.stderr)
                     return 4
                 now = time.perf_counter()
-                sps = cfg.steps_per_update / max(now - t_prev, 1e-9)
+                sps = cfg.num_seeds * cfg.steps_per_update / max(now - t_prev, 1e-9)  # summed over seeds
                 t_prev = now
                 u = i + 1
-                done = (u, _row(runner, metrics, sps, u))
+                done = (u, _rows(cfg, runner, per_seed, sps, u))
                 must_save = u % run.checkpoint_every == 0 or u == end or stop.requested
                 if lead:
                     bar.update(1)
@@ -206,10 +228,12 @@ def train(cfg, run, run_dir: str) -> int:
                     if u % run.log_every == 0 or must_save:  # every checkpoint has its row
                         log.write(*done)
                         if run.no_progress:
-                            print(f"update {u}/{end} env_steps {done[1]['env_steps']:.0f} sps {sps:.0f} "
+                            print(f"update {u}/{end} env_steps {done[1][0]['env_steps']:.0f} sps {sps:.0f} "
                                   f"return {_fmt(metrics['episode/return_tracker'])} "
                                   f"success {_fmt(metrics['episode/success'])} "
-                                  f"reward/step {_fmt(metrics['step/reward_tracker'])}", flush=True)
+                                  f"reward/step {_fmt(metrics['step/reward_tracker'])}"
+                                  + (f" ({cfg.num_seeds} seeds: sps summed, others mean)" if cfg.num_seeds > 1
+                                     else ""), flush=True)
                 if must_save:
                     last_saved = save(runner)
                 if stop.requested:
@@ -219,7 +243,7 @@ def train(cfg, run, run_dir: str) -> int:
             # second Ctrl-C: save only a finished update whose buffers are still alive (with its row)
             alive = runner is not None and saver is not None and \
                 not any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree_util.tree_leaves(runner))
-            if alive and done is not None and done[0] == int(jax.device_get(runner.update)) > (last_saved or 0):
+            if alive and done is not None and done[0] == int(seeds.counter(runner.update)) > (last_saved or 0):
                 if log is not None and log.last_update < done[0]:
                     log.write(*done)
                 last_saved = save(runner)
@@ -234,9 +258,11 @@ def train(cfg, run, run_dir: str) -> int:
             if log is not None:
                 log.close()
     if lead:
-        print(f"done: {end} updates, {int(float(runner.env_steps))} env steps; run dir {run_dir}")
-        with open(os.path.join(run_dir, "last_metrics.json"), "w") as f:
-            json.dump(metrics, f, indent=2)
+        print(f"done: {end} updates, {int(seeds.counter(runner.env_steps))} env steps"
+              + (f" per seed ({cfg.num_seeds} seeds)" if cfg.num_seeds > 1 else "") + f"; run dir {run_dir}")
+        for folder, m in zip(seeds.seed_folders(run_dir, cfg), per_seed):
+            with open(os.path.join(folder, "last_metrics.json"), "w") as f:
+                json.dump(m, f, indent=2)
     return 0
 
 

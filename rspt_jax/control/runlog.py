@@ -65,14 +65,17 @@ class RunLog:
       run_dir: the run directory.
       start: the update the run starts from (0 fresh, the restored update on resume): rows and
         TensorBoard events of later updates from an earlier invocation are dropped.
+      event_dirs: one TensorBoard folder per row of an update (several seeds: one per seed, in
+        the order of :meth:`write`'s rows); default the run directory alone.
     """
 
-    def __init__(self, run_dir: str, start: int):
+    def __init__(self, run_dir: str, start: int, event_dirs: list[str] | None = None):
         from tensorboardX import SummaryWriter
 
         self.run_dir = run_dir
         truncate_rows(run_dir, start)
-        self.writer = SummaryWriter(run_dir, purge_step=start + 1 if start > 0 else None)
+        self.writers = [SummaryWriter(d, purge_step=start + 1 if start > 0 else None)
+                        for d in (event_dirs or [run_dir])]
         path = os.path.join(run_dir, METRICS_FILE)
         self._file = open(path, "a", newline="")
         self._fields = None
@@ -82,18 +85,20 @@ class RunLog:
         self._csv = None
         self.last_update = start  # the newest update that has its row
 
-    def write(self, update: int, row: dict) -> None:
-        """Appends the row of ``update`` (keys: column names; ``update`` and ``wall_time`` are not
-        sent to TensorBoard)."""
-        for k, v in row.items():
-            if k not in ("update", "wall_time"):
-                self.writer.add_scalar(k, v, update)
+    def write(self, update: int, rows: dict | list[dict]) -> None:
+        """Appends the row(s) of ``update`` (keys: column names; ``update``, ``seed`` and
+        ``wall_time`` are not sent to TensorBoard; row i's scalars go to event folder i)."""
+        rows = [rows] if isinstance(rows, dict) else rows
+        for writer, row in zip(self.writers, rows, strict=True):
+            for k, v in row.items():
+                if k not in ("update", "seed", "wall_time"):
+                    writer.add_scalar(k, v, update)
         if self._csv is None:
             new = self._fields is None
-            self._csv = csv.DictWriter(self._file, fieldnames=self._fields or list(row), extrasaction="ignore")
+            self._csv = csv.DictWriter(self._file, fieldnames=self._fields or list(rows[0]), extrasaction="ignore")
             if new:
                 self._csv.writeheader()
-        self._csv.writerow(row)
+        self._csv.writerows(rows)
         self._file.flush()
         self.last_update = update
 
@@ -101,9 +106,11 @@ class RunLog:
         """Makes every row written so far durable (csv fsynced, TensorBoard events flushed)."""
         self._file.flush()
         os.fsync(self._file.fileno())
-        self.writer.flush()
+        for w in self.writers:
+            w.flush()
 
     def close(self) -> None:
         self.flush()
-        self.writer.close()
+        for w in self.writers:
+            w.close()
         self._file.close()

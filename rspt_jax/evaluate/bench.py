@@ -71,6 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rspt_jax.control import seeds
 from rspt_jax.control.loop import TrainConfig
 from rspt_jax.sim.camera import CASTERS, CameraConfig, resolve_caster, world_directions
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
@@ -511,6 +512,8 @@ class BenchArgs:
       profile: directory for a ``jax.profiler`` trace of one timed call of each train-stage row
         and its per-stage summary (rspt_jax/evaluate/profile.py; '' = none).
       sets: ``KEY=VALUE`` overrides of the train stages' TrainConfig (dotted field paths).
+      num_seeds: seeds trained side by side in one program by the ``policies`` / ``train``
+        stages (``TrainConfig.num_seeds``); their SPS is summed over seeds.
     """
 
     stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train", PREDICTOR_STAGE)
@@ -532,6 +535,7 @@ class BenchArgs:
     plot_from: str = ""
     profile: str = ""
     sets: tuple[str, ...] = ()
+    num_seeds: int = 1
 
 
 def _peak_bytes():
@@ -686,14 +690,14 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
 
     cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
                                     camera=CameraConfig(height=size, width=size, caster=caster)),
-                      num_envs=num_envs, rollout_steps=args.steps, seed=args.seed)
+                      num_envs=num_envs, rollout_steps=args.steps, seed=args.seed, num_seeds=args.num_seeds)
     cfg = apply_overrides(cfg, args.sets)
-    parts = make_train_parts(cfg)
+    parts = _over_seeds(make_train_parts(cfg), cfg.num_seeds)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
     run = jax.jit(fn, donate_argnums=(0,))
-    runner = jax.jit(parts["init"])(jax.random.PRNGKey(args.seed))
+    runner = jax.jit(parts["init"])(seeds.init_keys(cfg))
     work = train_stage_work(stage, cfg, env_step_facts(parts["system"].env, cfg.perception),
-                            train_network_flops(parts["system"], runner))
+                            train_network_flops(parts["system"], seeds.one_seed(runner)))
     t0 = time.perf_counter()
     compiled = run.lower(runner).compile()
     compile_s = time.perf_counter() - t0
@@ -704,7 +708,7 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
         return out
 
     out, times = _timed_repeats(call, args.repeats)
-    sps = [num_envs * args.steps / t for t in times]
+    sps = [cfg.num_seeds * num_envs * args.steps / t for t in times]  # summed over seeds
     profiled = None
     if args.profile:
         from rspt_jax.evaluate import profile
@@ -723,8 +727,17 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
             "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
-            "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
+            "num_seeds": cfg.num_seeds, "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
             **({"profile": profiled} if profiled else {})}
+
+
+def _over_seeds(parts: dict, num_seeds: int) -> dict:
+    """``make_train_parts`` with init / rollout / update over ``num_seeds`` seeds (one program;
+    rspt_jax/control/seeds.py); the parts themselves for one seed."""
+    if num_seeds == 1:
+        return parts
+    init, rollout, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"])
+    return {**parts, "init": init, "rollout": rollout, "update": update}
 
 
 # ============================================================================= predictor stage
@@ -1016,6 +1029,9 @@ def main(argv=None) -> int:
     p.add_argument("--set", dest="sets", nargs="+", default=list(d.sets), metavar="KEY=VALUE",
                    help="train stages: override TrainConfig fields by dotted path, e.g. "
                         "tracker_net.conv_impl=im2col env.substeps=2")
+    p.add_argument("--num-seeds", type=int, default=d.num_seeds,
+                   help="policies / train stages: seeds in one program (vmapped), SPS summed over them; "
+                        "default: %(default)s")
     ns = p.parse_args(argv)
     if ns.plot:
         out_dir = os.path.dirname(os.path.abspath(ns.plot))
@@ -1032,8 +1048,8 @@ def main(argv=None) -> int:
         print(f"wrote {ns.plot}")
         return 0
     if (min(ns.num_envs) < 1 or ns.steps < 1 or ns.repeats < 1 or min(ns.predictor_batch) < 1
-            or ns.predictor_updates < 1):
-        p.error("--num-envs, --steps, --repeats, --predictor-batch and --predictor-updates must be positive")
+            or ns.predictor_updates < 1 or ns.num_seeds < 1):
+        p.error("--num-envs, --steps, --repeats, --predictor-batch, --predictor-updates and --num-seeds must be positive")
     if min(ns.depth_sizes) < 1:
         p.error("--depth-sizes must be positive")
     args = BenchArgs(stages=tuple(ns.stages), num_envs=tuple(ns.num_envs), depth_sizes=tuple(ns.depth_sizes),
@@ -1041,7 +1057,7 @@ def main(argv=None) -> int:
                      substeps=tuple(ns.substeps), casters=tuple(ns.casters), family=ns.family, seed=ns.seed, json=ns.json,
                      predictor=tuple(ns.predictor), predictor_batch=tuple(ns.predictor_batch),
                      predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot,
-                     profile=ns.profile, sets=tuple(ns.sets))
+                     profile=ns.profile, sets=tuple(ns.sets), num_seeds=ns.num_seeds)
     try:
         apply_overrides(TrainConfig(), args.sets)
     except ValueError as e:
