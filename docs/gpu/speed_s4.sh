@@ -22,5 +22,5 @@ case "${1:-}" in
   c) LIMIT=200 bash docs/gpu/startup.sh
      NUM_ENVS=2048 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v7_mapmax v8_im2col ;;
   d) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
-  *) echo "usage: bash docs/gpu/speed_s4.sh a|b|b2|c|d" >  *) echo "usage: bash docs/gpu/speed_s4.sh a|b|c|d" >&2; exit 2 ;;2; exit 2 ;;
+  *) echo "usage: bash docs/gpu/speed_s4.sh a|b|b2|c|d" >&2; exit 2 ;;
 esac
