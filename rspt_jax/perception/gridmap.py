@@ -34,8 +34,8 @@ Update (one frame, :func:`update_map`):
   a ray never clears the cell it ends in), else nothing (with ``min_hits = 1`` one scatter
   decides all of it: each point and sample writes a code by maximum, hit > held > free;
   :func:`frame_evidence_max`); log-odds are clamped to
-  ``[l_min, l_max]``; ``n_obs`` counts the frames that touched the cell. Unseen cells keep
-  the prior 0 and ``n_obs = 0``.
+  ``[l_min, l_max]``; ``n_obs`` counts the frames that touched the cell (uint8, saturating
+  at 255: only ``n_obs > 0`` is read). Unseen cells keep the prior 0 and ``n_obs = 0``.
 
 Readout (:func:`local_map`): ``local_cells x local_cells`` cells of ``local_cell_m``
 covering ego x, y in ``[-half, half)`` with ``half = local_cells local_cell_m / 2``; index
@@ -115,7 +115,9 @@ class GridMapState:
     Attributes:
         logodds: (world_cells, world_cells) float32 occupancy log-odds, prior 0, indexed
             [a, b] with a along world x, b along world y.
-        n_obs: (world_cells, world_cells) int32 number of frames that gave the cell evidence
+        n_obs: (world_cells, world_cells) uint8 number of frames that gave the cell evidence,
+            saturating at 255 (a quarter of an int32's bytes in every step's dense pass and in
+            checkpoints; the readout needs only ``n_obs > 0``)
             (0 = never observed; distinguishes "observed, balanced evidence" from unknown).
     """
 
@@ -126,7 +128,7 @@ class GridMapState:
 def init_map(cfg: GridMapConfig) -> GridMapState:
     """An empty map (every cell at the prior, unobserved); also the reset."""
     n = cfg.world_cells
-    return GridMapState(logodds=jnp.zeros((n, n), jnp.float32), n_obs=jnp.zeros((n, n), jnp.int32))
+    return GridMapState(logodds=jnp.zeros((n, n), jnp.float32), n_obs=jnp.zeros((n, n), jnp.uint8))
 
 
 def world_cell_index(p_world: jax.Array, cfg: GridMapConfig) -> tuple[jax.Array, jax.Array]:
@@ -228,10 +230,11 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     hit, seen_free = evidence(hit_idx, in_band, exclude, free_idx, s[None, :] < free_len[:, None], size,
                               cfg.min_hits)
     delta = jnp.where(hit, cfg.l_hit, jnp.where(seen_free, cfg.l_miss, 0.0)).astype(jnp.float32)
-    touched = (hit | seen_free).astype(jnp.int32)
+    touched = (hit | seen_free).astype(jnp.uint8)
     shape = state.logodds.shape
     logodds = jnp.clip(state.logodds + delta.reshape(shape), cfg.l_min, cfg.l_max)
-    return GridMapState(logodds=logodds, n_obs=state.n_obs + touched.reshape(shape))
+    n_obs = state.n_obs + jnp.where(state.n_obs < 255, touched.reshape(shape), 0).astype(jnp.uint8)
+    return GridMapState(logodds=logodds, n_obs=n_obs)
 
 
 def local_cell_centres(cfg: GridMapConfig) -> jax.Array:

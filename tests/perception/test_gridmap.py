@@ -207,3 +207,19 @@ def test_one_scatter_evidence_equals_the_counts():
         for a, b in zip(got, ref):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
         assert 0 < int(ref[0].sum()) < size and int(ref[1].sum()) > 0
+
+
+def test_observation_count_saturates_and_never_wraps_to_unobserved():
+    """n_obs is a uint8 count: a cell touched more than 255 times stays at 255 (observed); the
+    readout is the same as with a count of 1."""
+    depth, _ = scene.render((0.0, 0.0, 0.0), walls=WALL)
+    fresh = _update(gm.init_map(CFG), jnp.asarray(depth), jnp.zeros(3), K, CFG)
+    assert fresh.n_obs.dtype == jnp.uint8
+    touched = np.asarray(fresh.n_obs) > 0
+    old = fresh.replace(n_obs=jnp.where(fresh.n_obs > 0, jnp.uint8(254), fresh.n_obs))
+    once = _update(old, jnp.asarray(depth), jnp.zeros(3), K, CFG)
+    twice = _update(once, jnp.asarray(depth), jnp.zeros(3), K, CFG)
+    np.testing.assert_array_equal(np.asarray(once.n_obs)[touched], 255)
+    np.testing.assert_array_equal(np.asarray(twice.n_obs)[touched], 255)
+    np.testing.assert_array_equal(np.asarray(_read(twice, jnp.zeros(3), CFG))[..., 1],
+                                  np.asarray(_read(fresh, jnp.zeros(3), CFG))[..., 1])
