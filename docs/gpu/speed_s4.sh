@@ -18,7 +18,7 @@ case "${1:-}" in
   a) timeout 90 python docs/gpu/encoder_bench.py --json "$OUT/encoder.json" 2>&1 | grep -v warp
      PROFILE="v1_scopes" NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v1_scopes v2_dedupe v3_ctwin v4_slots ;;
   b) PROFILE="v7_mapmax v8_im2col" NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v5_unroll v6_gtu8 v7_mapmax v8_im2col v9_bf16conv ;;
-  b2) PROFILE="v11_im2col" NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v0_base v10_ppogather v11_im2col ;;
+  b2) PROFILE="v11_im2col" NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v10_ppogather v11_im2col v12_nobsu8 ;;
   c) LIMIT=200 bash docs/gpu/startup.sh
      NUM_ENVS=2048 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v7_mapmax v8_im2col ;;
   d) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
