@@ -10,26 +10,48 @@ pictures, deployment, benchmark).
 __version__ = "0.1.0"
 
 
+_NOISE = ("Failed to import warp", "Failed to import mujoco_warp")
+
+
+class _QuietOptionalBackends:
+    """MuJoCo-MJX tries its optional Warp backend when it is imported and prints two ``Failed to
+    import warp`` lines when that is not installed (it is not needed here). This import hook
+    (on ``sys.meta_path``, so nothing is imported before it is needed) runs ``mujoco.mjx.warp``
+    with those two lines dropped, so every command's output starts with its own lines; any other
+    output is passed on."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "mujoco.mjx.warp":
+            return None
+        import importlib.util
+        import sys
+
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        run = spec.loader.exec_module
+
+        def exec_module(module):
+            import contextlib
+            import io
+
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                run(module)
+            rest = [ln for ln in buf.getvalue().splitlines() if not ln.startswith(_NOISE)]
+            if rest:
+                print("\n".join(rest))
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
 def _quiet_optional_backends() -> None:
-    """MuJoCo-MJX tries its optional Warp backend on import and prints two ``Failed to import warp``
-    lines when it is not installed (it is not needed here): import it once with those lines dropped,
-    so every command's output starts with its own lines. Any other output is passed on."""
-    import contextlib
-    import io
     import sys
 
-    if "mujoco.mjx.warp" in sys.modules:
-        return
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        try:
-            import mujoco.mjx.warp  # noqa: F401
-        except Exception:  # noqa: BLE001 - mjx itself reports a broken install when it is used
-            pass
-    rest = [ln for ln in buf.getvalue().splitlines() if not ln.startswith(("Failed to import warp",
-                                                                            "Failed to import mujoco_warp"))]
-    if rest:
-        print("\n".join(rest))
+    if "mujoco.mjx.warp" not in sys.modules and not any(isinstance(f, _QuietOptionalBackends) for f in sys.meta_path):
+        sys.meta_path.insert(0, _QuietOptionalBackends())
 
 
 _quiet_optional_backends()
