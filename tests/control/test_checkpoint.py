@@ -440,6 +440,24 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
         signal.raise_signal(signal.SIGINT)
         return real_initial_state(*a, **k)
 
+    # a plain run with its checkpoint at update 2, for the resume checks
+    run_dir = base = tmp_path / "base"
+    assert mod.main(flags + ["--name", "base", "--max-updates", "2"]) == 0
+    assert _saved(run_dir) == [2] and _updates(run_dir) == [1, 2]
+    config = (run_dir / "config.json").read_bytes()
+    capsys.readouterr()
+
+    # non-finite values: a resumed run (override accepted) stops before saving; config.json is unchanged
+    monkeypatch.setattr(ckpt, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
+    assert mod.main(["--resume", str(run_dir), "--total-env-steps", "99999999", "--no-progress"]) == 4
+    err = capsys.readouterr().err
+    assert "Resume from the last good checkpoint" in err and f"--resume {run_dir}" in err, err
+    assert (run_dir / "config.json").read_bytes() == config and _saved(run_dir) == [2]
+    assert mod.main(flags + ["--name", "nan"]) == 4
+    err = capsys.readouterr().err
+    assert "before the first checkpoint; nothing was saved" in err and "--resume" not in err, err
+    monkeypatch.undo()
+
     monkeypatch.setattr(mod, "initial_state", ctrl_c_during_init)
     assert mod.main(flags + ["--name", "init"]) == 130
     assert "interrupted before the first update: nothing was written" in capsys.readouterr().err
@@ -467,20 +485,11 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
     run_dir = tmp_path / "twice"
     assert mod.main(flags + ["--name", "twice"]) == 130
     assert _saved(run_dir) == [2] and _updates(run_dir) == [1, 2]
-    config = (run_dir / "config.json").read_bytes()
     capsys.readouterr()
 
-    # a resume that does not fit the checkpoint is refused before anything is written
-    assert mod.main(["--resume", str(run_dir), "--num-envs", "16"]) == 2
+    # a resume that does not fit the checkpoint is refused before anything is written. Last: after
+    # orbax's failed restore, CPython 3.11.7's ast.parse (which tyro runs on the config classes when
+    # main parses flags in this process) can raise "AST constructor recursion depth mismatch"
+    assert mod.main(["--resume", str(base), "--num-envs", "16"]) == 2
     assert "could not be restored" in capsys.readouterr().err
-    assert (run_dir / "config.json").read_bytes() == config
-
-    # non-finite values: a resumed run (override accepted) stops before saving; config.json is unchanged
-    monkeypatch.setattr(ckpt, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
-    assert mod.main(["--resume", str(run_dir), "--total-env-steps", "99999999", "--no-progress"]) == 4
-    err = capsys.readouterr().err
-    assert "Resume from the last good checkpoint" in err and f"--resume {run_dir}" in err, err
-    assert (run_dir / "config.json").read_bytes() == config and _saved(run_dir) == [2]
-    assert mod.main(flags + ["--name", "nan"]) == 4
-    err = capsys.readouterr().err
-    assert "before the first checkpoint; nothing was saved" in err and "--resume" not in err, err
+    assert (base / "config.json").read_bytes() == config
