@@ -24,6 +24,12 @@ import jax.numpy as jnp
 CONV_IMPLS = ("lax", "im2col")
 
 
+def check_conv_impl(impl: str) -> None:
+    """Raises ValueError (one line naming the choices) for an unknown ``impl``."""
+    if impl not in CONV_IMPLS:
+        raise ValueError(f"conv_impl must be one of {CONV_IMPLS}, got {impl!r}")
+
+
 def _same_pads(size: int) -> tuple[int, int]:
     """(low, high) padding of "SAME" for a 3-tap stride-2 window (XLA's / flax's split)."""
     out = (size + 1) // 2
@@ -59,8 +65,7 @@ class StridedConv(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        if self.impl not in CONV_IMPLS:
-            raise ValueError(f"conv impl must be one of {CONV_IMPLS}, got {self.impl!r}")
+        check_conv_impl(self.impl)
         init = self.kernel_init or nn.linear.default_kernel_init
         kernel = self.param("kernel", init, (3, 3, x.shape[-1], self.features), jnp.float32)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)

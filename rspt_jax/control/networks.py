@@ -37,7 +37,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from rspt_jax.layers import CONV_IMPLS, StridedConv
+from rspt_jax.layers import StridedConv, check_conv_impl
 from rspt_jax.sim.actions import NUM_ACTIONS
 
 
@@ -170,8 +170,7 @@ CONV_DTYPES = ("float32", "bfloat16")
 
 
 def _check_conv(cfg) -> None:
-    if cfg.conv_impl not in CONV_IMPLS:
-        raise ValueError(f"conv_impl must be one of {CONV_IMPLS}, got {cfg.conv_impl!r}")
+    check_conv_impl(cfg.conv_impl)
     if cfg.conv_dtype not in CONV_DTYPES:
         raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {cfg.conv_dtype!r}")
 

@@ -226,9 +226,10 @@ def ct(k: jax.Array, depth: jax.Array, bbox: jax.Array, cfg: LocalizeConfig) -> 
     half_u = jnp.clip(0.5 * cf * (bbox[2] - bbox[0]), 0.5, max(0.5, 0.5 * cf * w))
     half_v = jnp.clip(0.5 * cf * (bbox[3] - bbox[1]), 0.5, max(0.5, 0.5 * cf * h))
     # the central patch lies inside a window of sh x sw pixels: sort that, not the image
-    win = jax.lax.dynamic_slice(depth, (r0(half_v), c0(half_u)), (sh, sw))
-    u = (c0(half_u) + jnp.arange(sw)).astype(jnp.float32) + 0.5
-    v = (r0(half_v) + jnp.arange(sh)).astype(jnp.float32) + 0.5
+    row0, col0 = r0(half_v), c0(half_u)
+    win = jax.lax.dynamic_slice(depth, (row0, col0), (sh, sw))
+    u = (col0 + jnp.arange(sw)).astype(jnp.float32) + 0.5
+    v = (row0 + jnp.arange(sh)).astype(jnp.float32) + 0.5
     inside = (jnp.abs(v - vc) <= half_v)[:, None] & (jnp.abs(u - uc) <= half_u)[None, :]
     sel = inside & (win > 0)
     n = jnp.sum(sel, dtype=jnp.int32)

@@ -31,7 +31,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from rspt_jax.layers import CONV_IMPLS, StridedConv
+from rspt_jax.layers import StridedConv, check_conv_impl
 from rspt_jax.predict.gmm import GMM
 
 KINDS = ("mdn", "kf", "regression")
@@ -107,8 +107,7 @@ class PredictorConfig:
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
-        if self.conv_impl not in CONV_IMPLS:
-            raise ValueError(f"conv_impl must be one of {CONV_IMPLS}, got {self.conv_impl!r}")
+        check_conv_impl(self.conv_impl)
 
 
 @dataclasses.dataclass(frozen=True)
