@@ -35,9 +35,12 @@ while read -r name commit extra; do
   case "$PROFILE" in *" $name "*) prof=(--profile "/tmp/prof/$name") ;; esac
   echo "== $name ($commit) $extra"
   # shellcheck disable=SC2086
-  PYTHONPATH="$site:$PWD/.variants/$name" timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train \
+  # run from inside the snapshot: `python -m` puts the working directory first on sys.path, so from
+  # the repository root every version would import the checkout's rspt_jax, not its own
+  (cd ".variants/$name" && PYTHONPATH="$site" python -c "import rspt_jax, os; print('imports', os.path.relpath(rspt_jax.__file__))")
+  (cd ".variants/$name" && PYTHONPATH="$site" timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train \
     --num-envs $NUM_ENVS --depth-sizes 64 --steps "$STEPS" --no-floors --json "/tmp/rows/$name.json" "${prof[@]}" \
-    $extra < /dev/null 2>&1 | grep -v "import warp\|import mujoco_warp"
+    $extra < /dev/null 2>&1 | grep -v "import warp\|import mujoco_warp")
   tar czf "$OUT/rows.tgz" -C /tmp/rows .
 done < "$spec"
 if [ -d /tmp/prof ]; then
