@@ -51,11 +51,20 @@ def hlo_op_names(hlo_text: str) -> dict[str, str]:
     return out
 
 
+_WRAPPED = re.compile(r"^(?:[\w]+\()+([\w]+)\)+$")
+
+
 def stage_of(op_name: str | None) -> str:
-    """The outermost scope of :data:`STAGES` in an ``op_name`` path, else :data:`OTHER`."""
+    """The outermost scope of :data:`STAGES` in an ``op_name`` path, else :data:`OTHER`.
+
+    A scope opened inside a transformed function appears wrapped in the transformation's name
+    (``vmap(render)``, ``transpose(jvp(perception))``); the wrapped name counts as the scope.
+    """
     for part in (op_name or "").split("/"):
-        if part in STAGES:
-            return part
+        m = _WRAPPED.match(part)
+        name = m.group(1) if m else part
+        if name in STAGES:
+            return name
     return OTHER
 
 
