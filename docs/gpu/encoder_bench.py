@@ -5,9 +5,15 @@ relative error of each variant's output and gradient against float32 ``lax.conv`
 
     python docs/gpu/encoder_bench.py --acting-batch 8192 --learning-batch 65536 --json out.json
 
-Variants: ``conv_f32`` (flax ``nn.Conv``, the default), ``conv_bf16`` (``conv_dtype="bfloat16"``),
-and ``im2col_f32`` (the same stride-2 3 x 3 convolutions as shifted slices + one matmul per
-layer, so that a GPU runs them as GEMMs instead of cuDNN convolutions).
+Variants: ``conv_f32`` (``conv_impl="lax"``, the default), ``conv_bf16`` (``conv_dtype="bfloat16"``),
+``im2col_f32`` / ``im2col_bf16`` (``conv_impl="im2col"``: the stride-2 3 x 3 convolutions as nine
+shifted slices + one matmul per layer, GEMMs instead of cuDNN convolutions), ``im2col_l0`` (im2col
+for the first layer only, whose 1-2 input channels suit cuDNN worst), ``s2d_f32`` (space-to-depth:
+each layer as four contiguous block views of the 2 x 2-blocked input + one matmul with the
+kernel scattered onto a 2 x 2 block kernel) and ``tapsum_f32`` (nine slice-matmuls summed, no
+concatenated patches). The last three are candidates written here only; one that wins moves
+into rspt_jax/layers.py. ``--profile DIR`` writes a kernel summary (rspt_jax.evaluate.profile)
+of each variant's fwd+bwd.
 """
 
 import argparse
@@ -15,27 +21,67 @@ import json
 import statistics
 import time
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
 from rspt_jax.control.networks import MapEncoder
 
 
-def im2col_apply(params, x, features=(16, 32, 32)):
-    """MapEncoder's function with its parameters, each conv as slices + a matmul."""
+def _layers(params, x, conv, features=(16, 32, 32)):
+    """MapEncoder's function with its parameters, conv ``i`` computed by ``conv(i, x, kernel)``."""
     p = params["params"]
     for i, _ in enumerate(features):
-        k, b = p[f"Conv_{i}"]["kernel"], p[f"Conv_{i}"]["bias"]  # (3, 3, Cin, Cout)
-        n, h, w, c = x.shape
-        oh, ow = (h + 1) // 2, (w + 1) // 2
-        pad_h, pad_w = max((oh - 1) * 2 + 3 - h, 0), max((ow - 1) * 2 + 3 - w, 0)
-        xp = jnp.pad(x, ((0, 0), (pad_h // 2, pad_h - pad_h // 2), (pad_w // 2, pad_w - pad_w // 2), (0, 0)))
-        cols = [xp[:, dy:dy + 2 * oh:2, dx:dx + 2 * ow:2, :] for dy in range(3) for dx in range(3)]
-        x = jax.nn.relu(jnp.concatenate(cols, -1) @ k.reshape(9 * c, -1) + b)
+        k, b = p[f"Conv_{i}"]["kernel"], p[f"Conv_{i}"]["bias"]
+        x = jax.nn.relu(conv(i, x, k) + b)
     x = x.reshape(x.shape[0], -1)
     d = p["Dense_0"]
     return jax.nn.relu(x @ d["kernel"] + d["bias"])
+
+
+def _lax_conv(x, k):
+    return jax.lax.conv_general_dilated(x, k, (2, 2), "SAME", dimension_numbers=("NHWC", "HWIO", "NHWC"))
+
+
+def s2d_conv(x, k):
+    """3 x 3 stride-2 "SAME" conv of an even-sized ``x`` (B, H, W, C) by space-to-depth: pad the
+    bottom / right by 2 (SAME pads (0, 1) for even sizes, + 1 to keep the size even), fold 2 x 2
+    blocks into channels, then a 2 x 2 valid window of blocks = one matmul over 16 C channels."""
+    n, h, w, c = x.shape
+    assert h % 2 == 0 and w % 2 == 0, "s2d_conv needs even sizes"
+    oh, ow = h // 2, w // 2
+    xp = jnp.pad(x, ((0, 0), (0, 2), (0, 2), (0, 0)))
+    blocks = xp.reshape(n, oh + 1, 2, ow + 1, 2, c).transpose(0, 1, 3, 2, 4, 5)  # (n, by, bx, sy, sx, c)
+    blocks = blocks.reshape(n, oh + 1, ow + 1, 4 * c)
+    cols = jnp.concatenate([blocks[:, by:by + oh, bx:bx + ow] for by in (0, 1) for bx in (0, 1)], -1)
+    kb = jnp.zeros((2, 2, 2, 2, c, k.shape[-1]), k.dtype)  # (by, bx, sy, sx, c, f)
+    for dy in range(3):
+        for dx in range(3):
+            kb = kb.at[dy // 2, dx // 2, dy % 2, dx % 2].set(k[dy, dx])
+    return cols @ kb.reshape(16 * c, k.shape[-1])
+
+
+def tapsum_conv(x, k):
+    """The same conv as nine strided slices, each times its (C, F) tap, summed."""
+    from rspt_jax.layers import _same_pads
+
+    _, h, w, _ = x.shape
+    oh, ow = (h + 1) // 2, (w + 1) // 2
+    xp = jnp.pad(x, ((0, 0), _same_pads(h), _same_pads(w), (0, 0)))
+    return sum(xp[:, dy:dy + 2 * oh - 1:2, dx:dx + 2 * ow - 1:2, :] @ k[dy, dx] for dy in range(3) for dx in range(3))
+
+
+def im2col_l0_apply(params, x):
+    from rspt_jax.layers import conv3x3s2_im2col
+
+    return _layers(params, x, lambda i, x, k: conv3x3s2_im2col(x, k) if i == 0 else _lax_conv(x, k))
+
+
+def s2d_apply(params, x):
+    return _layers(params, x, lambda i, x, k: s2d_conv(x, k) if x.shape[1] % 2 == 0 else _lax_conv(x, k))
+
+
+def tapsum_apply(params, x):
+    return _layers(params, x, lambda i, x, k: tapsum_conv(x, k))
 
 
 def timed(fn, args, repeats):
@@ -62,6 +108,8 @@ def main():
     ap.add_argument("--channels", type=int, nargs="+", default=[2, 1])
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--json", default="")
+    ap.add_argument("--only", nargs="*", default=[], help="variants to run beside conv_f32 (default: all)")
+    ap.add_argument("--profile", default="", help="folder for a kernel summary of each variant's fwd+bwd")
     a = ap.parse_args()
     rows = []
     key = jax.random.PRNGKey(0)
@@ -69,7 +117,11 @@ def main():
         ref = MapEncoder()
         params = ref.init(key, jnp.zeros((1, 40, 40, c)))
         variants = {"conv_f32": ref.apply, "conv_bf16": MapEncoder(conv_dtype="bfloat16").apply,
-                    "im2col_f32": im2col_apply}
+                    "im2col_f32": MapEncoder(conv_impl="im2col").apply,
+                    "im2col_bf16": MapEncoder(conv_impl="im2col", conv_dtype="bfloat16").apply,
+                    "im2col_l0": im2col_l0_apply, "s2d_f32": s2d_apply, "tapsum_f32": tapsum_apply}
+        if a.only:
+            variants = {k: v for k, v in variants.items() if k == "conv_f32" or k in a.only}
         for mode, batch in (("forward", a.acting_batch), ("fwd+bwd", a.learning_batch)):
             x = jax.random.uniform(jax.random.fold_in(key, batch), (batch, 40, 40, c))
             outs = {}
@@ -79,6 +131,12 @@ def main():
                 else:
                     fn = jax.jit(jax.grad(lambda p, x, apply=apply: jnp.sum(apply(p, x) ** 2)))
                 outs[name], ms = timed(fn, (params, x), a.repeats)
+                if a.profile and mode == "fwd+bwd":
+                    from rspt_jax.evaluate import profile
+
+                    hlo = fn.lower(params, x).compile().as_text()
+                    summ = profile.profile_call(lambda: fn(params, x), hlo, a.profile, f"{name}_c{c}", top=10)
+                    print(profile.markdown(summ, f"{name}_c{c}"), flush=True)
                 row = {"variant": name, "channels": c, "mode": mode, "batch": batch, "ms": round(ms, 3),
                        "rel_err_vs_conv_f32": None if name == "conv_f32" else rel_err(outs[name], outs["conv_f32"]),
                        "device": jax.devices()[0].device_kind}
