@@ -47,7 +47,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -281,9 +281,9 @@ def _summary(seeds_: dict, episodes: int | None) -> dict:
 def markdown(result: dict) -> str:
     """The tables as Markdown: cells ``AR/EL/SR [SR low-high]``; '–' where not evaluated."""
     fams = result["families"]
-    lines = [f"Protocol `{result['protocol']}`; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
-             "[95 % interval of SR]; seeds x episodes per family in the last column.", ""]
-    for key, t in result["tables"].items():
+    lines = [(f"Protocol `{result['protocol']}`; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
+              "[95 % interval of SR]; seeds x episodes per family in the last column."), ""]
+    for t in result["tables"].values():
         lines += [f"### {t['title']}", "", "| Method | " + " | ".join(fams) + " | Mean | seeds x episodes |",
                   "| --- | " + " | ".join("---" for _ in fams) + " | --- | --- |"]
         for label, e in t["rows"].items():
@@ -400,7 +400,10 @@ def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None
     import shutil
 
     t0 = clock()
-    left = lambda: plan.budget_s - (clock() - t0)  # noqa: E731
+
+    def left() -> float:
+        return plan.budget_s - (clock() - t0)
+
     report: dict = {"trained": [], "cells": [], "left": []}
     for run in plan.runs():
         state = run_state(plan.out, run)

@@ -119,9 +119,11 @@ def test_tables_refuse_cells_of_another_protocol(tmp_path):
     plan = X.Plan(out=str(tmp_path), episodes=2, families=("garage",))
     _fake_cell(plan, row, "garage", 0.5)
     path = X.cell_path(plan.out, row, "garage")
-    cell = json.load(open(path))
+    with open(path) as f:
+        cell = json.load(f)
     cell["protocol"] = "something_else"
-    json.dump(cell, open(path, "w"))
+    with open(path, "w") as f:
+        json.dump(cell, f)
     with pytest.raises(ValueError, match="protocol"):
         X.tables(plan.out, plan.families, [row])
 
@@ -147,7 +149,8 @@ def test_a_cell_holds_what_evaluate_gives_on_the_tables_episodes(tmp_path):
 
     row = next(r for r in X.ROWS if r.baseline == "rule")
     cell = X.evaluate_cell(str(tmp_path), row, "garage", episodes=2, episode_length=3)
-    assert json.load(open(X.cell_path(str(tmp_path), row, "garage"))) == cell
+    with open(X.cell_path(str(tmp_path), row, "garage")) as f:
+        assert json.load(f) == cell
     ref = E.evaluate_family(E.baseline("rule"), "garage", 2, E.family_index("garage", ["garage"]),
                             episode_length=3)
     got = cell["seeds"]["baseline"]

@@ -135,7 +135,7 @@ def main():
                     from rspt_jax.evaluate import profile
 
                     hlo = fn.lower(params, x).compile().as_text()
-                    summ = profile.profile_call(lambda: fn(params, x), hlo, a.profile, f"{name}_c{c}", top=10)
+                    summ = profile.profile_call(lambda fn=fn, p=params, x=x: fn(p, x), hlo, a.profile, f"{name}_c{c}", top=10)
                     print(profile.markdown(summ, f"{name}_c{c}"), flush=True)
                 row = {"variant": name, "channels": c, "mode": mode, "batch": batch, "ms": round(ms, 3),
                        "rel_err_vs_conv_f32": None if name == "conv_f32" else rel_err(outs[name], outs["conv_f32"]),
