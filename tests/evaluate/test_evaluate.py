@@ -115,6 +115,24 @@ def test_rule_centres_and_approaches_a_static_target():
 
 
 # ----------------------------------------------------------------------------- a trained policy
+def test_noise_rows_reach_the_policy_end_to_end():
+    """The noise table's depth+pose row through evaluate_family: eval_config switches both noises
+    on in the system that runs, and the policy's map and target estimate differ from the clean
+    run of the same episodes (same seed, same start states)."""
+    method = E.from_runner(POLICY_CFG, tiny_runner())
+    cfg, sys_, _, _ = E.prepare(method, FAMILY, depth_noise=True, pose_noise=True, record=1)
+    assert sys_.cfg.perception.depth_noise.enabled and sys_.cfg.perception.pose_noise.enabled
+    clean_cfg = E.prepare(method, FAMILY, record=1)[0]
+    assert not clean_cfg.perception.depth_noise.enabled and not clean_cfg.perception.pose_noise.enabled
+    clean = policy_eval()
+    noisy = E.evaluate_family(method, FAMILY, 2, SEED, record=1, depth_noise=True, pose_noise=True)
+    _check_stats(noisy.stats, 2, POLICY_CFG.env.episode_length)
+    # same episodes: the first frame's true poses agree, what the tracker perceives does not
+    np.testing.assert_array_equal(noisy.trace.target_pose[0], clean.trace.target_pose[0])
+    assert np.abs(np.asarray(noisy.trace.local_map) - np.asarray(clean.trace.local_map)).max() > 0.1
+    assert np.abs(np.asarray(noisy.trace.target_est) - np.asarray(clean.trace.target_est)).max() > 1e-3
+
+
 def test_policy_of_a_fresh_runner_evaluates():
     res = policy_eval()
     _check_stats(res.stats, 2, POLICY_CFG.env.episode_length)

@@ -252,3 +252,36 @@ def test_planner_closed_loop_reaches_goal_around_obstacle():
         assert not inside.any(), "drove into the wall"
     dist = np.linalg.norm(traj[-1, :2] - np.asarray(target))
     assert abs(dist - 2.5) < 0.5, dist
+
+
+def test_dead_reckon_follows_the_mjx_env():
+    """The planner's memory of a static target, moved through the tracker's own actions, stays
+    where MJX puts the target in the tracker's frame: 16 envs, each with its own random action
+    sequence of 30 steps (all seven actions), open arena, target standing still far ahead."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "sim"))
+    import sim_helpers as H
+
+    from rspt_jax.sim import groundtruth
+
+    j = H.get_env("policy", 16)
+    lay = H.layout(tracker=(-6.0, 0.0, 0.0), target=(6.0, -1.0, 0.0))
+    state = H.reset_batch(j, [lay] * H.BATCH)
+    seq = np.random.default_rng(0).integers(0, A.NUM_ACTIONS, (30, H.BATCH))
+    rel = jax.vmap(groundtruth.relative_pose)(state.data.qpos[:, 0:3], state.data.qpos[:, 3:6])[:, :2]
+    mem = rel
+    reckon = jax.jit(jax.vmap(lambda p, a: P.dead_reckon(p, a, j.env.cfg.control_dt)))
+    worst = 0.0
+    for t in range(seq.shape[0]):
+        a = jnp.asarray(seq[t], jnp.int32)
+        state = j.step(state, jnp.stack([a, jnp.full_like(a, A.STOP)], -1))
+        mem = reckon(mem, a)
+        true = jax.vmap(groundtruth.relative_pose)(state.data.qpos[:, 0:3], state.data.qpos[:, 3:6])[:, :2]
+        worst = max(worst, float(jnp.abs(mem - true).max()))
+    assert not bool(state.done.any()), "an env ended: the scenario is not the open one intended"
+    # the env integrates the same (v, w) in substeps; the midpoint rule agrees to millimetres
+    assert worst < 0.01, worst
+    moved = float(jnp.abs(true - rel).max())
+    assert moved > 2.0, moved  # the check is not trivially satisfied by a tracker standing still
