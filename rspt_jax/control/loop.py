@@ -52,8 +52,8 @@ class TrainConfig:
       perception: localisation, grid map, noise switches.
       predictor: trajectory predictor (kind, sizes, optimiser).
       tracker_ppo / target_ppo: PPO constants of each agent.
-      tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are set
-        from ``method``).
+      tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are derived
+        from ``method`` in ``__post_init__``, not flags).
       method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations).
       gt_target: tracker sees the ground-truth target position ("RSPT with GT").
       adversarial: train the target by PPO (asymmetric dueling); False = scripted target.
@@ -82,6 +82,12 @@ class TrainConfig:
     predictor_batch: int = 4096
     seed: int = 0
     num_seeds: int = 1
+
+    def __post_init__(self):
+        # the tracker's inputs follow the method (a saved or passed tracker_net.use_map is overridden)
+        if (self.tracker_net.use_map, self.tracker_net.use_pred) != (self.use_map, self.use_pred):
+            object.__setattr__(self, "tracker_net", dataclasses.replace(
+                self.tracker_net, use_map=self.use_map, use_pred=self.use_pred))
 
     @property
     def use_map(self) -> bool:

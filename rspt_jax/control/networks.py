@@ -36,6 +36,7 @@ import flax.linen as nn
 import flax.struct
 import jax
 import jax.numpy as jnp
+from tyro.conf import Suppress
 
 from rspt_jax.layers import StridedConv, check_conv_impl
 from rspt_jax.sim.actions import NUM_ACTIONS
@@ -100,13 +101,14 @@ def flatten_prediction(logits: jax.Array, mean: jax.Array, std: jax.Array) -> ja
 
 @dataclasses.dataclass(frozen=True)
 class TrackerNetConfig:
-    """Architecture of :class:`TrackerNet`.
+    """Architecture of :class:`TrackerNet`. ``use_map``, ``use_pred`` and ``num_actions`` are not flags of
+    train.py: a TrainConfig derives the first two from its ``method``, the action table fixes the third.
 
-    Fields:
+    Attributes:
       use_map: feed ``E'_map(local_map)`` to the MLP (default True: RSPT; False for VisT and
-        VisT+PT, paper Table ablations).
+        VisT+PT, paper Table ablations; set from ``TrainConfig.method``).
       use_pred: feed ``E'_traj(pred)`` to the MLP (default True: RSPT; False for VisT and
-        VisT+RS).
+        VisT+RS; set from ``TrainConfig.method``).
       conv_features: channels of the 3x3 stride-2 conv layers of the map CNN (default
         (16, 32, 32): small CNN, our choice; the paper does not give sizes).
       map_features: width of the dense layer after the CNN (default 128, our choice).
@@ -121,14 +123,14 @@ class TrackerNetConfig:
         "im2col" (a matmul over the nine taps; the same function, rspt_jax/layers.py).
     """
 
-    use_map: bool = True
-    use_pred: bool = True
+    use_map: Suppress[bool] = True
+    use_pred: Suppress[bool] = True
     conv_features: Sequence[int] = (16, 32, 32)
     map_features: int = 128
     rnn_features: int = 64
     mlp_features: Sequence[int] = (256, 256)
     c_inv_scale: float = 50.0
-    num_actions: int = NUM_ACTIONS
+    num_actions: Suppress[int] = NUM_ACTIONS
     conv_dtype: str = "float32"
     conv_impl: str = "lax"
 
@@ -138,9 +140,9 @@ class TrackerNetConfig:
 
 @dataclasses.dataclass(frozen=True)
 class TargetNetConfig:
-    """Architecture of :class:`TargetNet`.
+    """Architecture of :class:`TargetNet` (``num_actions`` is fixed by the action table: no flag).
 
-    Fields:
+    Attributes:
       use_map: feed the CNN features of the ground-truth local map (default True, docs/design.md:
         target sees "ground-truth relative poses (+ local GT map)").
       conv_features: conv channels of the map CNN (default (16, 32, 32), as the tracker).
@@ -158,7 +160,7 @@ class TargetNetConfig:
     map_features: int = 128
     mlp_features: Sequence[int] = (256, 256)
     dist_scale: float = 2.5
-    num_actions: int = NUM_ACTIONS
+    num_actions: Suppress[int] = NUM_ACTIONS
     conv_dtype: str = "float32"
     conv_impl: str = "lax"
 

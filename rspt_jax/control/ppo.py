@@ -38,7 +38,7 @@ ApplyFn = Callable[[Any, Any], tuple[jax.Array, jax.Array]]
 class PPOConfig:
     """PPO hyper-parameters.
 
-    Fields:
+    Attributes:
       gamma: discount (default 0.99; PureJaxRL and AD-VAT+ A3C).
       gae_lambda: GAE lambda (default 0.95; PureJaxRL, brax ppo examples).
       clip_eps: ratio clipping epsilon of the surrogate (default 0.2; PureJaxRL, PPO paper).
