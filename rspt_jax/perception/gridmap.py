@@ -66,7 +66,8 @@ class GridMapConfig:
     """World log-odds grid and the tracker-centric readout.
 
     Attributes:
-        world_cells: cells per side of the world grid. Default 128 (chosen: 32 m square).
+        world_cells: cells per side of the world grid. Default 128 (chosen: 32 m square); the
+            perception pipeline's default (train.py, eval.py) is 160 (40 m square).
         world_cell_m: world cell size, metres. Default 0.25 (chosen: half the readout cell,
             so a rotated readout samples 2 x 2 world cells per cell).
         world_origin: world (x, y) of the grid centre, metres. Default (0, 0), the arena
