@@ -25,6 +25,7 @@ footprint radius: a uniform obstacle tries ``spawn.tries`` candidate centres and
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import math
 import os
 import tomllib
@@ -34,7 +35,19 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-SCENES_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "scenes")
+
+def _scenes_dir() -> str:
+    """The folder of the MJCF arena and the family files: ``rspt_jax/scenes`` of an installed package
+    (a wheel or ``pip install .``; setup.py copies the repository's ``scenes/`` there), else the
+    ``scenes/`` beside the package (a source checkout, an editable install)."""
+    pkg = str(importlib.resources.files("rspt_jax"))
+    for d in (os.path.join(pkg, "scenes"), os.path.join(os.path.dirname(pkg), "scenes")):
+        if os.path.isfile(os.path.join(d, "arena.xml")):
+            return d
+    return os.path.join(pkg, "scenes")  # missing: the error names the packaged location
+
+
+SCENES_DIR = _scenes_dir()
 FAMILIES_DIR = os.path.join(SCENES_DIR, "families")
 TRAIN_FAMILY = "flexible_room"
 UNSEEN_FAMILIES = ("urban_city", "urban_road", "garage", "garage_plus", "garden", "snow_forest")
