@@ -1,4 +1,4 @@
-"""Headless evaluation (paper Table 2 / Table 5): AR / EL / SR per unseen scene family.
+"""Headless evaluation (paper Table 1 / Table 4): AR / EL / SR per unseen scene family.
 
     python eval.py --checkpoint runs/<name> [runs/<other> ...]     # trained policies
     python eval.py --method rule planner                           # VT+Rule, VT+Planner baselines
@@ -567,7 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
     p.add_argument("--depth-noise", action="store_true", help="ICL-NUIM depth noise on")
     p.add_argument("--pose-noise", action="store_true", help="Gaussian pose noise on")
-    p.add_argument("--noise-table", action="store_true", help="rows clean / depth / pose / depth+pose (Table 5)")
+    p.add_argument("--noise-table", action="store_true", help="rows clean / depth / pose / depth+pose (Table 4)")
     p.add_argument("--sample", action="store_true", help="sample the policy's actions (default greedy argmax)")
     p.add_argument("--render", type=int, default=0, metavar="N", help="GIFs of N episodes per family + SR plot")
     p.add_argument("--camera", type=int, default=None, metavar="PX",

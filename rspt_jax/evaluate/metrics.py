@@ -15,7 +15,7 @@ Per scene family, ``summarize`` gives the means (and standard deviations) over e
 SR is the mean of the success flags. The paper's "Mean" column is the unweighted mean of
 the family means (``mean_over_families``). Tables map ``method -> family -> Summary`` and
 render to Markdown, CSV and JSON in plain Python; a cell reads "AR/EL/SR", e.g.
-"263/428/0.72", as in the paper's Table 2.
+"263/428/0.72", as in the paper's Table 1.
 
 Three ways in:
 
