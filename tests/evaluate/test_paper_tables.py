@@ -17,7 +17,7 @@ def test_eval_names_the_papers_tables_by_their_numbers():
         first = f.readline()
     assert "(paper Table 1 / Table 4)" in first, first
     env = {**os.environ, "PYTHONPATH": REPO, "JAX_PLATFORMS": "cpu", "COLUMNS": "200"}
-    out = subprocess.run([sys.executable, "eval.py", "--help"], cwd=REPO, env=env, capture_output=True,
+    out = subprocess.run([sys.executable, "eval.py", "--help"], cwd=REPO, env=env, capture_output=True, check=False,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "depth+pose (Table 4)" in " ".join(out.stdout.split()), out.stdout
