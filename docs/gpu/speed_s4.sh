@@ -9,11 +9,14 @@
 # PART h (session 5, first): the headline: v0 against HEAD (profiled), HEAD+im2col, HEAD+im2col+bf16, then v3/v4/v7/v10
 # PART n (session 6): every CNN formulation of encoder_bench (profiled), then HEAD vs HEAD with im2col
 #         for the policies only (the predictor's forward-only encoder stays on cuDNN)
-# PART d0: the learning check of HEAD's default config (exact changes only) against docs/eval/h100_s3
+# PART s: --num-seeds 1 against 3 at 2048 envs (one program for three seeds), same card
+# Order for the next session (2026-12-15 lessons: a call was taken back after ~9 minutes and
+# returned nothing, so keep calls under ~5 minutes and chain them while the machine is warm,
+# idle release is 30 s): n, d (the default config = HEAD's exact changes), s, c, then a/b/b2.
 # PART a: the map-CNN micro-benchmark, then versions v0-v4 of the update at 8192 envs (v1 profiled)
 # PART b: versions v5-v9 (v7 and v8 profiled); b2: v10-v11 (the PPO gather, after the merges) beside v0
 # PART c: start-up of `python train.py --num-envs 2048`, cold and warm cache; the update at 2048 envs
-# PART d: the learning check: 24 M env steps at 2048 envs with the fastest learning-safe config,
+# PART d: the learning check: 24 M env steps at 2048 envs with the default config (TRAIN= to change it),
 #         then the six unseen families (docs/gpu/train_eval.sh; compare with docs/eval/h100_s3)
 set -u
 export PYTHONUNBUFFERED=1
@@ -22,7 +25,8 @@ case "${1:-}" in
   h) PROFILE="v13_head" NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v0_base v13_head v14_im2col v15_bf16conv v3_ctwin v4_slots v7_mapmax v10_ppogather ;;
   n) timeout 150 python docs/gpu/encoder_bench.py --learning-batch 16384 --json "$OUT/encoder.json" --profile "$OUT/enc_prof" 2>&1 | grep -v warp | grep -v '^|'
      NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol ;;
-  d0) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
+  s) for n in 1 3; do timeout 200 python -m rspt_jax.evaluate.bench --stages train --num-envs 2048 --depth-sizes 64 \
+       --steps 32 --no-floors --num-seeds $n --json "$OUT/seeds$n.json" 2>&1 | grep -v warp; done ;;
   a) timeout 90 python docs/gpu/encoder_bench.py --json "$OUT/encoder.json" 2>&1 | grep -v warp
      PROFILE="v1_scopes" NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v1_scopes v2_dedupe v3_ctwin v4_slots ;;
   b) PROFILE="v7_mapmax v8_im2col" NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v5_unroll v6_gtu8 v7_mapmax v8_im2col v9_bf16conv ;;
@@ -30,5 +34,5 @@ case "${1:-}" in
   c) LIMIT=200 bash docs/gpu/startup.sh
      NUM_ENVS=2048 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v7_mapmax v8_im2col ;;
   d) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
-  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|d0|a|b|b2|c|d" >&2; exit 2 ;;
+  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|s|a|b|b2|c|d" >&2; exit 2 ;;
 esac

@@ -27,6 +27,7 @@ LIMIT=${LIMIT:-200}           # seconds per variant
 STEPS=${STEPS:-32}
 site=${SITE:-/tmp/site}
 want=" $* "
+rm -rf /tmp/rows /tmp/prof  # a warm machine keeps /tmp between calls: only this call's rows and profiles
 mkdir -p /tmp/rows
 while read -r name commit extra; do
   case "$name" in ''|'#'*) continue ;; esac
