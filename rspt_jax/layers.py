@@ -1,5 +1,11 @@
 """Network layers shared by the policies (control/networks.py) and the predictor (predict/mdn.py).
 
+:class:`MapEncoder` (the paper's E_map / E'_map) and :class:`SeqEncoder` (E_traj / E'_traj)
+exist once: the predictor and the tracker use the same modules with their own parameters and
+options (the paper: "identical architecture as E_map and E_traj, but independent parameters";
+the predictor centres the occupancy channel and keeps flax's default initialisers, the policies
+use orthogonal ones as PPO implementations do).
+
 :class:`StridedConv` is the 3 x 3, stride-2, "SAME"-padded convolution of the map CNNs
 (E_map and E'_map). Its parameters are those of ``flax.linen.Conv`` (``kernel`` (3, 3, C_in,
 C_out) and ``bias`` (C_out,), the same initialisation), so a module that names it ``Conv_<i>``
@@ -15,19 +21,28 @@ compute it (``impl``), the same function up to float rounding (tests/control/tes
 
 from __future__ import annotations
 
-from typing import Any, Callable
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
 CONV_IMPLS = ("lax", "im2col")
+CONV_DTYPES = ("float32", "bfloat16")
 
 
 def check_conv_impl(impl: str) -> None:
     """Raises ValueError (one line naming the choices) for an unknown ``impl``."""
     if impl not in CONV_IMPLS:
         raise ValueError(f"conv_impl must be one of {CONV_IMPLS}, got {impl!r}")
+
+
+def check_conv_dtype(dtype: str) -> None:
+    """Raises ValueError (one line naming the choices) for an unknown conv ``dtype``."""
+    if dtype not in CONV_DTYPES:
+        raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {dtype!r}")
 
 
 def _same_pads(size: int) -> tuple[int, int]:
@@ -76,3 +91,77 @@ class StridedConv(nn.Module):
             y = jax.lax.conv_general_dilated(x, kernel, (2, 2), "SAME",
                                              dimension_numbers=("NHWC", "HWIO", "NHWC"))
         return y + bias.astype(self.dtype)
+
+
+def orthogonal(scale: float) -> nn.initializers.Initializer:
+    """Orthogonal initialiser with gain ``scale`` (the policies' layers)."""
+    return nn.initializers.orthogonal(scale)
+
+
+def _flatten_lead(x: jax.Array, n_trailing: int) -> tuple[jax.Array, tuple[int, ...]]:
+    """``x`` with its leading dims (all but the last ``n_trailing``) merged into one, and them."""
+    lead = x.shape[:x.ndim - n_trailing]
+    return x.reshape((-1,) + x.shape[x.ndim - n_trailing:]), lead
+
+
+class MapEncoder(nn.Module):
+    """E_map: CNN over grid maps ``(..., S, S, C) -> (..., features)``: 3 x 3 stride-2
+    convolutions + ReLU, then dense + ReLU.
+
+    Attributes:
+      conv_features: output channels of the convolutions (40 -> 20 -> 10 -> 5 cells for three).
+      features: size of the output feature vector.
+      conv_dtype: dtype the convolutions compute in (:data:`CONV_DTYPES`; parameters stay
+        float32, the features come out float32).
+      conv_impl: how the convolutions are computed (:class:`StridedConv`).
+      centre_occupancy: feed channel 0 (occupancy probability) as ``2 p - 1``, so that
+        unknown (0.5) is 0 (the predictor's E_map).
+      orthogonal_init: orthogonal kernels with gain sqrt(2) (the policies' E'_map) instead of
+        flax's defaults.
+    """
+
+    conv_features: Sequence[int] = (16, 32, 32)
+    features: int = 128
+    conv_dtype: str = "float32"
+    conv_impl: str = "lax"
+    centre_occupancy: bool = False
+    orthogonal_init: bool = False
+
+    @nn.compact
+    def __call__(self, grid_map: jax.Array) -> jax.Array:
+        x, lead = _flatten_lead(grid_map.astype(jnp.float32), 3)
+        if self.centre_occupancy:
+            x = jnp.concatenate([2.0 * x[..., :1] - 1.0, x[..., 1:]], axis=-1)
+        dtype = jnp.dtype(self.conv_dtype)
+        conv_init = orthogonal(math.sqrt(2.0)) if self.orthogonal_init else None
+        x = x.astype(dtype)
+        for i, f in enumerate(self.conv_features):
+            x = nn.relu(StridedConv(f, conv_init, self.conv_impl, dtype, name=f"Conv_{i}")(x))
+        x = x.reshape(x.shape[0], -1).astype(jnp.float32)
+        dense = nn.Dense(self.features, kernel_init=orthogonal(math.sqrt(2.0))) if self.orthogonal_init \
+            else nn.Dense(self.features)
+        return nn.relu(dense(x)).reshape(lead + (self.features,))
+
+
+class SeqEncoder(nn.Module):
+    """E_traj: LSTM over a sequence ``(..., L, D)`` with an optional validity mask ``(..., L)``
+    -> the last hidden state ``(..., features)``.
+
+    With a mask, step l is fed ``[seq_l * m_l, m_l]``: invalid rows (which may hold garbage)
+    cannot influence the output, yet the LSTM still sees *when* the target was missing.
+    Unrolled: a short fixed-length sequence is straight-line code, no device loop per step.
+
+    Attributes:
+      features: LSTM size.
+    """
+
+    features: int = 64
+
+    @nn.compact
+    def __call__(self, seq: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+        x, lead = _flatten_lead(seq.astype(jnp.float32), 2)
+        if mask is not None:
+            m = mask.reshape(x.shape[:2] + (1,)).astype(jnp.float32)
+            x = jnp.concatenate([jnp.where(m > 0, x, 0.0), m], axis=-1)
+        out = nn.RNN(nn.OptimizedLSTMCell(self.features), unroll=x.shape[1])(x)
+        return out[:, -1].reshape(lead + (self.features,))

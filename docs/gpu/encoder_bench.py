@@ -1,4 +1,4 @@
-"""Micro-benchmark of the policies' map CNN (rspt_jax.control.networks.MapEncoder): the forward at
+"""Micro-benchmark of the policies' map CNN (rspt_jax.layers.MapEncoder, as the policies build it): the forward at
 the rollout's batch (one per env step) and forward + backward at a PPO minibatch, for each way
 of computing it, on random 40 x 40 maps. Prints ms per call (median of --repeats) and the
 relative error of each variant's output and gradient against float32 ``lax.conv``.
@@ -24,7 +24,11 @@ import time
 import jax
 import jax.numpy as jnp
 
-from rspt_jax.control.networks import MapEncoder
+from functools import partial
+
+from rspt_jax.layers import MapEncoder as _MapEncoder
+
+MapEncoder = partial(_MapEncoder, orthogonal_init=True)  # the policies' E'_map
 
 
 def _layers(params, x, conv, features=(16, 32, 32)):

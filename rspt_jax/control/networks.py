@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 from tyro.conf import Suppress
 
-from rspt_jax.layers import StridedConv, check_conv_impl
+from rspt_jax.layers import CONV_DTYPES, MapEncoder, SeqEncoder, check_conv_dtype, check_conv_impl, orthogonal
 from rspt_jax.sim.actions import NUM_ACTIONS
 
 
@@ -168,52 +168,12 @@ class TargetNetConfig:
         _check_conv(self)
 
 
-CONV_DTYPES = ("float32", "bfloat16")
-
-
 def _check_conv(cfg) -> None:
     check_conv_impl(cfg.conv_impl)
-    if cfg.conv_dtype not in CONV_DTYPES:
-        raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {cfg.conv_dtype!r}")
+    check_conv_dtype(cfg.conv_dtype)
 
 
-def _ortho(scale: float) -> nn.initializers.Initializer:
-    return nn.initializers.orthogonal(scale)
-
-
-class MapEncoder(nn.Module):
-    """CNN ``(B, H, W, C) -> (B, map_features)``: conv3x3/2 + ReLU layers, dense + ReLU.
-
-    ``conv_dtype`` is the dtype the convolutions compute in (parameters stay float32; the
-    features come out as float32); ``conv_impl`` how (:class:`rspt_jax.layers.StridedConv`)."""
-
-    conv_features: Sequence[int] = (16, 32, 32)
-    map_features: int = 128
-    conv_dtype: str = "float32"
-    conv_impl: str = "lax"
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        dtype = jnp.dtype(self.conv_dtype)
-        x = x.astype(dtype)
-        for i, f in enumerate(self.conv_features):
-            x = StridedConv(f, _ortho(math.sqrt(2.0)), self.conv_impl, dtype, name=f"Conv_{i}")(x)
-            x = nn.relu(x)
-        x = x.reshape(x.shape[0], -1).astype(jnp.float32)
-        return nn.relu(nn.Dense(self.map_features, kernel_init=_ortho(math.sqrt(2.0)))(x))
-
-
-class SeqEncoder(nn.Module):
-    """LSTM over a sequence ``(B, T, D) -> (B, features)``: the last hidden state."""
-
-    features: int = 64
-
-    @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        cell = nn.OptimizedLSTMCell(self.features)
-        # unrolled: a short fixed-length sequence is straight-line code, no device loop
-        (_, h), _ = nn.RNN(cell, return_carry=True, unroll=x.shape[-2])(x)
-        return h
+_ortho = orthogonal
 
 
 class _ActorCriticHead(nn.Module):
@@ -250,7 +210,8 @@ class TrackerNet(nn.Module):
         feats = [vis]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl, name="map_enc")(m))
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl,
+                                    orthogonal_init=True, name="map_enc")(m))
         if cfg.use_pred:
             p = _flat(obs.pred, 2).astype(jnp.float32)
             feats.append(SeqEncoder(cfg.rnn_features, name="traj_enc")(p))
@@ -273,7 +234,8 @@ class TargetNet(nn.Module):
         feats = [jnp.where(is_length, pose / cfg.dist_scale, pose)]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl, name="map_enc")(m))
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl,
+                                    orthogonal_init=True, name="map_enc")(m))
         logits, value = _ActorCriticHead(cfg.mlp_features, cfg.num_actions, name="head")(
             jnp.concatenate(feats, axis=-1))
         return logits.reshape(*lead, cfg.num_actions), value.reshape(lead)

@@ -15,8 +15,7 @@ from rspt_jax.predict.gmm import (GMM, ade_fde, as_features, best_of_k_ade_fde,
                                   component_trajectories, density_on_grid, log_prob,
                                   mean_trajectory, mode, nll, sample)
 from rspt_jax.predict.kalman import kf_filter, kf_forecast, kf_predict, make_kf_predictor
-from rspt_jax.predict.mdn import (MDNRNN, MapEncoder, Predictor, PredictorConfig, TrajEncoder,
-                                  make_mdn_predictor)
+from rspt_jax.predict.mdn import MDNRNN, Predictor, PredictorConfig, make_mdn_predictor
 from rspt_jax.predict.regression import RegressionRNN, make_regression_predictor
 from rspt_jax.predict.trainer import (PredictionBatch, PredictorTrainState, cut_windows,
                                       init_train_state, make_optimizer, make_update, metrics_of,
@@ -30,8 +29,8 @@ def make_predictor(cfg: PredictorConfig) -> Predictor:
 
 
 __all__ = [
-    "GMM", "MDNRNN", "MapEncoder", "PredictionBatch", "Predictor", "PredictorConfig",
-    "PredictorTrainState", "RegressionRNN", "TrajEncoder", "ade_fde", "as_features",
+    "GMM", "MDNRNN", "PredictionBatch", "Predictor", "PredictorConfig",
+    "PredictorTrainState", "RegressionRNN", "ade_fde", "as_features",
     "best_of_k_ade_fde", "component_trajectories", "cut_windows", "density_on_grid",
     "init_train_state", "kf_filter", "kf_forecast", "kf_predict", "log_prob",
     "make_kf_predictor", "make_mdn_predictor", "make_optimizer", "make_predictor",

@@ -2,9 +2,10 @@
 
 ``tau^1_{t+1:t+F} = TP(E_map(M^0_t), E_traj(tau^1_{t-H+1:t}))``:
 
-- :class:`MapEncoder` (E_map): a strided CNN over the tracker-centric 40 x 40 x 2 grid map
-  (occupancy probability, observed mask) -> a feature vector.
-- :class:`TrajEncoder` (E_traj): an LSTM over a masked sequence. Masking is done by input
+- ``MapEncoder`` (E_map, :mod:`rspt_jax.layers`, shared with the policy): a strided CNN over the
+  tracker-centric 40 x 40 x 2 grid map (occupancy probability, observed mask) -> a feature
+  vector; here with the occupancy centred (2 p - 1).
+- ``SeqEncoder`` (E_traj, :mod:`rspt_jax.layers`): an LSTM over a masked sequence. Masking is done by input
   features: every step is fed ``[values * m, m]`` with m in {0, 1}, so invalid rows (which may
   hold garbage) cannot influence the output, yet the LSTM still sees *when* the target was
   missing (gaps and staleness of the last sighting), which skipping the carry update would
@@ -31,7 +32,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from rspt_jax.layers import StridedConv, check_conv_impl
+from rspt_jax.layers import MapEncoder, SeqEncoder, check_conv_impl
 from rspt_jax.predict.gmm import GMM
 
 KINDS = ("mdn", "kf", "regression")
@@ -127,59 +128,6 @@ class Predictor:
     predict: Callable[[Any, jax.Array, jax.Array, jax.Array], GMM]
 
 
-def _flatten_lead(x: jax.Array, n_trailing: int) -> tuple[jax.Array, tuple[int, ...]]:
-    lead = x.shape[: x.ndim - n_trailing]
-    return x.reshape((-1,) + x.shape[x.ndim - n_trailing:]), lead
-
-
-class MapEncoder(nn.Module):
-    """E_map: CNN over grid maps (..., S, S, 2) -> features (..., features).
-
-    The occupancy channel is centred (2p - 1, so unknown = 0) before the convolutions.
-
-    Attributes:
-        channels: output channels of the 3x3 stride-2 convolutions (ReLU).
-        features: size of the final dense layer (ReLU).
-        conv_impl: how the convolutions are computed (:class:`rspt_jax.layers.StridedConv`).
-    """
-
-    channels: tuple[int, ...] = (16, 32, 32)
-    features: int = 128
-    conv_impl: str = "lax"
-
-    @nn.compact
-    def __call__(self, grid_map: jax.Array) -> jax.Array:
-        x, lead = _flatten_lead(grid_map.astype(jnp.float32), 3)
-        x = jnp.concatenate([2.0 * x[..., :1] - 1.0, x[..., 1:]], axis=-1)
-        for i, c in enumerate(self.channels):
-            x = nn.relu(StridedConv(c, impl=self.conv_impl, name=f"Conv_{i}")(x))
-        x = nn.relu(nn.Dense(self.features)(x.reshape((x.shape[0], -1))))
-        return x.reshape(lead + (self.features,))
-
-
-class TrajEncoder(nn.Module):
-    """E_traj: LSTM over a sequence (..., L, D) with optional validity mask (..., L).
-
-    With a mask, step l is fed ``[seq_l * m_l, m_l]`` (invalid rows are zeroed, so garbage
-    there has no effect); without one, ``seq_l`` as is. Returns the final hidden state
-    (..., hidden).
-
-    Attributes:
-        hidden: LSTM size.
-    """
-
-    hidden: int = 64
-
-    @nn.compact
-    def __call__(self, seq: jax.Array, mask: jax.Array | None = None) -> jax.Array:
-        x, lead = _flatten_lead(seq.astype(jnp.float32), 2)
-        if mask is not None:
-            m = mask.reshape(x.shape[:2] + (1,)).astype(jnp.float32)
-            x = jnp.concatenate([jnp.where(m > 0, x, 0.0), m], axis=-1)
-        out = nn.RNN(nn.OptimizedLSTMCell(self.hidden), unroll=x.shape[1])(x)  # unrolled: no device loop
-        return out[:, -1].reshape(lead + (self.hidden,))
-
-
 class RecurrentDecoder(nn.Module):
     """LSTM decoder unrolled ``steps`` times: context (B, C) -> outputs (B, steps, out_dim).
 
@@ -236,8 +184,9 @@ class ContextEncoder(nn.Module):
         cfg = self.cfg
         anchor, anyv = last_valid(history, mask)
         rel = (history - anchor[:, None]) / cfg.pos_scale
-        fm = MapEncoder(cfg.map_channels, cfg.map_features, cfg.conv_impl, name="E_map")(grid_map)
-        ft = TrajEncoder(cfg.traj_hidden, name="E_traj")(rel, mask)
+        fm = MapEncoder(cfg.map_channels, cfg.map_features, conv_impl=cfg.conv_impl, centre_occupancy=True,
+                        name="E_map")(grid_map)
+        ft = SeqEncoder(cfg.traj_hidden, name="E_traj")(rel, mask)
         ctx = jnp.concatenate(
             [fm, ft, anchor / cfg.pos_scale, anyv[:, None].astype(jnp.float32)], axis=-1)
         return ctx, anchor

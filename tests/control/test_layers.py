@@ -75,3 +75,21 @@ def test_networks_give_the_same_outputs_with_either_conv_impl():
     g2 = MDNRNN(PredictorConfig(conv_impl="im2col")).apply(p, maps, hist, mask)
     for x, y in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
         np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
+
+
+def test_one_map_encoder_serves_policy_and_predictor():
+    """E_map (predictor) and E'_map (policy) are the same module: the predictor's centred
+    occupancy is the policy's encoder fed 2p - 1, parameters shared for the check."""
+    from rspt_jax.control import networks
+    from rspt_jax.layers import MapEncoder, SeqEncoder
+    from rspt_jax.predict import mdn
+
+    assert not any(isinstance(v, type) and issubclass(v, nn.Module) and v.__name__ in ("MapEncoder", "TrajEncoder")
+                   and v.__module__ != "rspt_jax.layers" for m in (networks, mdn) for v in vars(m).values())
+    assert networks.SeqEncoder is SeqEncoder and mdn.MapEncoder is MapEncoder
+    x = jax.random.uniform(jax.random.PRNGKey(0), (3, 12, 12, 2))
+    centred, plain = MapEncoder((4, 8), 16, centre_occupancy=True), MapEncoder((4, 8), 16)
+    params = plain.init(jax.random.PRNGKey(1), x)
+    x2 = jnp.concatenate([2.0 * x[..., :1] - 1.0, x[..., 1:]], -1)
+    np.testing.assert_allclose(np.asarray(centred.apply(params, x)), np.asarray(plain.apply(params, x2)), atol=1e-6)
+    assert not np.allclose(np.asarray(centred.apply(params, x)), np.asarray(plain.apply(params, x)), atol=1e-3)

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from rspt_jax.control.loop import TrainConfig
-from rspt_jax.control.networks import MapEncoder, TrackerNet, TrackerNetConfig, TrackerObs
+from rspt_jax.control.networks import TrackerNet, TrackerNetConfig, TrackerObs
+from rspt_jax.layers import MapEncoder
 from rspt_jax.evaluate import bench as B
 from rspt_jax.perception.gridmap import GridMapConfig
 from rspt_jax.predict import PredictorConfig
@@ -52,7 +53,7 @@ def test_lstm_flops_count_every_step():
 
 
 def test_map_encoder_flops_match_param_shapes():
-    enc = MapEncoder(conv_features=(4, 8), map_features=16)
+    enc = MapEncoder(conv_features=(4, 8), features=16)
     x = jnp.zeros((1, 12, 12, 2))
     params = jax.eval_shape(enc.init, KEY, x)["params"]
     # from the param shapes: 12 -> 6 -> 3 output cells of the stride-2 convs, dense once

@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rspt_jax.predict import (MapEncoder, PredictionBatch, PredictorConfig, PredictorTrainState,
-                              TrajEncoder, make_optimizer, make_predictor, make_update)
+from rspt_jax.layers import MapEncoder, SeqEncoder
+from rspt_jax.predict import (PredictionBatch, PredictorConfig, PredictorTrainState, make_optimizer, make_predictor,
+                              make_update)
 
 
 
@@ -76,7 +77,7 @@ def test_garbage_in_invalid_rows_is_ignored(model):
 
 
 def test_encoders_handle_leading_dims_and_have_own_params():
-    enc = MapEncoder(channels=(4, 8), features=16)
+    enc = MapEncoder(conv_features=(4, 8), features=16, centre_occupancy=True)
     x = np.random.default_rng(0).uniform(size=(2, 3, 40, 40, 2)).astype(np.float32)
     init, apply = jax.jit(enc.init), jax.jit(enc.apply)
     p1, p2 = init(_key(1), x), init(_key(2), x)
@@ -85,7 +86,7 @@ def test_encoders_handle_leading_dims_and_have_own_params():
     np.testing.assert_allclose(np.asarray(apply(p1, x[1, 2])), np.asarray(y[1, 2]), atol=1e-5)
     assert not np.allclose(np.asarray(y), np.asarray(apply(p2, x)))
 
-    tenc = TrajEncoder(hidden=8)
+    tenc = SeqEncoder(features=8)
     tinit, tapply = jax.jit(tenc.init), jax.jit(tenc.apply)
     seq = np.random.default_rng(1).normal(size=(4, 10, 15)).astype(np.float32)
     pt = tinit(_key(0), seq)
