@@ -31,14 +31,14 @@ import numpy as np
 from flax import struct
 from flax.training.train_state import TrainState
 
+from rspt_jax import sensing
 from rspt_jax.control import ppo
-from rspt_jax.control.networks import TargetNet, TargetNetConfig, TargetObs, TrackerNet, TrackerNetConfig, TrackerObs
+from rspt_jax.control.networks import TargetNet, TargetNetConfig, TrackerNet, TrackerNetConfig, TrackerObs
 from rspt_jax.perception import pipeline as perception
-from rspt_jax.perception.camera_model import ego_to_world
-from rspt_jax.predict import PredictorConfig, as_features, cut_windows, init_train_state, make_predictor, make_update
+from rspt_jax.predict import PredictorConfig, cut_windows, init_train_state, make_predictor, make_update
 from rspt_jax.predict.trainer import PredictorTrainState
-from rspt_jax.sim import groundtruth
-from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
+from rspt_jax.sensing import Observation, estimated_target_world, gt_detection  # noqa: F401  (loop.<name> callers)
+from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 
 METHODS = ("vist", "vist_rs", "vist_pt", "rspt")
 
@@ -130,19 +130,6 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
 
 
 @struct.dataclass
-class Observation:
-    """What both agents observe at one step (leading dims (N,) or (T, N)).
-
-    Attributes:
-      tracker: tracker policy input (Vis_t, M0_t, predicted trajectory features).
-      target: target policy input (ground-truth relative poses and local map).
-    """
-
-    tracker: TrackerObs
-    target: TargetObs
-
-
-@struct.dataclass
 class StepRecord:
     """What the rollout keeps of one step, leaves (T, N, ...).
 
@@ -205,6 +192,11 @@ class RunnerState:
     update: jax.Array
     env_steps: jax.Array
 
+    @property
+    def sense(self) -> sensing.SenseState:
+        """The envs with their perception (:class:`rspt_jax.sensing.SenseState`)."""
+        return sensing.SenseState(env=self.env, percept_state=self.percept_state, percept=self.percept)
+
 
 @dataclasses.dataclass(frozen=True)
 class System:
@@ -221,6 +213,11 @@ class System:
     tracker_net: TrackerNet
     target_net: TargetNet
 
+    @property
+    def sensor(self) -> sensing.Sensor:
+        """The sensing environment of the run: its env, perception config and ``gt_target``."""
+        return sensing.Sensor(env=self.env, perception=self.cfg.perception, gt_target=self.cfg.gt_target)
+
 
 def build_system(cfg: TrainConfig) -> System:
     env = TrackingEnv(cfg.env)
@@ -230,52 +227,23 @@ def build_system(cfg: TrainConfig) -> System:
 
 
 # ----------------------------------------------------------------------------- observation
-def gt_detection(env_cfg: EnvConfig, env_state: EnvState):
-    """Ground-truth (p01, found) of one env: the true relative position, found in the fan."""
-    tracker, target = env_state.data.qpos[0:3], env_state.data.qpos[3:6]
-    rho, theta = relative_polar(tracker, target)
-    found = in_fan(env_cfg, rho, theta)
-    rel = groundtruth.relative_pose(tracker, target)[:2]
-    return jnp.where(found, rel, 0.0), found
-
-
 def perceive(sys: System, p_state: perception.PerceptionState, env_state: EnvState, key):
-    """Renders the camera and runs the perception stage (one env)."""
-    env = sys.env
-    with jax.named_scope("render"):
-        depth, hit_id = env.render(env_state)
-    with jax.named_scope("perception"):
-        detection = gt_detection(env.cfg, env_state) if sys.cfg.gt_target else None
-        return perception.step(sys.cfg.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
-                               env_state.data.qpos[0:3], detection=detection)
+    """Renders the camera and runs the perception stage (one env), under the run's config
+    (:func:`rspt_jax.sensing.perceive` of ``sys.sensor``)."""
+    return sensing.perceive(sys.sensor, p_state, env_state, key)
 
 
 def observe(sys: System, predictor_params, percept: perception.Percept, env_state: EnvState) -> Observation:
-    """Both agents' observations for a batch (N,) of envs."""
-    pred = None
-    if sys.cfg.use_pred:
-        with jax.named_scope("predict"):
-            gmm = sys.predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
-            pred = jax.lax.stop_gradient(as_features(gmm))
-    tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if sys.cfg.use_map else None, pred=pred)
-    with jax.named_scope("ground_truth"):
-        tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
-        rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),
-                               jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
-        gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
-    # the ground-truth map holds 0 / 1 only: uint8 stores it exactly in a quarter of the bytes
-    return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map.astype(jnp.uint8)))
+    """Both agents' observations for a batch (N,) of envs, under the run's method switches
+    (:func:`rspt_jax.sensing.observe`)."""
+    return sensing.observe(sys.predictor if sys.cfg.use_pred else None, predictor_params, percept, env_state,
+                           use_map=sys.cfg.use_map)
 
 
 def tracker_batch_obs(cfg: TrainConfig, rec: StepRecord) -> TrackerObs:
     """The tracker's observations of a rollout, with the map put back from ``rec.local_map``
     (the rollout stores each map once)."""
     return rec.obs.tracker.replace(local_map=rec.local_map if cfg.use_map else None)
-
-
-def estimated_target_world(percept: perception.Percept) -> jax.Array:
-    """(N, 2) the localised target P01 moved to the world with the pose estimate."""
-    return jax.vmap(ego_to_world)(percept.pose_est, percept.vis[:, :2])
 
 
 # ----------------------------------------------------------------------------- init / update
@@ -292,21 +260,19 @@ def make_train_parts(cfg: TrainConfig) -> dict:
     """The pieces of :func:`make_train`, plus ``rollout(runner) -> (runner, StepRecord)``
     (acting only: the benchmark's "policies" stage)."""
     sys = build_system(cfg)
-    env = sys.env
+    sensor = sys.sensor
     n = cfg.num_envs
 
     def init(key) -> RunnerState:
         k_env, k_p, k_tr, k_tg, k_pred, k_run = jax.random.split(key, 6)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n))
-        p0 = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(env_state)
-        p_state, percept = jax.vmap(lambda p, s, k: perceive(sys, p, s, k))(p0, env_state, jax.random.split(k_p, n))
+        sense = sensing.reset(sensor, jax.random.split(k_env, n), k_p)
         pred_state = init_train_state(cfg.predictor, sys.predictor, k_pred)
-        obs = observe(sys, pred_state.params, percept, env_state)
+        obs = observe(sys, pred_state.params, sense.percept, sense.env)
         one = jax.tree_util.tree_map(lambda x: x[:1], obs)
         tr_params = sys.tracker_net.init(k_tr, one.tracker)
         tg_params = sys.target_net.init(k_tg, one.target)
         runner = RunnerState(
-            env=env_state, percept_state=p_state, percept=percept,
+            env=sense.env, percept_state=sense.percept_state, percept=sense.percept,
             tracker=ppo.create_train_state(sys.tracker_net.apply, tr_params, cfg.tracker_ppo),
             target=ppo.create_train_state(sys.target_net.apply, tg_params, cfg.target_ppo),
             predictor=pred_state, key=k_run, update=jnp.int32(0), env_steps=jnp.float32(0))
@@ -325,8 +291,7 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         action = jnp.stack([a0, a1], -1)
         es = runner.env
         est_world = estimated_target_world(runner.percept)
-        with jax.named_scope("physics"):
-            stepped = jax.vmap(env.step)(es, action)
+        sense, stepped = sensing.step(sensor, runner.sense, action, k_p)
         record = StepRecord(
             obs=obs.replace(tracker=obs.tracker.replace(local_map=None)), action=action,
             log_prob=jnp.stack([lp0, lp1], -1), value=jnp.stack([v0, v1], -1),
@@ -334,14 +299,7 @@ def make_train_parts(cfg: TrainConfig) -> dict:
             target_world=es.data.qpos[:, 3:5], tracker_pose=es.data.qpos[:, 0:3], est_world=est_world,
             found=runner.percept.found, local_map=runner.percept.local_map,
             episode_return=stepped.episode_return, episode_length=stepped.t)
-        done = stepped.done
-        with jax.named_scope("reset"):
-            reset = jax.vmap(env.auto_reset)(stepped)
-            p_fresh = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(reset)
-            p_state = jax.tree_util.tree_map(
-                lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), p_fresh, runner.percept_state)
-        p_state, percept = jax.vmap(lambda p, s, k: perceive(sys, p, s, k))(p_state, reset, jax.random.split(k_p, n))
-        return runner.replace(env=reset, percept_state=p_state, percept=percept), record
+        return runner.replace(env=sense.env, percept_state=sense.percept_state, percept=sense.percept), record
 
     def agent_batch(rec: StepRecord, last_value, i: int, obs, pcfg: ppo.PPOConfig):
         with jax.named_scope("gae"):

@@ -33,51 +33,12 @@ import math
 from typing import Sequence
 
 import flax.linen as nn
-import flax.struct
 import jax
 import jax.numpy as jnp
 
 from rspt_jax.layers import StridedConv, check_conv_impl
+from rspt_jax.observation import TargetObs, TrackerObs  # defined there (MJX-free), re-exported here
 from rspt_jax.sim.actions import NUM_ACTIONS
-
-
-@flax.struct.dataclass
-class TrackerObs:
-    """Observation of the tracker policy, in the tracker ("ego") frame.
-
-    Fields (``...`` = any leading batch dims, identical for all fields):
-      vis: (..., 5) float32. ``[P01_x, P01_y, P1last_x, P1last_y, C_inv]``: current relative
-        position of the target (m), last position where the target was seen (m, in the
-        current tracker frame), and ``C_inv`` the number of consecutive steps the target has
-        been invisible (steps, >= 0; scaled by ``TrackerNetConfig.c_inv_scale`` in the net).
-      local_map: (..., 40, 40, 2) float32. Tracker-centric grid map, channels
-        [occupancy probability in [0, 1] (0.5 unknown), observed mask in {0, 1}].
-        May be ``None`` when ``use_map=False``.
-      pred: (..., F, 5K) float32. Predicted target trajectory per future step, as made by
-        :func:`flatten_prediction`: ``[softmax weights (K), means (2K, m, xy interleaved
-        per component), stds (2K, m)]``. May be ``None`` when ``use_pred=False``.
-    """
-
-    vis: jax.Array
-    local_map: jax.Array | None
-    pred: jax.Array | None
-
-
-@flax.struct.dataclass
-class TargetObs:
-    """Observation of the adversarial target policy (ground truth).
-
-    Fields (``...`` = any leading batch dims):
-      rel_pose: (..., 10) float32. ``[x, y, cos, sin, dist]`` of the tracker seen from the
-        target (target frame; x, y, dist in m; cos/sin of the tracker's yaw minus the
-        target's), then the same five for the target seen from the tracker (tracker frame).
-      local_map: (..., 40, 40, C) with C in {1, 2}. Ground-truth local map around the
-        target (occupancy in [0, 1], optional observed-mask channel); float32, or uint8 for
-        a 0 / 1 map (the training loop's; the net casts it to float32).
-    """
-
-    rel_pose: jax.Array
-    local_map: jax.Array
 
 
 def flatten_prediction(logits: jax.Array, mean: jax.Array, std: jax.Array) -> jax.Array:

@@ -71,6 +71,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from rspt_jax import sensing
 from rspt_jax.control import seeds
 from rspt_jax.control.loop import TrainConfig
 from rspt_jax.sim.camera import CASTERS, CameraConfig, resolve_caster, world_directions
@@ -446,26 +447,19 @@ def _stage_depth_mjx(env: TrackingEnv, steps: int) -> Callable:
 
 
 def _stage_perception(env: TrackingEnv, steps: int) -> Callable:
-    from rspt_jax.perception import pipeline
-
-    pcfg = pipeline.PerceptionConfig()
+    sensor = sensing.Sensor(env=env)  # the default perception config, localised target
 
     def run(state: EnvState, key):
-        p = jax.vmap(lambda s: pipeline.init(pcfg, s.data.qpos[0:3]))(state)
+        p = sensing.init_memory(sensor, state)
 
         def body(carry, k):
             s, p, acc = carry
             k_a, k_p = jax.random.split(k)
-            s = jax.vmap(env.step)(s, _random_actions(k_a, s.t.shape[0]))
-            done = s.done
-            s = jax.vmap(env.auto_reset)(s)
-            fresh = jax.vmap(lambda x: pipeline.init(pcfg, x.data.qpos[0:3]))(s)
-            p = jax.tree_util.tree_map(lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), fresh, p)
-            depth, ids = jax.vmap(env.render)(s)
-            p, percept = jax.vmap(lambda pp, d, i, x, kk: pipeline.step(pcfg, env.K, env.target_geom_id, pp, kk, d, i,
-                                                                       x.data.qpos[0:3]))(
-                p, depth, ids, s, jax.random.split(k_p, s.t.shape[0]))
-            return (s, p, acc + percept.local_map.mean() + percept.vis.mean()), None
+            # the sensing step of the training loop; it reads no percept, so none is carried
+            nxt, _ = sensing.step(sensor, sensing.SenseState(env=s, percept_state=p, percept=None),
+                                  _random_actions(k_a, s.t.shape[0]), k_p)
+            percept = nxt.percept
+            return (nxt.env, nxt.percept_state, acc + percept.local_map.mean() + percept.vis.mean()), None
 
         (state, _, acc), _ = jax.lax.scan(body, (state, p, jnp.float32(0)), jax.random.split(key, steps))
         return state, acc

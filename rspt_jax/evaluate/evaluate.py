@@ -16,10 +16,10 @@ layouts, spawns and target scripts, whichever subset of families is asked for.
 
 What drives the tracker (:class:`Method`):
 
-* ``policy`` -- a trained tracker (a checkpoint, or any ``RunnerState``): the same
-  ``loop.perceive`` / ``loop.observe`` code as training, with the run's own config where only
-  ``env.family`` and ``env.target_mode="navigate"`` are replaced (plus the noise switches);
-  greedy ``argmax`` of the logits, or sampled with ``sample=True``.
+* ``policy`` -- a trained tracker (a checkpoint, or any ``RunnerState``): the same sensing
+  step as training (:func:`rspt_jax.sensing.step`, here without auto-reset) and ``loop.observe``,
+  with the run's own config where only ``env.family`` and ``env.target_mode="navigate"`` are
+  replaced (plus the noise switches); greedy ``argmax`` of the logits, or sampled with ``sample=True``.
 * ``rule`` -- VT+Rule (:mod:`rspt_jax.evaluate.rule`) on the detection bbox of each frame
   (the bbox the perception pipeline localises from: ``localize.mask_bbox_source`` with the
   pipeline's own detector key, so detector noise is shared).
@@ -47,12 +47,12 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from rspt_jax import sensing
 from rspt_jax.control import loop, ppo
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.evaluate import planner as planner_lib
 from rspt_jax.evaluate import rule as rule_lib
 from rspt_jax.perception import localize
-from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import density_on_grid
 from rspt_jax.sim import actions, scenes
 from rspt_jax.sim.env import resolve_slots
@@ -280,20 +280,20 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
     The target's action is always ``target_action`` (used only when ``env.target_mode == "policy"``).
     With ``record > 0`` the first ``record`` envs are traced step by step, frames included.
     """
-    cfg, env = sys.cfg, sys.env
+    cfg = sys.cfg
     rcfg, pcfg = rule_config(cfg), planner_config(cfg)
     use_pred = kind == "policy" and cfg.use_pred
     need_det = kind == "rule" or record > 0
 
-    def sense(p_state, env_state, key):
-        n = env_state.t.shape[0]
-        keys = jax.random.split(key, n)
-        p_state, percept = jax.vmap(lambda p, s, k: loop.perceive(sys, p, s, k))(p_state, env_state, keys)
-        if need_det:
-            det, depth, hit_id = jax.vmap(lambda s, k: _detection(sys, s, k))(env_state, keys)
-        else:
-            det = depth = hit_id = None
-        return p_state, percept, (det, depth, hit_id)
+    sensor = sys.sensor
+
+    def frames(env_state, key):
+        """(detection, depth, hit_id) of the frames just perceived with ``key`` (each env's
+        key as in ``sensing.perceive_batch``), for VT+Rule and the trace; Nones without."""
+        if not need_det:
+            return None, None, None
+        keys = jax.random.split(key, env_state.t.shape[0])
+        return jax.vmap(lambda s, k: _detection(sys, s, k))(env_state, keys)
 
     def act(params, ctrl, percept, det, env_state, key):
         if kind == "policy":
@@ -318,18 +318,20 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
     def rollout(params, env_state0, key) -> RolloutOut:
         n = env_state0.t.shape[0]
         k_p0, k_run = jax.random.split(key)
-        p0 = jax.vmap(lambda s: perception.init(cfg.perception, s.data.qpos[0:3]))(env_state0)
-        p_state, percept, sensed = sense(p0, env_state0, k_p0)
+        state0 = sensing.start(sensor, env_state0, k_p0)
+        sensed = frames(env_state0, k_p0)
         ctrl0 = jax.vmap(lambda _: rule_lib.rule_init())(jnp.arange(n)) if kind == "rule" else \
             jax.vmap(lambda _: planner_lib.planner_init(pcfg))(jnp.arange(n)) if kind == "planner" else jnp.zeros(n)
 
         def step(carry, key):
-            es, p_state, percept, sensed, ctrl, acc = carry
+            state, sensed, ctrl, acc = carry
+            es, percept = state.env, state.percept
             k_act, k_p = jax.random.split(key)
             det, depth, hit_id = sensed
             ctrl, a0 = act(params, ctrl, percept, det, es, k_act)
             action = jnp.stack([a0, jnp.full_like(a0, target_action)], -1)
-            stepped = jax.vmap(env.step)(es, action)
+            # each env runs one episode: no auto-reset (the accumulator stops at the first done)
+            state, stepped = sensing.step(sensor, state, action, k_p, auto_reset=False)
             r0 = stepped.reward[:, 0]
             acc = M.accumulator_update(acc, r0, stepped.done)
             rec = None
@@ -342,12 +344,11 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
                     bbox=det.bbox[R], det_found=det.found[R], action=a0[R], reward=r0[R], done=stepped.done[R],
                     density=density(params, percept),
                     depth=depth[R], hit_id=hit_id[R])
-            p_state, percept, sensed = sense(p_state, stepped, k_p)
-            return (stepped, p_state, percept, sensed, ctrl, acc), rec
+            return (state, frames(state.env, k_p), ctrl, acc), rec
 
-        carry0 = (env_state0, p_state, percept, sensed, ctrl0, M.accumulator_init(n))
+        carry0 = (state0, sensed, ctrl0, M.accumulator_init(n))
         (final, *_, acc), trace = jax.lax.scan(step, carry0, jax.random.split(k_run, num_steps))
-        return RolloutOut(acc=acc, final=final, trace=trace)
+        return RolloutOut(acc=acc, final=final.env, trace=trace)
 
     return rollout
 

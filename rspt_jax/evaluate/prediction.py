@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rspt_jax.control import loop
+from rspt_jax import sensing
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import gmm as gmm_lib
 from rspt_jax.predict import (PredictionBatch, PredictorConfig, cut_windows, init_train_state,
@@ -104,45 +104,29 @@ def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: 
 
     Record keys: target_world (T,N,2), tracker_pose (T,N,3), est_world (T,N,2), found (T,N),
     local_map (T,N,40,40,2), done (T,N), visible (T,N) (target inside the fan after the step).
-    The stepping mirrors ``rspt_jax.control.loop`` (``make_train``'s ``env_step``), with the
-    follower in place of the tracker policy and the env's scripted target.
+    The stepping is the training loop's (:func:`rspt_jax.sensing.step`), with the follower in
+    place of the tracker policy and the env's scripted target.
     """
-    # loop.perceive only reads sys.env and sys.cfg.{perception, gt_target}.
-    sys_ = loop.System(cfg=loop.TrainConfig(env=env.cfg, perception=pcfg, adversarial=False),
-                       env=env, predictor=None, tracker_net=None, target_net=None)
+    sensor = sensing.Sensor(env=env, perception=pcfg)
     n = num_envs
 
-    def perceive(p_state, env_state, key):
-        return jax.vmap(lambda p, s, k: loop.perceive(sys_, p, s, k))(p_state, env_state,
-                                                                     jax.random.split(key, n))
-
-    def p_init(env_state):
-        return jax.vmap(lambda s: perception.init(pcfg, s.data.qpos[0:3]))(env_state)
-
-    def step(carry, key):
-        es, p_state, pc = carry
+    def step(carry: sensing.SenseState, key):
+        es, pc = carry.env, carry.percept
         tq, gq = es.data.qpos[:, 0:3], es.data.qpos[:, 3:6]
         rel = jax.vmap(lambda p, g: groundtruth.relative_pose(p, g)[:2])(tq, gq)
         a0 = follower_action(rel)
         action = jnp.stack([a0, jnp.full_like(a0, A.STOP)], -1)
-        est_world = loop.estimated_target_world(pc)
-        stepped = jax.vmap(env.step)(es, action)
-        rec = {"target_world": gq[:, :2], "tracker_pose": tq, "est_world": est_world,
+        nxt, stepped = sensing.step(sensor, carry, action, key)
+        rec = {"target_world": gq[:, :2], "tracker_pose": tq, "est_world": sensing.estimated_target_world(pc),
                "found": pc.found, "local_map": pc.local_map, "done": stepped.done,
                "visible": stepped.visible}
-        done = stepped.done
-        reset = jax.vmap(env.auto_reset)(stepped)
-        p_state = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), p_init(reset), p_state)
-        p_state, pc = perceive(p_state, reset, key)
-        return (reset, p_state, pc), rec
+        return nxt, rec
 
     @jax.jit
     def collect(key):
         k_env, k_p, k_roll = jax.random.split(key, 3)
-        es = jax.vmap(env.reset)(jax.random.split(k_env, n))
-        p_state, pc = perceive(p_init(es), es, k_p)
-        _, rec = jax.lax.scan(step, (es, p_state, pc), jax.random.split(k_roll, steps))
+        state = sensing.reset(sensor, jax.random.split(k_env, n), k_p)
+        _, rec = jax.lax.scan(step, state, jax.random.split(k_roll, steps))
         return rec
 
     return collect

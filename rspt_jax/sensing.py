@@ -1,0 +1,189 @@
+"""The sensing environment: a batch of tracking envs seen through the perception stage.
+
+One sensing step is what every caller (training, evaluation, the prediction experiment, the
+benchmark) does between two decisions of the agents::
+
+    env step (physics) -> auto-reset with a new layout -> perception reset where done
+                       -> render (depth + hit ids) -> perceive (localisation, map, history)
+
+:func:`step` does exactly this for ``N`` envs, :func:`start` / :func:`reset` make the first
+state, and :func:`observe` turns a percept into both agents' observations (predicted
+trajectory, ground-truth inputs of the target). :func:`perceive` (one env) and
+:func:`gt_detection` are the pieces the step is made of; :func:`reset_where` is the masked
+per-env reset of any batched pytree.
+
+Layers (docs/design.md): above ``sim``, ``perception`` and ``predict``, below ``control``;
+the observation types come from :mod:`rspt_jax.observation`. Everything is a pure function
+over pytrees, jittable; the stages keep the ``jax.named_scope`` names the profiler maps
+kernels by (physics, reset, render, perception, predict, ground_truth).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from rspt_jax.observation import Observation, TargetObs, TrackerObs
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.perception.camera_model import ego_to_world
+from rspt_jax.predict import as_features
+from rspt_jax.sim import groundtruth
+from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
+
+__all__ = ["Observation", "SenseState", "Sensor", "TargetObs", "TrackerObs", "estimated_target_world",
+           "gt_detection", "init_memory", "observe", "perceive", "perceive_batch", "reset", "reset_where", "start", "step"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensor:
+    """What a sensing environment is made of (static; hashable, closed over by jit).
+
+    Attributes:
+      env: the tracking environment (scene family, physics, camera).
+      perception: the perception stage's config (localisation, grid map, noise switches).
+      gt_target: the percept's target position is the ground truth (``--gt-target``, "RSPT
+        with GT") instead of the one localised from the depth image.
+    """
+
+    env: TrackingEnv
+    perception: perception.PerceptionConfig = perception.PerceptionConfig()
+    gt_target: bool = False
+
+
+@struct.dataclass
+class SenseState:
+    """A batch of sensing envs between two steps, leaves (N, ...).
+
+    Attributes:
+      env: (N,) env states (after the auto-reset: a finished episode is already replaced
+        by a fresh one; its done flags and last reward are kept, see ``TrackingEnv.auto_reset``).
+      percept_state: (N,) perception memories (world grid, Vis_t memory, target history),
+        cleared where an episode began.
+      percept: (N,) the observation of ``env``'s current frame: local map (N, 40, 40, 2),
+        Vis_t (N, 5), history (N, H, 2) + mask (N, H), found (N,), pose estimate (N, 3).
+        :func:`step` does not read it (callers that keep only ``env`` and ``percept_state``
+        may pass None).
+    """
+
+    env: EnvState
+    percept_state: perception.PerceptionState
+    percept: Any
+
+
+# ----------------------------------------------------------------------------- one env
+def gt_detection(env_cfg: EnvConfig, env_state: EnvState):
+    """Ground-truth (p01, found) of one env: the true relative position, found in the fan."""
+    tracker, target = env_state.data.qpos[0:3], env_state.data.qpos[3:6]
+    rho, theta = relative_polar(tracker, target)
+    found = in_fan(env_cfg, rho, theta)
+    rel = groundtruth.relative_pose(tracker, target)[:2]
+    return jnp.where(found, rel, 0.0), found
+
+
+def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key):
+    """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``."""
+    env = sensor.env
+    with jax.named_scope("render"):
+        depth, hit_id = env.render(env_state)
+    with jax.named_scope("perception"):
+        detection = gt_detection(env.cfg, env_state) if sensor.gt_target else None
+        return perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
+                               env_state.data.qpos[0:3], detection=detection)
+
+
+# ----------------------------------------------------------------------------- a batch of envs
+def reset_where(done: jax.Array, fresh, old):
+    """Per env, ``fresh`` where ``done`` else ``old``: leaves (N, ...), ``done`` (N,) bool."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
+                                  fresh, old)
+
+
+def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key):
+    """:func:`perceive` of N envs, env ``i`` with the ``i``-th key of ``split(key, N)``."""
+    keys = jax.random.split(key, env_state.t.shape[0])
+    return jax.vmap(lambda p, s, k: perceive(sensor, p, s, k))(p_state, env_state, keys)
+
+
+def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionState:
+    """(N,) empty perception memories, each at its env's current (spawn) tracker pose."""
+    return jax.vmap(lambda s: perception.init(sensor.perception, s.data.qpos[0:3]))(env_state)
+
+
+def start(sensor: Sensor, env_state: EnvState, key) -> SenseState:
+    """The sensing state of given (N,) env states at their episode start: empty perception
+    memory at the spawn pose, then the first frame perceived (keys from ``key``)."""
+    p_state, percept = perceive_batch(sensor, init_memory(sensor, env_state), env_state, key)
+    return SenseState(env=env_state, percept_state=p_state, percept=percept)
+
+
+def reset(sensor: Sensor, env_keys: jax.Array, key) -> SenseState:
+    """New episodes (new layouts) of ``len(env_keys)`` envs, env ``i`` reset with ``env_keys[i]``;
+    perceived as in :func:`start` with ``key``."""
+    return start(sensor, jax.vmap(sensor.env.reset)(env_keys), key)
+
+
+def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: bool = True):
+    """One control step of N envs; returns ``(next state, stepped)``.
+
+    Args:
+      sensor: the sensing environment (static).
+      state: the current state (its ``env`` and ``percept_state``; ``percept`` is not read).
+      action: (N, 2) int32 [tracker, target] action indices (the target's is used only
+        when ``env.target_mode == "policy"``).
+      key: PRNG key of the perception noise models (env ``i`` gets ``split(key, N)[i]``).
+      auto_reset: replace finished episodes by fresh ones (new layout, empty perception
+        memory) before rendering. False (static): every env keeps stepping its episode
+        (evaluation, which records each env's first episode only).
+
+    Returns:
+      ``next``: :class:`SenseState` after the step (with the new frame perceived).
+      ``stepped``: (N,) env states right after the physics step, before the auto-reset: the
+        step's reward (N, 2), terminated / truncated (N,), episode_return (N, 2) and length
+        ``t`` (N,), and for an episode that ended here its last frame (for bootstrapping).
+    """
+    env = sensor.env
+    with jax.named_scope("physics"):
+        stepped = jax.vmap(env.step)(state.env, action)
+    env_state, p_state = stepped, state.percept_state
+    if auto_reset:
+        with jax.named_scope("reset"):
+            env_state = jax.vmap(env.auto_reset)(stepped)
+            p_state = reset_where(stepped.done, init_memory(sensor, env_state), p_state)
+    p_state, percept = perceive_batch(sensor, p_state, env_state, key)
+    return SenseState(env=env_state, percept_state=p_state, percept=percept), stepped
+
+
+# ----------------------------------------------------------------------------- observations
+def observe(predictor, predictor_params, percept: perception.Percept, env_state: EnvState,
+            use_map: bool = True) -> Observation:
+    """Both agents' observations for a batch (N,) of envs.
+
+    Args:
+      predictor: the trajectory predictor (``rspt_jax.predict.make_predictor``) whose GMM
+        fills ``TrackerObs.pred``; None: no prediction (``pred`` is None).
+      predictor_params: its parameters.
+      percept: (N,) percepts. env_state: (N,) env states (the target's ground truth).
+      use_map: the tracker observes the map (else ``TrackerObs.local_map`` is None).
+    """
+    pred = None
+    if predictor is not None:
+        with jax.named_scope("predict"):
+            gmm = predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
+            pred = jax.lax.stop_gradient(as_features(gmm))
+    tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if use_map else None, pred=pred)
+    with jax.named_scope("ground_truth"):
+        tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
+        rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),
+                               jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
+        gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
+    # the ground-truth map holds 0 / 1 only: uint8 stores it exactly in a quarter of the bytes
+    return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map.astype(jnp.uint8)))
+
+
+def estimated_target_world(percept: perception.Percept) -> jax.Array:
+    """(N, 2) the localised target P01 moved to the world with the pose estimate."""
+    return jax.vmap(ego_to_world)(percept.pose_est, percept.vis[:, :2])

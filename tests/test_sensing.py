@@ -1,0 +1,154 @@
+"""The sensing environment (rspt_jax/sensing.py) against its pieces composed by hand.
+
+The reference below is written out of the primitives (``TrackingEnv.reset / step /
+auto_reset / render``, ``perception.init / step``) in the order the training loop ran them
+before the sensing layer existed: env step, auto-reset, perception memory cleared where the
+episode ended, render, perceive with ``split(key, N)``. Sensing must give the same arrays
+bit for bit, with and without the auto-reset. Episodes of 2 steps make the auto-reset happen
+inside the 4 steps; 2 envs, a 16 x 16 camera.
+
+The loop, evaluation and prediction tests (tests/control, tests/evaluate) keep pinning what
+their callers compute; tests/evaluate/test_deploy.py that the deployment API (which imports
+the observation types) imports no MJX.
+"""
+
+import ast
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rspt_jax import sensing
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import EnvConfig, TrackingEnv
+
+N, STEPS = 2, 4
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _sensor() -> sensing.Sensor:
+    env = TrackingEnv(EnvConfig(target_mode="navigate", episode_length=2, camera=CameraConfig(height=16, width=16)))
+    return sensing.Sensor(env=env, perception=perception.PerceptionConfig())
+
+
+def _reference(sensor: sensing.Sensor, auto_reset: bool):
+    """``run(env_keys, k_p, keys, actions)``: (N,)-batched first state and the scan of steps."""
+    env, pcfg = sensor.env, sensor.perception
+
+    def perceive_all(p_state, es, key):
+        def one(p, s, k):
+            depth, hit_id = env.render(s)
+            return perception.step(pcfg, env.K, env.target_geom_id, p, k, depth, hit_id, s.data.qpos[0:3])
+
+        return jax.vmap(one)(p_state, es, jax.random.split(key, N))
+
+    def fresh(es):
+        return jax.vmap(lambda s: perception.init(pcfg, s.data.qpos[0:3]))(es)
+
+    def run(env_keys, k_p, keys, actions):
+        es = jax.vmap(env.reset)(env_keys)
+        p_state, percept = perceive_all(fresh(es), es, k_p)
+
+        def body(carry, xs):
+            es, p_state = carry
+            key, action = xs
+            stepped = jax.vmap(env.step)(es, action)
+            if auto_reset:
+                es = jax.vmap(env.auto_reset)(stepped)
+                d = stepped.done
+                p_state = jax.tree_util.tree_map(
+                    lambda a, b: jnp.where(d.reshape((N,) + (1,) * (a.ndim - 1)), a, b), fresh(es), p_state)
+            else:
+                es = stepped
+            p_state, percept = perceive_all(p_state, es, key)
+            return (es, p_state), (es, p_state, percept, stepped)
+
+        _, steps = jax.lax.scan(body, (es, p_state), (keys, actions))
+        return (es, p_state, percept), steps
+
+    return run
+
+
+def _sensing(sensor: sensing.Sensor, auto_reset: bool):
+    def run(env_keys, k_p, keys, actions):
+        state = sensing.reset(sensor, env_keys, k_p)
+
+        def body(state, xs):
+            key, action = xs
+            nxt, stepped = sensing.step(sensor, state, action, key, auto_reset=auto_reset)
+            return nxt, (nxt.env, nxt.percept_state, nxt.percept, stepped)
+
+        _, steps = jax.lax.scan(body, state, (keys, actions))
+        return (state.env, state.percept_state, state.percept), steps
+
+    return run
+
+
+def _inputs():
+    k = jax.random.PRNGKey(11)
+    k_env, k_p, k_steps, k_act = jax.random.split(k, 4)
+    actions = jax.random.randint(k_act, (STEPS, N, 2), 0, 7)
+    return jax.random.split(k_env, N), k_p, jax.random.split(k_steps, STEPS), actions
+
+
+def _assert_same(a, b):
+    la, ta = jax.tree_util.tree_flatten_with_path(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta == tb
+    for (path, x), y in zip(la, lb):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=jax.tree_util.keystr(path))
+
+
+@pytest.mark.parametrize("auto_reset", [True, False])
+def test_step_is_the_primitives_composed_by_hand(auto_reset):
+    sensor = _sensor()
+    args = _inputs()
+    # one program: both paths side by side (one compile per case)
+    got, want = jax.jit(lambda *a: (_sensing(sensor, auto_reset)(*a), _reference(sensor, auto_reset)(*a)))(*args)
+    _assert_same(got, want)
+    stepped = got[1][3]
+    done = np.asarray(stepped.done)
+    t_after = np.asarray(got[1][0].t)
+    if auto_reset:
+        assert done[1].all() and done[3].all() and not done[0].any()  # episodes of 2 steps
+        # the finished episode's last frame is kept in ``stepped``; the state goes on fresh
+        np.testing.assert_array_equal(np.asarray(stepped.t[1]), [2, 2])
+        np.testing.assert_array_equal(t_after[1], [0, 0])
+        # a fresh episode's history is empty but for the first frame's detection
+        assert np.asarray(got[1][2].history_mask[1])[:, :-1].sum() == 0
+    else:
+        np.testing.assert_array_equal(t_after[:, 0], [1, 2, 3, 4])
+
+
+def test_reset_where_takes_fresh_rows_where_done():
+    done = jnp.array([True, False, True])
+    fresh = {"a": jnp.ones((3, 2, 2)), "b": jnp.full((3,), 7)}
+    old = {"a": jnp.zeros((3, 2, 2)), "b": jnp.zeros((3,), jnp.int32)}
+    out = sensing.reset_where(done, fresh, old)
+    np.testing.assert_array_equal(out["a"][:, 0, 0], [1, 0, 1])
+    np.testing.assert_array_equal(out["b"], [7, 0, 7])
+
+
+def _rspt_imports(path: str) -> set[str]:
+    tree = ast.parse(open(os.path.join(ROOT, path)).read())
+    mods = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            mods.add(node.module + "".join(f".{a.name}" for a in node.names if node.module == "rspt_jax"))
+        elif isinstance(node, ast.Import):
+            mods.update(a.name for a in node.names)
+    return {m for m in mods if m.startswith("rspt_jax")}
+
+
+def test_layers_sensing_sits_below_control_and_observation_below_everything():
+    """docs/design.md: sim -> perception -> predict -> sensing -> control -> evaluate."""
+    above = ("rspt_jax.control", "rspt_jax.evaluate")
+    assert not [m for m in _rspt_imports("rspt_jax/sensing.py") if m.startswith(above)]
+    assert _rspt_imports("rspt_jax/observation.py") == set()
+    for lower in ("sim", "perception", "predict"):
+        for name in os.listdir(os.path.join(ROOT, "rspt_jax", lower)):
+            if name.endswith(".py"):
+                assert "rspt_jax.sensing" not in _rspt_imports(f"rspt_jax/{lower}/{name}"), name
