@@ -3,6 +3,7 @@
 Sub-packages follow the paper's pipeline, and imports flow one way:
 ``sim`` (scenes, physics, depth camera) -> ``perception`` (target localisation,
 occupancy grid map, noise) -> ``predict`` (MDN-RNN, Kalman filter, regression) ->
+``sensing`` (the sensing environment: env step, auto-reset, render, perceive, observe) ->
 ``control`` (networks, PPO, training loop) -> ``evaluate`` (metrics, baselines,
 pictures, deployment, benchmark).
 """

@@ -152,3 +152,22 @@ def test_layers_sensing_sits_below_control_and_observation_below_everything():
         for name in os.listdir(os.path.join(ROOT, "rspt_jax", lower)):
             if name.endswith(".py"):
                 assert "rspt_jax.sensing" not in _rspt_imports(f"rspt_jax/{lower}/{name}"), name
+
+
+def test_step_keeps_the_profiler_stage_scopes():
+    """rspt_jax/evaluate/profile.py maps kernels to stages by these named scopes: each names
+    ops of the lowered step (render and perception run under vmap: ``vmap(render)/...``)."""
+    import re
+
+    from rspt_jax.evaluate.profile import STAGES
+
+    sensor = _sensor()
+    env_keys, k_p, keys, actions = _inputs()
+    state = jax.eval_shape(lambda: sensing.reset(sensor, env_keys, k_p))
+    text = jax.jit(lambda s, a, k: sensing.step(sensor, s, a, k)).lower(state, actions[0], keys[0]).as_text(
+        debug_info=True)
+    parts = {re.sub(r"^vmap\((.*)\)$", r"\1", part)
+             for name in re.findall(r'loc\("([^"]*)"', text) for part in name.split("/")}
+    scopes = ("physics", "reset", "render", "perception")
+    assert set(scopes) <= set(STAGES)
+    assert set(scopes) <= parts, sorted(set(scopes) - parts)

@@ -4,9 +4,9 @@ A ``jax.profiler`` trace of one call of a compiled program (the training ``updat
 ``python -m rspt_jax.evaluate.bench --stages train --profile DIR``), its device kernels summed
 by name and mapped to the loop's stages through the optimised HLO: every kernel names the HLO
 instruction it runs (``hlo_op``), and that instruction's ``op_name`` metadata carries the
-``jax.named_scope`` path of the code that made it (``rspt_jax/control/loop.py`` opens one scope
-per stage, :data:`STAGES`). Kernels outside every scope (loop bookkeeping, copies between scan
-iterations) count as ``"other"``.
+``jax.named_scope`` path of the code that made it (``rspt_jax/control/loop.py`` and the sensing
+step it calls, ``rspt_jax/sensing.py``, open one scope per stage, :data:`STAGES`). Kernels
+outside every scope (loop bookkeeping, copies between scan iterations) count as ``"other"``.
 
 Outputs, per profiled call (``write_profile``): ``<tag>.json`` (the summary: per-stage totals,
 the top kernels, the update's wall time), ``<tag>.md`` (the same as Markdown tables) and
@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import jax
 
-#: the named scopes of the training loop, in pipeline order (rspt_jax/control/loop.py)
+#: the named scopes of the training loop, in pipeline order (rspt_jax/control/loop.py, rspt_jax/sensing.py)
 STAGES = ("physics", "reset", "render", "perception", "predict", "ground_truth", "policies",
           "gae", "ppo_tracker", "ppo_target", "predictor_update")
 OTHER = "other"
