@@ -119,3 +119,34 @@ class BraxTrackingEnv(Env):
         done = (stepped.terminated | stepped.truncated)[0].astype(jnp.float32)
         return state.replace(pipeline_state=s, obs=self.observation(s), reward=stepped.reward[0, 0],
                              done=done, metrics={**state.metrics, **self._metrics(s)}, info={**state.info, "rng": rng})
+
+
+def train_brax_ppo(env: BraxTrackingEnv, num_envs: int, unroll_length: int = 32, num_minibatches: int = 4,
+                   num_epochs: int = 4, num_updates: int = 3, episode_length: int | None = None, seed: int = 0,
+                   network_factory=None, **ppo_kwargs):
+    """Brax's PPO (``brax.training.agents.ppo.train``) on ``env``, sized like our update: each
+    update is one rollout of ``unroll_length`` steps of ``num_envs`` envs, ``num_epochs`` passes
+    over it in ``num_minibatches`` minibatches; ``num_updates`` updates, each timed apart.
+
+    Returns ``(make_policy, params, sps)``: Brax's policy factory and parameters, and per update
+    the env steps per second Brax reports (``training/sps``; the first includes compiling).
+    """
+    from brax.training.agents.ppo import train as ppo
+
+    brax_compat()
+    if num_envs % num_minibatches:
+        raise ValueError(f"num_envs {num_envs} must be divisible by num_minibatches {num_minibatches}")
+    sps: list[float] = []
+
+    def progress(_, metrics):
+        if "training/sps" in metrics:
+            sps.append(float(metrics["training/sps"]))
+
+    per_update = num_envs * unroll_length
+    kw = {"network_factory": network_factory} if network_factory is not None else {}
+    make_policy, params, _ = ppo.train(
+        environment=env, num_timesteps=num_updates * per_update, num_envs=num_envs,
+        episode_length=episode_length or env.sensor.env.cfg.episode_length, unroll_length=unroll_length,
+        batch_size=num_envs // num_minibatches, num_minibatches=num_minibatches, num_updates_per_batch=num_epochs,
+        num_evals=num_updates + 1, run_evals=False, seed=seed, progress_fn=progress, **kw, **ppo_kwargs)
+    return make_policy, params, sps

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from rspt_jax import sensing
-from rspt_jax.brax_env import BraxTrackingEnv, brax_compat
+from rspt_jax.brax_env import BraxTrackingEnv, train_brax_ppo
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.sim import actions
 
@@ -46,24 +46,17 @@ def test_a_brax_step_is_one_sensing_step():
 
 
 def test_brax_ppo_trains_on_it():
-    """Brax's own PPO (brax.training.agents.ppo.train) runs a few updates on the env: finite
-    parameters, an evaluation episode reward, a policy that acts on the env's observations."""
+    """Brax's own PPO (brax.training.agents.ppo.train, through train_brax_ppo as the benchmark
+    runs it) trains on the env: an SPS per update, finite parameters, a policy that acts on the
+    env's observations."""
     from brax.training.agents.ppo import networks as ppo_networks
-    from brax.training.agents.ppo import train as ppo
 
-    brax_compat()
     factory = functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=(16,),
                                 value_hidden_layer_sizes=(16,))
-    seen = []
-    make_policy, params, _ = ppo.train(
-        environment=_env(), num_timesteps=64, num_envs=2, episode_length=8, unroll_length=4, batch_size=2,
-        num_minibatches=2, num_updates_per_batch=1, num_evals=2, num_eval_envs=2, learning_rate=1e-3,
-        network_factory=factory, seed=0, progress_fn=lambda step, m: seen.append((step, dict(m))))
-    assert seen and seen[-1][0] >= 64
-    assert np.isfinite(float(seen[-1][1]["eval/episode_reward"]))
-    leaves = jax.tree_util.tree_leaves(params)
-    assert all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
-    # the trained policy acts on the env's observations
+    make_policy, params, sps = train_brax_ppo(_env(), num_envs=2, unroll_length=4, num_minibatches=2, num_epochs=1,
+                                              num_updates=2, episode_length=8, network_factory=factory)
+    assert len(sps) == 2 and all(np.isfinite(sps)) and min(sps) > 0
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(params))
     policy = make_policy(params, deterministic=True)
     state = jax.jit(_env().reset)(jax.random.PRNGKey(1))
     act, _ = policy(state.obs[None], jax.random.PRNGKey(2))

@@ -31,6 +31,12 @@ Stages (each env stage includes the ones before it):
   (``predict.trainer.make_update`` with its optax optimizer) at ``--predictor-batch``
   windows (``TrainConfig.predictor_batch``, the windows the loop cuts per predictor update;
   ``--predictor-updates`` updates per timed call; the Kalman filter has no update).
+- ``brax_ppo`` (apart, not in the default list): Brax's own PPO
+  (``brax.training.agents.ppo.train``) on the Brax view of the env (``rspt_jax.brax_env``:
+  tracker only, scripted target, Brax's default MLPs on ``[Vis_t, M0_t]``), each update one
+  ``--steps`` rollout of every env and 4 epochs x 4 minibatches as ours; SPS from Brax's own
+  ``training/sps`` of ``--repeats`` updates after the first (compiling) one. Beside ``train``
+  it shows what our loop's single program gains over a generic trainer on the same env.
 
 Floors: before the stages, small jitted micro-benchmarks (timed the same way) measure the
 device's fp32 elementwise rate (ops/s), memory bandwidth (bytes/s) and matmul rate (FLOP/s,
@@ -477,6 +483,7 @@ TRAIN_STAGES = ("policies", "train")
 
 
 PREDICTOR_STAGE = "predictor"
+BRAX_STAGE = "brax_ppo"  # Brax's own PPO on the Brax view of our env (rspt_jax/brax_env.py)
 SAMPLES_UNIT = "samples/s"
 
 
@@ -864,6 +871,22 @@ def time_predictor_stage(cfg, mode: str, batch: int, args: BenchArgs) -> dict:
             "checksum_finite": bool(np.isfinite(float(acc))), "_work": work}
 
 
+def time_brax_stage(num_envs: int, size: int, args: BenchArgs) -> dict:
+    """Env steps/s of Brax's PPO on the Brax view of the env (``--repeats`` timed updates after
+    the first, which compiles): the row beside our ``train`` stage."""
+    from rspt_jax.brax_env import BraxTrackingEnv, train_brax_ppo
+
+    cfg = TrainConfig(env=EnvConfig(family=args.family, camera=CameraConfig(height=size, width=size)), seed=args.seed)
+    t0 = time.perf_counter()
+    _, _, sps = train_brax_ppo(BraxTrackingEnv(cfg), num_envs, unroll_length=args.steps, num_updates=args.repeats + 1,
+                               seed=args.seed)
+    timed = sps[1:] or sps
+    return {"stage": BRAX_STAGE, "num_envs": num_envs, "depth": size, "steps": args.steps,
+            "compile_s": round(time.perf_counter() - t0 - sum(num_envs * args.steps / x for x in timed), 2),
+            "sps_median": statistics.median(timed), "sps_min": min(timed), "sps_max": max(timed),
+            "peak_bytes": _peak_bytes(), "checksum_finite": True}
+
+
 # ============================================================================= plot
 def _row_x(row: dict):
     x = row.get("num_envs")
@@ -987,7 +1010,7 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     d = BenchArgs()
     p.add_argument("--stages", nargs="+", default=list(d.stages),
-                   choices=list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE],
+                   choices=list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE, BRAX_STAGE],
                    help="stages to time (see above); default: %(default)s")
     p.add_argument("--num-envs", nargs="+", type=int, default=list(d.num_envs),
                    help="env batch sizes (also the predictor's forward batch); default: %(default)s")
@@ -1114,6 +1137,16 @@ def main(argv=None) -> int:
                     record(tag, functools.partial(time_predictor_stage, pcfg, mode, b, args),
                            {"stage": stage, "kind": kind, "mode": mode, "num_envs": b if mode == "forward" else None,
                             "batch": b, "unit": SAMPLES_UNIT})
+            continue
+        if stage == BRAX_STAGE:
+            print(f"# {BRAX_STAGE} rows: brax.training.agents.ppo.train on rspt_jax.brax_env (Brax's MLPs, tracker "
+                  f"only, scripted target); one update = --steps steps of every env, 4 epochs x 4 minibatches; "
+                  f"SPS from Brax's training/sps, the first (compiling) update left out", flush=True)
+            for size in args.depth_sizes:
+                for n in args.num_envs:
+                    tag = f"{stage:<12} {n:>6} {size:>5} {8:>5} {EnvConfig().substeps:>3}"
+                    record(tag, functools.partial(time_brax_stage, n, size, args),
+                           {"stage": stage, "num_envs": n, "depth": size})
             continue
         renders = stage in TRAIN_STAGES or STAGES[stage][1]
         sizes = args.depth_sizes if renders else (None,)
