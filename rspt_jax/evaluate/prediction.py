@@ -47,7 +47,7 @@ from rspt_jax.sim import groundtruth, scenes
 from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig, TrackingEnv
 
-UNSEEN_FAMILIES = ("urban_city", "urban_road", "garage", "garage_plus", "garden", "snow_forest")
+UNSEEN_FAMILIES = scenes.UNSEEN_FAMILIES
 METHODS = ("mdn", "kf", "regression")
 METRICS = ("nll", "ade", "fde", "min_ade", "min_fde")
 NUM_SAMPLES = 5

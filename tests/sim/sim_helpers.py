@@ -23,7 +23,7 @@ from rspt_jax.sim.env import EnvConfig, TrackingEnv, make_mujoco_reference
 NB, NC = 24, 16  # the slot budget that holds every shipped family (EnvConfig's default: the family's)
 BATCH = 16  # every vmapped env call uses this batch size (one compile per function)
 NUM_LAYOUTS = 1000  # layouts sampled per family
-FAMILIES = ("flexible_room", "urban_city", "urban_road", "garage", "garage_plus", "garden", "snow_forest")
+FAMILIES = (scenes.TRAIN_FAMILY,) + tuple(scenes.UNSEEN_FAMILIES)
 
 
 # ---------------------------------------------------------------------------- envs
