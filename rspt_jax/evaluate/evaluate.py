@@ -48,18 +48,17 @@ import numpy as np
 from flax import struct
 
 from rspt_jax import sensing
-from rspt_jax.control import loop, ppo
+from rspt_jax.control import loop
+from rspt_jax.evaluate import controllers
 from rspt_jax.evaluate import metrics as M
-from rspt_jax.evaluate import planner as planner_lib
-from rspt_jax.evaluate import rule as rule_lib
 from rspt_jax.perception import localize
 from rspt_jax.predict import density_on_grid
 from rspt_jax.sim import actions, scenes
 from rspt_jax.sim.env import resolve_slots
 
-KINDS = ("policy", "rule", "planner")
-BASELINES = ("rule", "planner")
-BASELINE_LABELS = {"rule": "VT+Rule", "planner": "VT+Planner"}
+KINDS = tuple(controllers.CONTROLLERS)  # registered controllers (rspt_jax/evaluate/controllers.py)
+BASELINES = tuple(k for k, c in controllers.CONTROLLERS.items() if not c.trained)
+BASELINE_LABELS = {k: controllers.CONTROLLERS[k].label for k in BASELINES}
 FAMILY_ORDER = tuple(scenes.UNSEEN_FAMILIES) + (scenes.TRAIN_FAMILY,)
 NOISE_ROWS = (("clean", False, False), ("depth", True, False), ("pose", False, True), ("depth+pose", True, True))
 
@@ -86,10 +85,8 @@ class Method:
     sample: bool = False
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"method kind must be one of {KINDS}, got {self.kind!r}")
-        if self.kind == "policy" and self.tracker_params is None:
-            raise ValueError("a policy method needs tracker_params")
+        if controllers.get(self.kind).trained and self.tracker_params is None:
+            raise ValueError(f"a {self.kind} method needs tracker_params")
 
     @property
     def has_predictor(self) -> bool:
@@ -182,13 +179,7 @@ def noise_reaches(method: Method) -> dict[str, bool]:
     reads depth through localisation (unless ``gt_target``), the map and the map-based
     predictors; pose noise always reaches it (Vis_t's last position, history, map frames).
     """
-    if method.kind == "rule":
-        return {"depth": False, "pose": False}
-    if method.kind == "planner":
-        return {"depth": True, "pose": True}
-    c = method.cfg
-    depth = (not c.gt_target) or c.use_map or (c.use_pred and c.predictor.kind != "kf")
-    return {"depth": bool(depth), "pose": True}
+    return controllers.get(method.kind).reaches(method.cfg)
 
 
 def family_index(family: str, families: Sequence[str]) -> int:
@@ -252,18 +243,6 @@ class RolloutOut:
     trace: Any
 
 
-def rule_config(cfg: loop.TrainConfig) -> rule_lib.RuleConfig:
-    cam = cfg.env.camera
-    return rule_lib.RuleConfig(image_width=cam.width, image_height=cam.height, hfov_deg=cam.hfov_deg,
-                               expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
-
-
-def planner_config(cfg: loop.TrainConfig) -> planner_lib.PlannerConfig:
-    g = cfg.perception.gridmap
-    return planner_lib.PlannerConfig(cell_size=g.local_cell_m, map_extent=g.local_cells * g.local_cell_m / 2,
-                                     expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
-
-
 def _detection(sys: loop.System, env_state, key):
     """The detection the pipeline localises from (same key as inside ``perception.step``)."""
     depth, hit_id = sys.env.render(env_state)
@@ -281,9 +260,10 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
     With ``record > 0`` the first ``record`` envs are traced step by step, frames included.
     """
     cfg = sys.cfg
-    rcfg, pcfg = rule_config(cfg), planner_config(cfg)
-    use_pred = kind == "policy" and cfg.use_pred
-    need_det = kind == "rule" or record > 0
+    ctl = controllers.get(kind)
+    ctrl_init, act = ctl.build(sys, sample)
+    use_pred = ctl.trained and cfg.use_pred
+    need_det = ctl.needs_bbox or record > 0
 
     sensor = sys.sensor
 
@@ -294,18 +274,6 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
             return None, None, None
         keys = jax.random.split(key, env_state.t.shape[0])
         return jax.vmap(lambda s, k: _detection(sys, s, k))(env_state, keys)
-
-    def act(params, ctrl, percept, det, env_state, key):
-        if kind == "policy":
-            tr_params, pred_params = params
-            obs = loop.observe(sys, pred_params, percept, env_state)
-            logits, _ = sys.tracker_net.apply(tr_params, obs.tracker)
-            a = ppo.sample_action(key, logits)[0] if sample else jnp.argmax(logits, -1)
-            return ctrl, a.astype(jnp.int32)
-        if kind == "rule":
-            return jax.vmap(lambda s, b, f: rule_lib.rule_action(s, b, f, rcfg))(ctrl, det.bbox, det.found)
-        return jax.vmap(lambda s, m, t, f: planner_lib.planner_step(s, m, t, f, pcfg))(
-            ctrl, percept.local_map, percept.vis[:, :2], percept.found)
 
     def density(params, percept):
         if not use_pred:
@@ -320,8 +288,7 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
         k_p0, k_run = jax.random.split(key)
         state0 = sensing.start(sensor, env_state0, k_p0)
         sensed = frames(env_state0, k_p0)
-        ctrl0 = jax.vmap(lambda _: rule_lib.rule_init())(jnp.arange(n)) if kind == "rule" else \
-            jax.vmap(lambda _: planner_lib.planner_init(pcfg))(jnp.arange(n)) if kind == "planner" else jnp.zeros(n)
+        ctrl0 = ctrl_init(n)
 
         def step(carry, key):
             state, sensed, ctrl, acc = carry
@@ -429,7 +396,7 @@ def evaluate_family(method: Method, family: str, episodes: int, seed_index: int,
     k_reset, k_roll = jax.random.split(jax.random.PRNGKey(seed_index))
     if env_state0 is None:
         env_state0 = reset(jax.random.split(k_reset, episodes))
-    params = (method.tracker_params, method.predictor_params) if method.kind == "policy" else None
+    params = (method.tracker_params, method.predictor_params) if controllers.get(method.kind).trained else None
     out = rollout(params, env_state0, k_roll)
     stats = M.accumulator_stats(jax.device_get(out.acc), max_length=cfg.env.episode_length)
     res = FamilyResult(stats=stats, summary=M.summarize(stats), arena=tuple(sys.env.family.arena),
@@ -633,10 +600,12 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
     dead = [n for n in asked if not reach[n]]
     if dead:
         flag = "--noise-table" if table else " ".join(f"--{n}-noise" for n in dead)
-        why = ("VT+Rule steers on the bbox of the target mask only" if m.kind == "rule"
-               else f"{where} sees the ground-truth target and no depth-based map or predictor")
+        why = controllers.get(m.kind).no_noise_why or \
+            f"{where} sees the ground-truth target and no depth-based map or predictor"
+        other = [b for b in BASELINES if b != m.kind and all(controllers.get(b).reaches(m.cfg)[n] for n in dead)]
         raise UsageError(f"{flag} cannot change {m.label}: {why}; drop {flag} for it"
-                         + (" or evaluate --method planner / a checkpoint" if m.kind == "rule" else ""))
+                         + (f" or evaluate --method {other[0]} / a checkpoint" if not controllers.get(m.kind).trained
+                            and other else ""))
 
 
 def _expand_seeds(paths: list[str]) -> list[str]:

@@ -1,0 +1,145 @@
+"""What drives the tracker in evaluation, behind one interface: the trained policy and the
+baselines VT+Rule and VT+Planner, registered by name (:data:`CONTROLLERS`).
+
+A :class:`Controller` declares what it reads and builds, for a system, the two functions the
+evaluation rollout calls (``rspt_jax.evaluate.evaluate.make_rollout``) for a batch of N envs::
+
+    ctrl = init(n)                                                  # (N,) controller memory
+    ctrl, action = act(params, ctrl, percept, det, env_state, key)  # action (N,) int32
+
+``percept`` is the sensing step's observation (map, Vis_t, history; ``rspt_jax.sensing``),
+``det`` the detector's bbox (only when ``needs_bbox``, else None), ``env_state`` the env
+states (ground truth: the policy's predictor input, never a baseline's), ``params`` the
+trained parameters (``trained`` controllers only, else None).
+
+A new controller is one module with its act function (as ``rule.py``), one :func:`register`
+call here, and a test; evaluate.py has no per-kind branches.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from rspt_jax.control import loop, ppo
+from rspt_jax.evaluate import planner as planner_lib
+from rspt_jax.evaluate import rule as rule_lib
+
+InitFn = Callable[[int], Any]
+ActFn = Callable[..., tuple[Any, jax.Array]]
+
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """One way of driving the tracker.
+
+    Attributes:
+      kind: registry name ("policy", "rule", "planner").
+      label: its row name in the tables (trained policies are labelled by their run instead).
+      trained: needs parameters (a checkpoint); else a baseline, evaluable without one.
+      needs_bbox: reads the detector's bounding box of the target every step.
+      build: ``build(system, sample) -> (init, act)`` (module docstring); ``sample`` asks a
+        stochastic controller to sample instead of taking its most likely action.
+      reaches: ``reaches(cfg) -> {"depth": bool, "pose": bool}``: which noise switches can
+        change what it sees under the config ``cfg``.
+      no_noise_why: the reason given when a noise row is asked of a controller it cannot reach.
+    """
+
+    kind: str
+    label: str
+    trained: bool
+    needs_bbox: bool
+    build: Callable[[loop.System, bool], tuple[InitFn, ActFn]]
+    reaches: Callable[[loop.TrainConfig], dict]
+    no_noise_why: str = ""
+
+
+CONTROLLERS: dict[str, Controller] = {}
+
+
+def register(c: Controller) -> Controller:
+    """Adds ``c`` to :data:`CONTROLLERS` (its ``kind`` must be new)."""
+    if c.kind in CONTROLLERS:
+        raise ValueError(f"controller {c.kind!r} is registered already")
+    CONTROLLERS[c.kind] = c
+    return c
+
+
+def get(kind: str) -> Controller:
+    if kind not in CONTROLLERS:
+        raise ValueError(f"method kind must be one of {tuple(CONTROLLERS)}, got {kind!r}")
+    return CONTROLLERS[kind]
+
+
+# ----------------------------------------------------------------------------- configs
+def rule_config(cfg: loop.TrainConfig) -> rule_lib.RuleConfig:
+    """VT+Rule's constants for the camera and the reward's target distance of ``cfg``."""
+    cam = cfg.env.camera
+    return rule_lib.RuleConfig(image_width=cam.width, image_height=cam.height, hfov_deg=cam.hfov_deg,
+                               expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
+
+
+def planner_config(cfg: loop.TrainConfig) -> planner_lib.PlannerConfig:
+    """VT+Planner's constants for the grid map and the reward's target distance of ``cfg``."""
+    g = cfg.perception.gridmap
+    return planner_lib.PlannerConfig(cell_size=g.local_cell_m, map_extent=g.local_cells * g.local_cell_m / 2,
+                                     expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
+
+
+# ----------------------------------------------------------------------------- the three
+def _policy(sys: loop.System, sample: bool):
+    def init(n):
+        return jnp.zeros(n)
+
+    def act(params, ctrl, percept, det, env_state, key):
+        tr_params, pred_params = params
+        obs = loop.observe(sys, pred_params, percept, env_state)
+        logits, _ = sys.tracker_net.apply(tr_params, obs.tracker)
+        a = ppo.sample_action(key, logits)[0] if sample else jnp.argmax(logits, -1)
+        return ctrl, a.astype(jnp.int32)
+
+    return init, act
+
+
+def _policy_reaches(c: loop.TrainConfig) -> dict:
+    # depth reaches a policy through localisation (unless gt_target), the map and the
+    # map-based predictors; pose noise always (Vis_t's last position, history, map frames)
+    depth = (not c.gt_target) or c.use_map or (c.use_pred and c.predictor.kind != "kf")
+    return {"depth": bool(depth), "pose": True}
+
+
+def _rule(sys: loop.System, sample: bool):
+    rcfg = rule_config(sys.cfg)
+
+    def init(n):
+        return jax.vmap(lambda _: rule_lib.rule_init())(jnp.arange(n))
+
+    def act(params, ctrl, percept, det, env_state, key):
+        return jax.vmap(lambda s, b, f: rule_lib.rule_action(s, b, f, rcfg))(ctrl, det.bbox, det.found)
+
+    return init, act
+
+
+def _planner(sys: loop.System, sample: bool):
+    pcfg = planner_config(sys.cfg)
+
+    def init(n):
+        return jax.vmap(lambda _: planner_lib.planner_init(pcfg))(jnp.arange(n))
+
+    def act(params, ctrl, percept, det, env_state, key):
+        return jax.vmap(lambda s, m, t, f: planner_lib.planner_step(s, m, t, f, pcfg))(
+            ctrl, percept.local_map, percept.vis[:, :2], percept.found)
+
+    return init, act
+
+
+register(Controller("policy", "policy", trained=True, needs_bbox=False, build=_policy, reaches=_policy_reaches))
+register(Controller("rule", "VT+Rule", trained=False, needs_bbox=True, build=_rule,
+                    reaches=lambda cfg: {"depth": False, "pose": False},
+                    no_noise_why="VT+Rule steers on the bbox of the target mask only"))
+register(Controller("planner", "VT+Planner", trained=False, needs_bbox=False, build=_planner,
+                    reaches=lambda cfg: {"depth": True, "pose": True}))

@@ -1,0 +1,56 @@
+"""Controllers behind one interface (rspt_jax/evaluate/controllers.py): a new one is a
+register() call, and evaluate.py runs it with no change of its own."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from rspt_jax.evaluate import controllers as C
+from rspt_jax.evaluate import evaluate as E
+from rspt_jax.sim import actions
+
+CFG = E.tiny_config(camera=16, episode_length=6)
+
+
+def test_the_tables_kinds_are_the_registry():
+    assert E.KINDS == tuple(C.CONTROLLERS) and set(E.BASELINES) == {"rule", "planner"}
+    assert E.BASELINE_LABELS == {"rule": "VT+Rule", "planner": "VT+Planner"}
+    assert C.get("policy").trained and not C.get("rule").trained
+    assert C.get("rule").needs_bbox and not C.get("planner").needs_bbox
+    with pytest.raises(ValueError, match="registered already"):
+        C.register(C.get("rule"))
+    with pytest.raises(ValueError, match="must be one of"):
+        C.get("nope")
+
+
+def test_a_toy_controller_registered_in_a_test_runs_through_evaluate():
+    """A controller that counts its steps in its memory and turns left on even steps, right on
+    odd ones: registered here, evaluated by evaluate_family, its actions and memory come back."""
+
+    def build(sys, sample):
+        def init(n):
+            return jnp.zeros(n, jnp.int32)
+
+        def act(params, ctrl, percept, det, env_state, key):
+            assert params is None and det is not None  # a baseline that asked for the bbox
+            a = jnp.where(ctrl % 2 == 0, actions.TURN_LEFT, actions.TURN_RIGHT).astype(jnp.int32)
+            return ctrl + 1, a
+
+        return init, act
+
+    toy = C.register(C.Controller("toy", "Toy", trained=False, needs_bbox=True, build=build,
+                                  reaches=lambda cfg: {"depth": False, "pose": False}))
+    try:
+        m = E.Method(kind="toy", label=toy.label, cfg=CFG)
+        res = E.evaluate_family(m, "garage", 2, E.family_index("garage", ["garage"]), record=1)
+        acts = np.asarray(res.trace.action)[:, 0]
+        expect = np.where(np.arange(len(acts)) % 2 == 0, actions.TURN_LEFT, actions.TURN_RIGHT)
+        np.testing.assert_array_equal(acts, expect)
+        assert E.noise_reaches(m) == {"depth": False, "pose": False}
+        # turning on the spot: the tracker stays where it spawned
+        pose = np.asarray(res.trace.tracker_pose)[:, 0]
+        assert np.abs(pose[:, :2] - pose[0, :2]).max() < 0.05
+    finally:
+        C.CONTROLLERS.pop("toy")
+    assert "toy" not in C.CONTROLLERS and jax is not None
