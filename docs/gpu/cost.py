@@ -32,7 +32,7 @@ def main():
     cfg = TrainConfig(env=EnvConfig(target_mode="policy", camera=CameraConfig(height=a.depth, width=a.depth)),
                       num_envs=a.num_envs, rollout_steps=a.rollout_steps)
     if a.sets:
-        from rspt_jax.evaluate.bench import apply_overrides
+        from rspt_jax.evaluate.bench_stages import apply_overrides
 
         cfg = apply_overrides(cfg, a.sets)
     parts = make_train_parts(cfg)

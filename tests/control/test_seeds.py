@@ -166,11 +166,12 @@ def test_bench_train_stage_over_seeds(runs, monkeypatch):
     """``bench --stages train --num-seeds 2`` times the seeded update (here of the fixture's tiny
     config, so the program comes from the compilation cache) and records its seed count."""
     from rspt_jax.evaluate import bench as B
+    from rspt_jax.evaluate import bench_stages as BS
 
     cfg = runs[0]
-    monkeypatch.setattr(B, "TrainConfig", lambda **kw: dataclasses.replace(cfg, seed=kw["seed"], num_seeds=kw["num_seeds"]))
-    args = B.BenchArgs(stages=("train",), num_envs=(cfg.num_envs,), steps=cfg.rollout_steps, repeats=1, num_seeds=2)
-    row = B.time_train_stage("train", cfg.num_envs, cfg.env.camera.height, args)
+    monkeypatch.setattr(BS, "TrainConfig", lambda **kw: dataclasses.replace(cfg, seed=kw["seed"], num_seeds=kw["num_seeds"]))
+    args = BS.BenchArgs(stages=("train",), num_envs=(cfg.num_envs,), steps=cfg.rollout_steps, repeats=1, num_seeds=2)
+    row = BS.time_train_stage("train", cfg.num_envs, cfg.env.camera.height, args)
     assert row["num_seeds"] == 2 and row["checksum_finite"] and row["sps_median"] > 0
     with pytest.raises(SystemExit):
         B.main(["--num-seeds", "0"])

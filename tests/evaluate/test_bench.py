@@ -16,6 +16,8 @@ from rspt_jax.control.loop import TrainConfig
 from rspt_jax.control.networks import TrackerNet, TrackerNetConfig, TrackerObs
 from rspt_jax.layers import MapEncoder
 from rspt_jax.evaluate import bench as B
+from rspt_jax.evaluate import bench_stages as BS
+from rspt_jax.evaluate import floors as BF
 from rspt_jax.perception.gridmap import GridMapConfig
 from rspt_jax.predict import PredictorConfig
 
@@ -25,7 +27,7 @@ KEY = jax.random.PRNGKey(0)
 
 def _flops(module, *inputs):
     params = jax.eval_shape(module.init, KEY, *inputs)
-    return B.forward_flops(module.apply, params, *inputs)
+    return BF.forward_flops(module.apply, params, *inputs)
 
 
 # ----------------------------------------------------------------------------- FLOP counts
@@ -80,29 +82,29 @@ def test_scan_and_cond_counting():
     def scanned(x):
         return jax.lax.scan(lambda c, _: (c @ jnp.zeros((3, 3)), None), x, None, length=6)[0] @ w
 
-    assert B.forward_flops(scanned, jnp.zeros((1, 3))) == 6 * 2 * 3 * 3 + 30
+    assert BF.forward_flops(scanned, jnp.zeros((1, 3))) == 6 * 2 * 3 * 3 + 30
 
     def branches(p, x):
         return jax.lax.cond(p, lambda v: v @ w, lambda v: (v @ jnp.zeros((3, 3))) @ w, x)
 
-    assert B.forward_flops(branches, True, jnp.zeros((1, 3))) == 2 * 3 * 3 + 30
+    assert BF.forward_flops(branches, True, jnp.zeros((1, 3))) == 2 * 3 * 3 + 30
 
 
 # ----------------------------------------------------------------------------- work models
 def test_learning_flops():
-    assert B.ppo_flops_per_step(1000, 4) == 3 * 1000 * 4
-    assert B.predictor_update_flops_per_step(100, 4096, 2048 * 32) == pytest.approx(3 * 100 * 4096 / 65536)
+    assert BF.ppo_flops_per_step(1000, 4) == 3 * 1000 * 4
+    assert BF.predictor_update_flops_per_step(100, 4096, 2048 * 32) == pytest.approx(3 * 100 * 4096 / 65536)
 
 
 def test_ray_work_from_model_index():
     fake = types.SimpleNamespace(boxes=tuple(range(28)), cylinders=tuple(range(16)))
-    assert B.ray_primitive_count(fake) == 1 + 28 + 16 + 1
-    assert B.ray_ops_per_step(64, 64, 46) == 64 * 64 * 46 * B.RAY_OPS_PER_TEST
-    assert B.ray_ops_per_step(2, 3, 5, ops_per_test=1) == 30
+    assert BF.ray_primitive_count(fake) == 1 + 28 + 16 + 1
+    assert BF.ray_ops_per_step(64, 64, 46) == 64 * 64 * 46 * BF.RAY_OPS_PER_TEST
+    assert BF.ray_ops_per_step(2, 3, 5, ops_per_test=1) == 30
     from rspt_jax.sim.model import build_model  # the C model only (no MJX)
 
     _, idx = build_model(num_box_slots=2, num_cylinder_slots=3)
-    assert B.ray_primitive_count(idx) == 1 + (4 + 2) + 3 + 1  # floor, 4 walls + 2 boxes, 3 cyl, target
+    assert BF.ray_primitive_count(idx) == 1 + (4 + 2) + 3 + 1  # floor, 4 walls + 2 boxes, 3 cyl, target
 
 
 def test_gridmap_bytes_by_hand():
@@ -111,60 +113,60 @@ def test_gridmap_bytes_by_hand():
     hits = 2 * 3 * 10                 # one cell (f32 log-odds + u8 count) read + written per pixel
     free = 3 * 4 * 10                 # 3 columns x ceil(1 / 0.25) samples
     readout = 4 * 4 * 5 + 4 * 2 * 4   # 2x2 cells x 2x2 subsamples gathered, 2 f32 channels written
-    assert B.gridmap_bytes_per_step(2, 3, g, channels=2) == image + hits + free + readout == 340
+    assert BF.gridmap_bytes_per_step(2, 3, g, channels=2) == image + hits + free + readout == 340
 
 
 def test_physics_bytes():
     data = {"a": np.zeros(10, np.float32), "b": np.zeros((2, 3), np.int32), "c": None}
-    assert B.tree_nbytes(data) == 40 + 24
-    assert B.physics_bytes_per_step(data, substeps=4) == 2 * 4 * 64
+    assert BF.tree_nbytes(data) == 40 + 24
+    assert BF.physics_bytes_per_step(data, substeps=4) == 2 * 4 * 64
 
 
 def test_env_stage_work_is_cumulative():
-    names = lambda s: [w.name for w in B.env_stage_work(s, 1, 2, 3, 4, 5)]  # noqa: E731
+    names = lambda s: [w.name for w in BF.env_stage_work(s, 1, 2, 3, 4, 5)]  # noqa: E731
     assert names("physics") == ["physics"]
     assert names("depth") == names("depth_mjx") == ["physics", "rays"]
     assert names("perception") == ["physics", "rays", "map"]
     assert names("train") == ["physics", "rays", "map", "nets", "learn"]
-    w = B.env_stage_work("policies", 1, 2, 3, 4)
+    w = BF.env_stage_work("policies", 1, 2, 3, 4)
     assert [(x.amount, x.rate) for x in w] == [(1, "mem_bytes_s"), (2, "elementwise_ops_s"),
                                               (3, "mem_bytes_s"), (4, "matmul_f32_flop_s")]
     with pytest.raises(ValueError):
-        B.env_stage_work("nope", 1)
+        BF.env_stage_work("nope", 1)
 
 
 def test_train_stage_work():
     facts = {"physics_bytes": 1, "ray_ops": 2, "grid_bytes": 3}
     nets = {"tracker": 10, "target": 20, "predictor": 30}
     cfg = TrainConfig()  # rspt, adversarial, 4 epochs each, 4096 windows of 2048 x 32
-    w = {x.name: x.amount for x in B.train_stage_work("train", cfg, facts, nets)}
+    w = {x.name: x.amount for x in BS.train_stage_work("train", cfg, facts, nets)}
     assert w["nets"] == 60
     assert w["learn"] == pytest.approx(3 * 10 * 4 + 3 * 20 * 4 + 3 * 30 * 4096 / (2048 * 32))
     cfg = dataclasses.replace(cfg, method="vist", predictor=PredictorConfig(kind="kf"))
-    w = {x.name: x.amount for x in B.train_stage_work("train", cfg, facts, nets)}
+    w = {x.name: x.amount for x in BS.train_stage_work("train", cfg, facts, nets)}
     assert w["nets"] == 30 and w["learn"] == 3 * 10 * 4 + 3 * 20 * 4
-    assert [x.name for x in B.train_stage_work("policies", cfg, facts, nets)][-1] == "nets"
+    assert [x.name for x in BS.train_stage_work("policies", cfg, facts, nets)][-1] == "nets"
 
 
 # ----------------------------------------------------------------------------- floor arithmetic
 def test_floor_arithmetic():
     rates = {"mem_bytes_s": 1e9, "elementwise_ops_s": 1e12}
-    work = [B.Work("physics", 1000, "mem_bytes_s"), B.Work("rays", 2e6, "elementwise_ops_s")]
-    assert B.floor_seconds(work, rates) == pytest.approx(1e-6 + 2e-6)
-    assert B.floor_sps(work, rates) == pytest.approx(1 / 3e-6)
-    assert B.floor_sps(work[:1], rates) == pytest.approx(1e6)
-    basis = B.floor_basis(work, rates)
+    work = [BF.Work("physics", 1000, "mem_bytes_s"), BF.Work("rays", 2e6, "elementwise_ops_s")]
+    assert BF.floor_seconds(work, rates) == pytest.approx(1e-6 + 2e-6)
+    assert BF.floor_sps(work, rates) == pytest.approx(1 / 3e-6)
+    assert BF.floor_sps(work[:1], rates) == pytest.approx(1e6)
+    basis = BF.floor_basis(work, rates)
     assert basis == "physics 1kB@mem 1GB/s + rays 2Mop@elem 1Top/s"
     # a missing rate gives no floor
-    assert B.floor_sps(work + [B.Work("nets", 1, "matmul_f32_flop_s")], rates) is None
+    assert BF.floor_sps(work + [BF.Work("nets", 1, "matmul_f32_flop_s")], rates) is None
     row = B._finish_row({"sps_median": 1.0, "_work": work}, rates)
     assert "_work" not in row and row["floor_sps"] == pytest.approx(1 / 3e-6) and row["floor_basis"] == basis
     assert "floor_sps" not in B._finish_row({"sps_median": 1.0, "_work": work}, None)
 
 
 def test_measure_rates_tiny():
-    sizes = B.RateSizes(elementwise_elems=1024, elementwise_links=4, copy_elems=4096, matmul_n=32, bf16=False)
-    r = B.measure_rates(repeats=1, sizes=sizes)
+    sizes = BF.RateSizes(elementwise_elems=1024, elementwise_links=4, copy_elems=4096, matmul_n=32, bf16=False)
+    r = BF.measure_rates(repeats=1, sizes=sizes)
     for k in ("elementwise_ops_s", "mem_bytes_s", "matmul_f32_flop_s"):
         assert np.isfinite(r[k]) and r[k] > 0
     assert r["matmul_bf16_flop_s"] is None and r["rate_sizes"]["matmul_n"] == 32
@@ -176,10 +178,10 @@ TINY = PredictorConfig(map_cells=8, map_channels=(4,), map_features=8, traj_hidd
 
 
 def test_predictor_stage_tiny():
-    args = B.BenchArgs(steps=2, repeats=1, predictor_updates=1)
+    args = BS.BenchArgs(steps=2, repeats=1, predictor_updates=1)
     rates = {"matmul_f32_flop_s": 1e9}
     for mode, batch in (("forward", 4), ("update", 8)):
-        row = B._finish_row(B.time_predictor_stage(TINY, mode, batch, args), rates)
+        row = B._finish_row(BS.time_predictor_stage(TINY, mode, batch, args), rates)
         assert row["unit"] == "samples/s" and row["mode"] == mode and row["batch"] == batch
         assert row["kind"] == "mdn" and row["checksum_finite"]
         for k in ("sps_median", "sps_min", "sps_max", "floor_sps"):
@@ -190,20 +192,20 @@ def test_predictor_stage_tiny():
     from rspt_jax.predict import make_predictor
 
     p = make_predictor(TINY)
-    fwd = B.predictor_forward_flops(p, jax.eval_shape(p.init, KEY))
+    fwd = BS.predictor_forward_flops(p, jax.eval_shape(p.init, KEY))
     assert row["floor_sps"] == pytest.approx(1e9 / (3 * fwd))
     assert fwd > 2 * 8 * 8  # at least the E_map dense layer
 
 
 def test_random_prediction_batch_shapes():
-    b = B.random_prediction_batch(TINY, 5, seed=1)
+    b = BS.random_prediction_batch(TINY, 5, seed=1)
     assert b.map.shape == (5, 8, 8, 2) and b.history.shape == (5, 3, 2) and b.history_mask.shape == (5, 3)
     assert b.future.shape == (5, 3, 2) and b.future_mask.dtype == jnp.bool_
     assert 0 <= float(b.map.min()) and float(b.map.max()) <= 1
-    shapes = B.prediction_batch_shapes(TINY, 5)
+    shapes = BS.prediction_batch_shapes(TINY, 5)
     assert jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), shapes) == \
         jax.tree_util.tree_map(lambda x: (x.shape, x.dtype), b)
-    p = B.random_params({"k": jax.ShapeDtypeStruct((400, 3), jnp.float32),
+    p = BS.random_params({"k": jax.ShapeDtypeStruct((400, 3), jnp.float32),
                          "b": jax.ShapeDtypeStruct((3,), jnp.float32)})
     assert float(jnp.abs(p["b"]).max()) == 0 and 0.8 < float(p["k"].std()) * 20 < 1.2
 
@@ -267,7 +269,7 @@ def test_plot_flag_errors(tmp_path, capsys):
 
 def test_set_overrides_reach_the_train_config_and_reject_nonsense():
     from rspt_jax.control.loop import TrainConfig
-    from rspt_jax.evaluate.bench import apply_overrides
+    from rspt_jax.evaluate.bench_stages import apply_overrides
 
     cfg = apply_overrides(TrainConfig(), ["tracker_net.conv_impl=im2col", "env.substeps=2", "adversarial=false",
                                           "env.num_box_slots=24", "tracker_ppo.lr=1e-3"])
