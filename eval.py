@@ -12,7 +12,7 @@ import sys
 
 if __name__ == "__main__":
     from rspt_jax import enable_compilation_cache
-    from rspt_jax.evaluate.evaluate import main
+    from rspt_jax.evaluate.eval_cli import main
 
     enable_compilation_cache()  # a family's rollout compiles once per config, then loads from disk
     sys.exit(main())

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.evaluate import eval_cli as EC
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.sim import actions, scenes
@@ -156,7 +157,7 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     saver.save(runner)
     saver.close()
     out = tmp_path / "out"
-    rc = E.main(["--checkpoint", str(run_dir), "--families", FAMILY, "--episodes", "2", "--render", "1",
+    rc = EC.main(["--checkpoint", str(run_dir), "--families", FAMILY, "--episodes", "2", "--render", "1",
                  "--out", str(out)])
     text = capsys.readouterr().out
     assert rc == 0
@@ -170,7 +171,7 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     assert (out / "eval_sr.png").exists() and (out / "eval.md").exists() and (out / "eval_long.csv").exists()
 
     def err(argv):
-        rc = E.main(argv)
+        rc = EC.main(argv)
         msg = capsys.readouterr().err.strip()
         assert rc == 2 and msg.startswith("eval.py: error: ") and "\n" not in msg and "Traceback" not in msg, msg
         return msg
@@ -185,7 +186,7 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     alone = tmp_path / "elsewhere" / "tiny_run"
     shutil.copytree(run_dir / ckpt.POLICY_DIR, alone / ckpt.POLICY_DIR)
     assert os.path.getsize(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE) < 2**20
-    rc = E.main(["--checkpoint", str(alone / ckpt.POLICY_DIR), "--families", FAMILY, "--episodes", "2"])
+    rc = EC.main(["--checkpoint", str(alone / ckpt.POLICY_DIR), "--families", FAMILY, "--episodes", "2"])
     assert rc == 0 and "| tiny_run |" in capsys.readouterr().out
     assert (alone / "eval" / "eval.json").exists()  # beside the export, not inside it
     cell2 = json.loads((alone / "eval" / "eval.json").read_text())["methods"]["tiny_run"][FAMILY]
@@ -198,7 +199,7 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     bad = tmp_path / "bad_run"
     shutil.copytree(run_dir, bad)
     shutil.rmtree(bad / ckpt.POLICY_DIR)
-    assert E.main(["--checkpoint", str(bad), "--families", FAMILY, "--episodes", "2", "--out", str(tmp_path / "out3")]) == 0
+    assert EC.main(["--checkpoint", str(bad), "--families", FAMILY, "--episodes", "2", "--out", str(tmp_path / "out3")]) == 0
     capsys.readouterr()
     assert json.loads((tmp_path / "out3" / "eval.json").read_text())["methods"]["bad_run"][FAMILY] == cell
     # a damaged checkpoint (no export): array files truncated
@@ -233,7 +234,7 @@ def test_cli_merge_joins_tables_and_names_bad_files(tmp_path, capsys):
         paths += [p for p in E.write_tables({"VT+Rule": {fam: dataclasses.replace(cell, ar=300.0 + 100 * i)}},
                                             str(tmp_path / fam)) if p.endswith(".json")]
     out = tmp_path / "all"
-    assert E.main(["--merge", *paths, "--out", str(out)]) == 0
+    assert EC.main(["--merge", *paths, "--out", str(out)]) == 0
     data = json.loads((out / "eval.json").read_text())
     assert data["families"] == ["garden", "garage"]
     assert data["methods"]["VT+Rule"]["Mean"]["ar"] == 350.0
@@ -246,5 +247,5 @@ def test_cli_merge_joins_tables_and_names_bad_files(tmp_path, capsys):
                       (["--merge", paths[0], "--method", "rule"], "drop --checkpoint"),
                       (["--merge", paths[0], "--render", "1"], "drop --render")):
         capsys.readouterr()
-        assert E.main([*args, "--out", str(out)]) == 2
+        assert EC.main([*args, "--out", str(out)]) == 2
         assert msg in capsys.readouterr().err

@@ -1,0 +1,263 @@
+"""``eval.py``'s command line: flags, checks that fail before anything compiles, the tables
+and files it writes (the library it drives is :mod:`rspt_jax.evaluate.evaluate`).
+
+    python eval.py --checkpoint runs/<name> [runs/<other> ...]     # trained policies
+    python eval.py --method rule planner                           # VT+Rule, VT+Planner baselines
+    python eval.py --merge runs/*/eval.json --out DIR              # join tables of earlier calls
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+from collections.abc import Sequence
+
+from rspt_jax.control import loop
+from rspt_jax.evaluate import controllers
+from rspt_jax.evaluate import metrics as M
+from rspt_jax.evaluate.evaluate import (
+    BASELINES,
+    NOISE_ROWS,
+    Method,
+    baseline,
+    evaluate,
+    family_label,
+    load_trained,
+    noise_reaches,
+    plot_sr,
+    render_gifs,
+    run_dir_of,
+    run_label,
+    write_tables,
+)
+from rspt_jax.sim import scenes
+from rspt_jax.sim.env import resolve_slots
+
+
+# ----------------------------------------------------------------------------- command line
+class UsageError(ValueError):
+    """A bad command line: exit 2 with one line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{message} (see python eval.py --help)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="eval.py", description="Headless evaluation on the unseen scene families (AR/EL/SR).")
+    p.add_argument("--checkpoint", nargs="+", default=[], metavar="RUN_DIR",
+                   help="run directories written by train.py (runs/<name>); one table row each")
+    p.add_argument("--method", nargs="+", default=[], metavar="M",
+                   help="baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with "
+                        f"--checkpoint an optional check of the run's method ({', '.join(loop.METHODS)})")
+    p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES), metavar="F",
+                   help="family names or paths of family .toml files (default: the six unseen)")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per family (envs run side by side)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i)")
+    p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
+    p.add_argument("--depth-noise", action="store_true", help="ICL-NUIM depth noise on")
+    p.add_argument("--pose-noise", action="store_true", help="Gaussian pose noise on")
+    p.add_argument("--noise-table", action="store_true", help="rows clean / depth / pose / depth+pose (Table 4)")
+    p.add_argument("--sample", action="store_true", help="sample the policy's actions (default greedy argmax)")
+    p.add_argument("--render", type=int, default=0, metavar="N", help="GIFs of N episodes per family + SR plot")
+    p.add_argument("--camera", type=int, default=None, metavar="PX",
+                   help="baselines only: square camera size (default 64)")
+    p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/eval, or runs/eval for baselines)")
+    p.add_argument("--merge", nargs="+", default=[], metavar="JSON",
+                   help="evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family "
+                        "on one GPU, so that the compiles run in parallel) into one table in --out "
+                        "(their families and episodes, whatever --families / --episodes say)")
+    return p
+
+
+def merge(ns, log=print) -> dict:
+    """``--merge``: reads the tables, writes the joined one (and its SR plot) to ``--out``."""
+    if ns.checkpoint or ns.method:
+        raise UsageError("--merge joins finished tables: drop --checkpoint / --method")
+    evaluating = [f for f, on in (("--noise-table", ns.noise_table), ("--depth-noise", ns.depth_noise),
+                                  ("--pose-noise", ns.pose_noise), ("--render", ns.render), ("--sample", ns.sample))
+                  if on]
+    if evaluating:
+        raise UsageError(f"--merge joins finished tables and evaluates nothing: drop {evaluating[0]}")
+    tables = []
+    for path in ns.merge:
+        try:
+            with open(path) as f:
+                tables.append(M.from_json(f.read()))
+        except OSError as e:
+            raise UsageError(f"--merge: cannot read {path}: {e.strerror}") from None
+        except ValueError as e:
+            raise UsageError(f"--merge: {path} is {e}; pass eval.json files written by eval.py") from None
+    try:
+        table = M.merge_tables(tables)
+    except ValueError as e:
+        raise UsageError(f"--merge: {e}; pass each (method, family) once") from None
+    out = ns.out or os.path.join("runs", "eval")
+    log(M.to_markdown(table))
+    try:
+        paths = write_tables(table, out) + [plot_sr(table, os.path.join(out, "eval_sr.png"))]
+    except OSError as e:
+        raise UsageError(f"--merge: cannot write to {out}: {e.strerror}; pass another --out") from None
+    log("wrote " + ", ".join(paths))
+    return table
+
+
+def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -> None:
+    seen = set()
+    for cfg in cfgs:
+        for fam in families:
+            env_cfg = dataclasses.replace(cfg.env, family=fam)
+            key = (fam, env_cfg.num_box_slots, env_cfg.num_cylinder_slots)
+            if key not in seen:  # FamilyError names the file / field / known families
+                scenes.load_family(fam, resolve_slots(env_cfg))
+                seen.add(key)
+    labels = [family_label(f) for f in families]
+    if len(set(labels)) != len(labels):
+        raise UsageError(f"--families has duplicate names {labels}: give each family once")
+
+
+def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) -> None:
+    reach = noise_reaches(m)
+    asked = [n for n, on in (("depth", depth or table), ("pose", pose or table)) if on]
+    dead = [n for n in asked if not reach[n]]
+    if dead:
+        flag = "--noise-table" if table else " ".join(f"--{n}-noise" for n in dead)
+        why = controllers.get(m.kind).no_noise_why or \
+            f"{where} sees the ground-truth target and no depth-based map or predictor"
+        other = [b for b in BASELINES if b != m.kind and all(controllers.get(b).reaches(m.cfg)[n] for n in dead)]
+        raise UsageError(f"{flag} cannot change {m.label}: {why}; drop {flag} for it"
+                         + (f" or evaluate --method {other[0]} / a checkpoint" if not controllers.get(m.kind).trained
+                            and other else ""))
+
+
+def _expand_seeds(paths: list[str]) -> list[str]:
+    """``--checkpoint`` paths with each multi-seed run directory replaced by its seeds' folders
+    (``runs/<name>/seed<s>``, one policy each)."""
+    from rspt_jax.control import checkpoint as ckpt
+
+    out = []
+    for path in paths:
+        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and ckpt.policy_dir(path) is None
+        out.extend((ckpt.seed_dirs(path) or [path]) if multi else [path])
+    return out
+
+
+def load_methods(ns) -> list[Method]:
+    """Checks the command line (cheap, nothing compiled) and loads the checkpoints."""
+    from rspt_jax.control import checkpoint as ckpt
+
+    if ns.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {ns.episodes}")
+    if ns.render < 0:
+        raise UsageError(f"--render must be >= 0, got {ns.render}")
+    if ns.episode_length is not None and ns.episode_length < 1:
+        raise UsageError(f"--episode-length must be >= 1, got {ns.episode_length}")
+    if ns.noise_table and (ns.depth_noise or ns.pose_noise):
+        raise UsageError("--noise-table runs all four noise rows: drop --depth-noise / --pose-noise")
+    bad = [m for m in ns.method if m not in BASELINES + loop.METHODS]
+    if bad:
+        raise UsageError(f"unknown --method {bad[0]!r}: use rule or planner (baselines), or omit it with --checkpoint")
+    if not ns.checkpoint and not ns.method:
+        raise UsageError("nothing to evaluate: pass --checkpoint runs/<name> (a trained run) or --method rule planner")
+    methods: list[Method] = []
+    if ns.checkpoint:
+        base = [m for m in ns.method if m in BASELINES]
+        if base:
+            raise UsageError(f"--method {base[0]} is a baseline and takes no --checkpoint: evaluate it in a separate "
+                             "call without --checkpoint, or drop --method to evaluate the checkpoint's policy")
+        if ns.camera is not None:
+            raise UsageError("--camera applies to baselines only: a checkpoint runs with its training camera")
+        cfgs = []
+        for run_dir in _expand_seeds([d.rstrip("/") for d in ns.checkpoint]):
+            if not os.path.isdir(run_dir):
+                raise UsageError(f"checkpoint {run_dir} does not exist: pass a run directory written by train.py "
+                                 "(runs/<name>)")
+            if ckpt.latest_step(run_dir) is not None:
+                cfg = ckpt.load_config(run_dir)
+            elif ckpt.policy_dir(run_dir) is not None:
+                cfg = ckpt.load_policy(run_dir)[0]
+            else:
+                raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step> or "
+                                 f"{ckpt.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
+                                 "another run directory")
+            if ns.method and cfg.method not in ns.method:
+                raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
+                                 "drop --method or pass a checkpoint of that method")
+            cfgs.append((run_dir, cfg))
+        labels = [run_label(d) for d, _ in cfgs]
+        if len(set(labels)) != len(labels):
+            labels = [d for d, _ in cfgs]
+        for (run_dir, cfg), label in zip(cfgs, labels):
+            stub = Method(kind="policy", label=label, cfg=cfg, tracker_params={}, sample=ns.sample)
+            _check_noise(stub, ns.depth_noise, ns.pose_noise, ns.noise_table, run_dir)
+        _check_families(ns.families, [c for _, c in cfgs])
+        for (run_dir, cfg), label in zip(cfgs, labels):
+            methods.append(load_trained(run_dir, label=label, sample=ns.sample))
+    else:
+        if ns.sample:
+            raise UsageError("--sample applies to trained policies: pass --checkpoint, or drop --sample")
+        cfg = loop.TrainConfig()
+        if ns.camera is not None:
+            if ns.camera < 4:
+                raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
+            cam = dataclasses.replace(cfg.env.camera, height=ns.camera, width=ns.camera)
+            cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
+        for kind in dict.fromkeys(ns.method):
+            m = baseline(kind, cfg)
+            _check_noise(m, ns.depth_noise, ns.pose_noise, ns.noise_table, m.label)
+            methods.append(m)
+        _check_families(ns.families, [cfg])
+    return methods
+
+
+def run(ns, methods: Sequence[Method], log=print) -> dict:
+    """Evaluates, prints the table(s) and writes the outputs; returns the table."""
+    out = ns.out or (os.path.join(run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
+                     else os.path.join("runs", "eval"))
+    rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
+    name = "eval_noise" if ns.noise_table else "eval" + "".join(
+        s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
+    table: dict = {}
+    all_results: dict = {}
+    by_label: dict = {}
+    log(f"evaluating {len(methods)} method(s) x {len(ns.families)} famil{'y' if len(ns.families) == 1 else 'ies'} x "
+        f"{ns.episodes} episodes (first use of each config compiles; that takes a while)")
+    for row, depth, pose in rows:
+        ms = [dataclasses.replace(m, label=f"{m.label} ({row})") if row else m for m in methods]
+        by_label.update({m.label: m for m in ms})
+        t, res = evaluate(ms, ns.families, ns.episodes, ns.seed, depth_noise=depth, pose_noise=pose,
+                          episode_length=ns.episode_length, record=ns.render, log=log)
+        table.update(t)
+        all_results.update(res)
+    log("")
+    log(M.to_markdown(table))
+    paths = write_tables(table, out, name)
+    if ns.render:
+        paths.append(plot_sr(table, os.path.join(out, name + "_sr.png")))
+        for label, fams in all_results.items():
+            m = by_label[label]
+            for fam, res in fams.items():
+                tag = "".join(c if c.isalnum() or c in "-_." else "_" for c in f"{label}_{fam}")
+                paths += render_gifs(res, os.path.join(out, "gifs"), tag, m.cfg.env.fan_radius,
+                                     m.cfg.env.fan_half_angle_deg)
+    log("wrote " + ", ".join(paths[:5]) + (f" and {len(paths) - 5} more in {out}" if len(paths) > 5 else ""))
+    return table
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from rspt_jax.control.checkpoint import CheckpointError
+
+    try:
+        ns = build_parser().parse_args(argv)
+        if ns.merge:
+            merge(ns)
+            return 0
+        methods = load_methods(ns)
+    except (UsageError, CheckpointError, scenes.FamilyError) as e:
+        print(f"eval.py: error: {e}", file=sys.stderr)
+        return 2
+    run(ns, methods)
+    return 0
