@@ -50,6 +50,7 @@ from flax import struct
 from rspt_jax.control import loop, ppo
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.evaluate import planner as planner_lib
+from rspt_jax.evaluate import protocols
 from rspt_jax.evaluate import rule as rule_lib
 from rspt_jax.perception import localize
 from rspt_jax.perception import pipeline as perception
@@ -163,7 +164,9 @@ def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt"
 def eval_config(cfg: loop.TrainConfig, family: str, depth_noise: bool | None = None,
                 pose_noise: bool | None = None, episode_length: int | None = None) -> loop.TrainConfig:
     """``cfg`` with the env replaced for evaluation: ``family``, scripted navigating target,
-    and (where given) the depth / pose noise switches and the episode length."""
+    and (where given) the depth / pose noise switches and the episode length; under the
+    protocol the family file belongs to (:func:`protocols.of_family`: open_v1 changes nothing)."""
+    cfg = protocols.apply_config(cfg, protocols.of_family(family))
     env = dataclasses.replace(cfg.env, family=family, target_mode="navigate")
     if episode_length is not None:
         env = dataclasses.replace(env, episode_length=int(episode_length))
@@ -193,8 +196,8 @@ def noise_reaches(method: Method) -> dict[str, bool]:
 
 def family_index(family: str, families: Sequence[str]) -> int:
     """Seed offset of a family (see the module docstring)."""
-    if family in FAMILY_ORDER:
-        return FAMILY_ORDER.index(family)
+    if family_label(family) in FAMILY_ORDER:  # a protocol's file of a family keeps its seed
+        return FAMILY_ORDER.index(family_label(family))
     return len(FAMILY_ORDER) + list(families).index(family)
 
 
@@ -562,6 +565,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"--checkpoint an optional check of the run's method ({', '.join(loop.METHODS)})")
     p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES), metavar="F",
                    help="family names or paths of family .toml files (default: the six unseen)")
+    p.add_argument("--protocol", default=protocols.DEFAULT, choices=sorted(protocols.PROTOCOLS),
+                   help="evaluation protocol (rspt_jax.evaluate.protocols): family files, target, detector")
     p.add_argument("--episodes", type=int, default=50, help="episodes per family (envs run side by side)")
     p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i)")
     p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
@@ -616,7 +621,7 @@ def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -
     seen = set()
     for cfg in cfgs:
         for fam in families:
-            env_cfg = dataclasses.replace(cfg.env, family=fam)
+            env_cfg = eval_config(cfg, fam).env
             key = (fam, env_cfg.num_box_slots, env_cfg.num_cylinder_slots)
             if key not in seen:  # FamilyError names the file / field / known families
                 scenes.load_family(fam, resolve_slots(env_cfg))
@@ -725,6 +730,9 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
     name = "eval_noise" if ns.noise_table else "eval" + "".join(
         s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
+    protocol = getattr(ns, "protocol", protocols.DEFAULT)
+    name += "" if protocol == protocols.DEFAULT else "_" + protocol
+    log(f"protocol {protocol}: {protocols.get(protocol).description}")
     table: dict = {}
     all_results: dict = {}
     by_label: dict = {}
@@ -760,6 +768,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ns.merge:
             merge(ns)
             return 0
+        ns.families = protocols.family_paths(ns.protocol, ns.families)
         methods = load_methods(ns)
     except (UsageError, CheckpointError, scenes.FamilyError) as e:
         print(f"eval.py: error: {e}", file=sys.stderr)

@@ -48,6 +48,16 @@ class DetectorConfig:
             fraction. Default 0.1 (chosen).
         miss_rate: probability per frame that a visible target is reported "not found".
             Default 0.05 (chosen).
+        min_visible_fraction: fewest visible target pixels, as a fraction of the pixels the
+            whole target would cover at its measured depth (:func:`visible_fraction`), for
+            "found": a video tracker (DiMP) loses a target of which only a small part shows
+            (behind an obstacle, or cut by the image border). Default 0.0 (off); applied
+            whether or not ``noise_enabled``.
+        hfov_deg: horizontal field of view of the camera, degrees (must match the camera's;
+            only used by ``min_visible_fraction``). Default 90.
+        camera_height: camera height above the floor, m (the camera's mount height). Default 0.8.
+        target_radius: radius of the target's upright cylinder, m. Default 0.3 (scenes/arena.xml).
+        target_height: height of the target's cylinder, m. Default 1.7 (scenes/arena.xml).
     """
 
     min_pixels: int = 4
@@ -55,6 +65,11 @@ class DetectorConfig:
     center_sigma_px: float = 1.0
     scale_sigma: float = 0.1
     miss_rate: float = 0.05
+    min_visible_fraction: float = 0.0
+    hfov_deg: float = 90.0
+    camera_height: float = 0.8
+    target_radius: float = 0.3
+    target_height: float = 1.7
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,12 +190,40 @@ def jitter_detection(key: jax.Array, det: Detection, image_hw: tuple[int, int],
     return Detection(bbox=bbox, found=det.found & ~missed, count=det.count)
 
 
+def expected_target_pixels(z: jax.Array, image_hw: tuple[int, int], cfg: DetectorConfig) -> jax.Array:
+    """Pixels the whole target would cover, unoccluded and centred in the columns, with its
+    front surface at z-depth ``z`` (m): width ``2 r fx / (z + r)`` (clipped to [1, W]) times
+    the rows between its top (``target_height``) and its foot seen from ``camera_height``
+    (``fy (h - h_cam) / z`` above and ``fy h_cam / z`` below the centre row, clipped to the
+    image); pinhole with fx = fy = (W/2)/tan(hfov/2), cy = H/2 (the camera's convention)."""
+    h, w = image_hw
+    f = (w / 2) / math.tan(math.radians(cfg.hfov_deg) / 2)
+    z = jnp.maximum(z, 1e-3)
+    width = jnp.clip(2.0 * cfg.target_radius * f / (z + cfg.target_radius), 1.0, w)
+    top = jnp.clip(h / 2 - f * (cfg.target_height - cfg.camera_height) / z, 0.0, h)
+    bottom = jnp.clip(h / 2 + f * cfg.camera_height / z, 0.0, h)
+    return width * jnp.maximum(bottom - top, 1.0)
+
+
+def visible_fraction(depth: jax.Array, hit_id: jax.Array, target_geom_id: int | jax.Array,
+                     cfg: DetectorConfig) -> jax.Array:
+    """() float32: visible target pixels over :func:`expected_target_pixels` at their mean
+    depth (0 when none is visible); about 1 for an unoccluded target inside the image."""
+    mask = hit_id == target_geom_id
+    count = jnp.sum(mask, dtype=jnp.float32)
+    z = jnp.sum(jnp.where(mask, depth, 0.0)) / jnp.maximum(count, 1.0)
+    return jnp.where(count > 0, count / expected_target_pixels(z, hit_id.shape, cfg), 0.0)
+
+
 def mask_bbox_source(key: jax.Array, depth: jax.Array, hit_id: jax.Array,
                      target_geom_id: int | jax.Array, cfg: DetectorConfig) -> Detection:
-    """The simulated :data:`BBoxSource`: mask box, ``found`` if enough pixels, then noise."""
-    del depth
+    """The simulated :data:`BBoxSource`: mask box, ``found`` if enough pixels (and, with
+    ``min_visible_fraction``, a large enough share of the target visible), then noise."""
     bbox, count = mask_bbox(hit_id, target_geom_id)
-    det = Detection(bbox=bbox, found=count >= cfg.min_pixels, count=count)
+    found = count >= cfg.min_pixels
+    if cfg.min_visible_fraction > 0:
+        found = found & (visible_fraction(depth, hit_id, target_geom_id, cfg) >= cfg.min_visible_fraction)
+    det = Detection(bbox=bbox, found=found, count=count)
     return jitter_detection(key, det, hit_id.shape, cfg)
 
 

@@ -5,7 +5,8 @@ Brax-style and functional: ``env.reset(key) -> EnvState`` and
 ``reset_batch`` / ``step_batch``) for ``num_envs``. ``action`` is an int32 pair
 ``[tracker_action, target_action]`` indexing :data:`rspt_jax.sim.actions.ACTION_TABLE`;
 the target's entry is used only when ``EnvConfig.target_mode == "policy"``, else the
-scripted target drives itself (``navigate``: random goals around obstacles at 0.5-1.2 m/s;
+scripted target drives itself (``navigate``: random goals around obstacles at 0.5-1.2 m/s,
+or with ``nav_goal="hide"`` goals mostly just behind an obstacle as seen from the tracker;
 ``random_walk``: random actions held for a random number of steps).
 
 One env step is one 0.1 s control step of both agents: the commanded (v, w) of each agent
@@ -39,6 +40,7 @@ from rspt_jax.sim.camera import CameraConfig, intrinsics, ray_scene, render_dept
 from rspt_jax.sim.model import AGENT_RADIUS, apply_layout_mjx, build_model
 
 TARGET_MODES = ("policy", "navigate", "random_walk")
+NAV_GOALS = ("uniform", "hide")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +78,20 @@ class EnvConfig:
       nav_goal_radius: m; a goal closer than this is reached and a new one drawn.
       nav_avoid_distance: m; obstacles nearer than this repel the navigating target.
       nav_patience: steps without progress after which the navigating target re-plans.
+      nav_goal: how the navigating target draws its goals. "uniform" (default): uniform in
+        the arena inside the spawn margin. "hide": with probability ``nav_hide_prob`` a point
+        just behind a random active obstacle (walls excluded) whose footprint comes within
+        ``nav_hide_radius`` of the target, as seen from the tracker at the moment of drawing:
+        the obstacle's centre plus, along the tracker->obstacle direction turned by up to
+        +-``nav_hide_spread_deg``, its footprint radius (box: half diagonal;
+        cylinder: radius) + the agent radius + U(``nav_hide_offset``) m, clipped to the
+        spawn area; otherwise (or with no such obstacle) a uniform goal. "hide" draws 7
+        uniforms per goal instead of 3, so it is a different random stream.
+      nav_hide_prob: probability that a "hide" goal is behind an obstacle (0-1).
+      nav_hide_offset: (min, max) m beyond footprint + agent radius of a hiding goal.
+      nav_hide_spread_deg: deg, the tracker->obstacle direction is turned by U(+-this).
+      nav_hide_radius: m; only obstacles whose footprint comes this close to the target are
+        hiding places (the target turns around nearby obstacles instead of crossing the arena).
       walk_hold: (min, max) steps a random-walk action is held.
       camera: the tracker's depth camera.
     """
@@ -100,12 +116,21 @@ class EnvConfig:
     nav_goal_radius: float = 1.0
     nav_avoid_distance: float = 1.2
     nav_patience: int = 30
+    nav_goal: str = "uniform"
+    nav_hide_prob: float = 0.8
+    nav_hide_offset: tuple[float, float] = (0.3, 1.5)
+    nav_hide_spread_deg: float = 30.0
+    nav_hide_radius: float = 5.0
     walk_hold: tuple[int, int] = (5, 20)
     camera: CameraConfig = CameraConfig()
 
     def __post_init__(self):
         if self.target_mode not in TARGET_MODES:
             raise ValueError(f"EnvConfig.target_mode must be one of {TARGET_MODES}, got {self.target_mode!r}")
+        if self.nav_goal not in NAV_GOALS:
+            raise ValueError(f"EnvConfig.nav_goal must be one of {NAV_GOALS}, got {self.nav_goal!r}")
+        if not 0.0 <= self.nav_hide_prob <= 1.0:
+            raise ValueError(f"EnvConfig.nav_hide_prob must be in [0, 1], got {self.nav_hide_prob}")
         for name in ("substeps", "episode_length", "lost_steps", "num_box_slots", "num_cylinder_slots"):
             value = getattr(self, name)
             if value is None and name.startswith("num_"):
@@ -274,13 +299,46 @@ class TrackingEnv:
     def sample_layout(self, key) -> scenes.Layout:
         return scenes.sample_layout(key, self.family, self.slots["box"], self.slots["cylinder"])
 
-    def _new_goal(self, u, p):
-        """A goal uniform in the arena (inside the margin) and a cruise speed, from u (3,) ~ U[0, 1)."""
+    @property
+    def _goal_draws(self) -> int:
+        """Uniforms drawn per navigation goal (3 for "uniform", 7 for "hide")."""
+        return 7 if self.cfg.nav_goal == "hide" else 3
+
+    def _new_goal(self, u, p, layout: scenes.Layout | None = None, tracker_xy=None):
+        """A goal and a cruise speed from u (``_goal_draws``,) ~ U[0, 1): uniform in the arena
+        (inside the margin), or with ``nav_goal="hide"`` mostly behind an obstacle as seen
+        from ``tracker_xy`` (see EnvConfig). Returns (goal, speed, distance from p)."""
         m = self.family.spawn_margin
         lo = -self._arena_half + m
         goal = lo + u[:2] * (2 * (self._arena_half - m))
         speed = self.cfg.nav_speed[0] + u[2] * (self.cfg.nav_speed[1] - self.cfg.nav_speed[0])
+        if self.cfg.nav_goal == "hide":
+            goal = self._hide_goal(u[3:7], goal, layout, tracker_xy, p)
         return goal, speed, jnp.linalg.norm(goal - p)
+
+    def _hide_goal(self, u, uniform_goal, layout: scenes.Layout, tracker_xy, p):
+        """A point behind a random active obstacle near the target at ``p`` seen from
+        ``tracker_xy``, or ``uniform_goal``: u[0] picks the obstacle, u[1] the turn, u[2] the
+        offset, u[3] < ``nav_hide_prob`` decides."""
+        cfg = self.cfg
+        nw = scenes.NUM_WALLS
+        centres = jnp.concatenate([layout.box_pos[nw:, :2], layout.cyl_pos[:, :2]], 0)
+        foot = jnp.concatenate([jnp.linalg.norm(layout.box_half[nw:, :2], axis=-1), layout.cyl_size[:, 0]])
+        active = jnp.concatenate([layout.box_active[nw:], layout.cyl_active])
+        near = jnp.linalg.norm(centres - p, axis=-1) - foot <= cfg.nav_hide_radius
+        active = (active & near).astype(jnp.float32)
+        cum = jnp.cumsum(active)
+        total = cum[-1]
+        j = jnp.argmax(cum > u[0] * total)
+        c = centres[j]
+        rel = c - tracker_xy
+        base = jnp.arctan2(rel[1], rel[0]) + jnp.deg2rad(cfg.nav_hide_spread_deg) * (2.0 * u[1] - 1.0)
+        off = cfg.nav_hide_offset[0] + u[2] * (cfg.nav_hide_offset[1] - cfg.nav_hide_offset[0])
+        r = foot[j] + AGENT_RADIUS + off
+        lim = self._arena_half - self.family.spawn_margin
+        goal = jnp.clip(c + r * jnp.stack([jnp.cos(base), jnp.sin(base)]), -lim, lim)
+        hide = (total > 0) & (u[3] < cfg.nav_hide_prob)
+        return jnp.where(hide, goal, uniform_goal)
 
     def _walk_draw(self, u):
         """A random-walk action and hold time from u (2,) ~ U[0, 1)."""
@@ -299,9 +357,10 @@ class TrackingEnv:
         k_draw, k_next = jax.random.split(key)
         qpos = jnp.concatenate([layout.tracker_pose, layout.target_pose])
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros_like(self._data0.qvel))
-        u = jax.random.uniform(k_draw, (5,))
-        goal, speed, dist = self._new_goal(u[:3], layout.target_pose[:2])
-        walk_action, walk_left = self._walk_draw(u[3:])
+        n = self._goal_draws
+        u = jax.random.uniform(k_draw, (n + 2,))
+        goal, speed, dist = self._new_goal(u[:n], layout.target_pose[:2], layout, layout.tracker_pose[:2])
+        walk_action, walk_left = self._walk_draw(u[n:])
         script = TargetScript(goal=goal, speed=speed, best_dist=dist, stall=jnp.int32(0),
                               walk_action=walk_action, walk_left=walk_left)
         rho, theta = relative_polar(layout.tracker_pose, layout.target_pose)
@@ -313,7 +372,7 @@ class TrackingEnv:
             episode_return=jnp.zeros(2, jnp.float32))
 
     # ------------------------------------------------------------------ scripted target
-    def _navigate(self, u, script: TargetScript, layout: scenes.Layout, pose):
+    def _navigate(self, u, script: TargetScript, layout: scenes.Layout, pose, tracker_xy=None):
         """(v, w) towards the goal with obstacle repulsion; new goal when reached or stuck."""
         cfg = self.cfg
         p = pose[:2]
@@ -322,7 +381,7 @@ class TrackingEnv:
         stall = jnp.where(improved, 0, script.stall + 1)
         best = jnp.where(improved, dist_goal, script.best_dist)
         replan = (dist_goal < cfg.nav_goal_radius) | (stall > cfg.nav_patience)
-        goal_n, speed_n, dist_n = self._new_goal(u, p)
+        goal_n, speed_n, dist_n = self._new_goal(u, p, layout, tracker_xy)
         script = script.replace(
             goal=jnp.where(replan, goal_n, script.goal), speed=jnp.where(replan, speed_n, script.speed),
             best_dist=jnp.where(replan, dist_n, best), stall=jnp.where(replan, 0, stall))
@@ -374,7 +433,8 @@ class TrackingEnv:
         if cfg.target_mode == "policy":
             target_cmd = self._actions[action[1]] * cfg.target_speed_scale
         elif cfg.target_mode == "navigate":
-            script, target_cmd = self._navigate(jax.random.uniform(k_draw, (3,)), script, state.layout, pose_target)
+            script, target_cmd = self._navigate(jax.random.uniform(k_draw, (self._goal_draws,)), script, state.layout,
+                                                pose_target, state.data.qpos[0:2])
         else:
             script, target_cmd = self._random_walk(jax.random.uniform(k_draw, (2,)), script)
         data = self.physics(state.data, state.layout, jnp.stack([tracker_cmd, target_cmd]))
