@@ -87,9 +87,9 @@ PROTOCOLS: dict[str, Protocol] = {
         description="scenes/families/*.toml, uniform-goal target at 0.5-1.2 m/s, the config's detector"),
     "cluttered_v2": Protocol(
         name="cluttered_v2",
-        description="scenes/families/cluttered/*.toml, target hiding behind obstacles at 0.6-1.5 m/s, "
+        description="scenes/families/cluttered/*.toml, target hiding behind obstacles at 0.8-1.5 m/s, "
                     "DiMP-like detector (misses under 35 % visible, jitter, 5 % misses)",
-        family_dir=CLUTTERED_DIR, nav_goal="hide", nav_speed=(0.6, 1.5), nav_hide_prob=0.8,
+        family_dir=CLUTTERED_DIR, nav_goal="hide", nav_speed=(0.8, 1.5), nav_hide_prob=0.8,
         nav_hide_offset=(0.3, 1.5), detector=CLUTTERED_DETECTOR),
 }
 
