@@ -21,8 +21,8 @@ Use::
 A protocol's family files are always evaluated under it: ``evaluate.eval_config`` applies
 :func:`of_family` of the family it is given (``apply_method`` beforehand is then optional and
 idempotent). ``eval.py --protocol NAME`` maps the family names to the protocol's files; the
-seeds stay those of the family name (``evaluate.family_index`` goes by the file stem), so
-both protocols meet the same spawn seeds per family.
+seed of a family stays that of its name (``evaluate.family_index`` goes by the file stem)
+under every protocol.
 """
 
 from __future__ import annotations
