@@ -89,8 +89,8 @@ PROTOCOLS: dict[str, Protocol] = {
         name="cluttered_v2",
         description="scenes/families/cluttered/*.toml, target hiding behind obstacles at 0.8-1.5 m/s, "
                     "DiMP-like detector (misses under 35 % visible, jitter, 5 % misses)",
-        family_dir=CLUTTERED_DIR, nav_goal="hide", nav_speed=(0.8, 1.5), nav_hide_prob=0.8,
-        nav_hide_offset=(0.3, 1.5), detector=CLUTTERED_DETECTOR),
+        family_dir=CLUTTERED_DIR, nav_goal="hide", nav_speed=(0.8, 1.5), nav_hide_prob=0.9,
+        nav_hide_offset=(0.2, 1.0), detector=CLUTTERED_DETECTOR),
 }
 
 
