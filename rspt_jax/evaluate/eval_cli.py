@@ -15,13 +15,14 @@ import sys
 from collections.abc import Sequence
 
 from rspt_jax.control import loop
-from rspt_jax.evaluate import controllers
+from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.evaluate.evaluate import (
     BASELINES,
     NOISE_ROWS,
     Method,
     baseline,
+    eval_config,
     evaluate,
     family_label,
     load_trained,
@@ -55,6 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
                         f"--checkpoint an optional check of the run's method ({', '.join(loop.METHODS)})")
     p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES), metavar="F",
                    help="family names or paths of family .toml files (default: the six unseen)")
+    p.add_argument("--protocol", default=protocols.DEFAULT, choices=sorted(protocols.PROTOCOLS),
+                   help="evaluation protocol (rspt_jax.evaluate.protocols): family files, target, detector")
     p.add_argument("--episodes", type=int, default=50, help="episodes per family (envs run side by side)")
     p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i)")
     p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
@@ -109,7 +112,7 @@ def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -
     seen = set()
     for cfg in cfgs:
         for fam in families:
-            env_cfg = dataclasses.replace(cfg.env, family=fam)
+            env_cfg = eval_config(cfg, fam).env
             key = (fam, env_cfg.num_box_slots, env_cfg.num_cylinder_slots)
             if key not in seen:  # FamilyError names the file / field / known families
                 scenes.load_family(fam, resolve_slots(env_cfg))
@@ -220,6 +223,9 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
     name = "eval_noise" if ns.noise_table else "eval" + "".join(
         s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
+    protocol = getattr(ns, "protocol", protocols.DEFAULT)
+    name += "" if protocol == protocols.DEFAULT else "_" + protocol
+    log(f"protocol {protocol}: {protocols.get(protocol).description}")
     table: dict = {}
     all_results: dict = {}
     by_label: dict = {}
@@ -255,6 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ns.merge:
             merge(ns)
             return 0
+        ns.families = protocols.family_paths(ns.protocol, ns.families)
         methods = load_methods(ns)
     except (UsageError, CheckpointError, scenes.FamilyError) as e:
         print(f"eval.py: error: {e}", file=sys.stderr)

@@ -47,7 +47,7 @@ from flax import struct
 
 from rspt_jax import sensing
 from rspt_jax.control import loop
-from rspt_jax.evaluate import controllers
+from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.perception import localize
 from rspt_jax.predict import density_on_grid
@@ -157,7 +157,9 @@ def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt"
 def eval_config(cfg: loop.TrainConfig, family: str, depth_noise: bool | None = None,
                 pose_noise: bool | None = None, episode_length: int | None = None) -> loop.TrainConfig:
     """``cfg`` with the env replaced for evaluation: ``family``, scripted navigating target,
-    and (where given) the depth / pose noise switches and the episode length."""
+    and (where given) the depth / pose noise switches and the episode length; under the
+    protocol the family file belongs to (:func:`protocols.of_family`: open_v1 changes nothing)."""
+    cfg = protocols.apply_config(cfg, protocols.of_family(family))
     env = dataclasses.replace(cfg.env, family=family, target_mode="navigate")
     if episode_length is not None:
         env = dataclasses.replace(env, episode_length=int(episode_length))
@@ -181,8 +183,8 @@ def noise_reaches(method: Method) -> dict[str, bool]:
 
 def family_index(family: str, families: Sequence[str]) -> int:
     """Seed offset of a family (see the module docstring)."""
-    if family in FAMILY_ORDER:
-        return FAMILY_ORDER.index(family)
+    if family_label(family) in FAMILY_ORDER:  # a protocol's file of a family keeps its seed
+        return FAMILY_ORDER.index(family_label(family))
     return len(FAMILY_ORDER) + list(families).index(family)
 
 
