@@ -32,9 +32,11 @@ Intervals: a two-level bootstrap (resample the seeds, then the episodes within e
 2,000 draws, percentile interval), i.e. the spread a new set of seeds *and* episodes would show.
 Baselines are deterministic and have one "seed".
 
-Protocol: ``PROTOCOL`` names the evaluation protocol of these tables (today's: the scripted
-navigating target, a perfect detector, the families of ``scenes/families``); it is written into
-every cell, and the tables refuse to mix cells of different protocols.
+Protocol: ``--protocol`` (``rspt_jax.evaluate.protocols``; default ``open_v1``: the scripted
+navigating target, a perfect detector, the families of ``scenes/families``; ``cluttered_v2``:
+the denser family files, a target that hides behind obstacles, a DiMP-like detector) is written
+into every cell, and the tables refuse to mix cells of different protocols. One experiment
+folder holds one protocol.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-#: the evaluation protocol of the cells written by this version (see the module docstring)
+#: the default evaluation protocol of the cells (see the module docstring)
 PROTOCOL = "open_v1"
 TABLES = {"table1": "Table 1: methods on the unseen families",
           "table2": "Table 2: ablations",
@@ -196,11 +198,14 @@ def code_version() -> str:
 
 
 # ----------------------------------------------------------------------------- one cell
-def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length: int | None = None) -> dict:
-    """Evaluates one (row, family) cell in this process and writes its JSON (returned)."""
+def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length: int | None = None,
+                  protocol: str = PROTOCOL) -> dict:
+    """Evaluates one (row, family) cell in this process under ``protocol`` and writes its JSON
+    (returned)."""
     from rspt_jax.control import checkpoint as ckpt
     from rspt_jax.control import seeds
     from rspt_jax.evaluate import evaluate as E
+    from rspt_jax.evaluate import protocols
 
     if row.missing:
         raise ValueError(f"row {row.label!r} cannot run: {row.missing}")
@@ -212,10 +217,11 @@ def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length
         folders = seeds.seed_folders(d, ckpt.load_config(d))
         methods = [(os.path.relpath(f, d), E.load_trained(f)) for f in folders]
     cell = {"row": row.label, "table": row.table, "run": row.run, "baseline": row.baseline, "family": family,
-            "protocol": PROTOCOL, "episodes": episodes, "episode_length": episode_length, "eval_seed": seed_index,
+            "protocol": protocol, "episodes": episodes, "episode_length": episode_length, "eval_seed": seed_index,
             "depth_noise": row.depth_noise, "pose_noise": row.pose_noise, "code": code_version(), "seeds": {}}
     for name, m in methods:
-        res = E.evaluate_family(m, family, episodes, seed_index, depth_noise=row.depth_noise,
+        res = E.evaluate_family(m, protocols.family_path(protocol, family), episodes, seed_index,
+                                depth_noise=row.depth_noise,
                                 pose_noise=row.pose_noise, episode_length=episode_length)
         cell["seeds"][name] = {"ar": np.asarray(res.stats.reward, np.float64).tolist(),
                                "el": np.asarray(res.stats.length, np.float64).tolist(),
@@ -230,10 +236,10 @@ def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length
 
 
 # ----------------------------------------------------------------------------- tables
-def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS) -> dict:
+def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protocol: str = PROTOCOL) -> dict:
     """Reads every cell under ``out`` and writes ``paper_tables.{json,md}`` and the SR chart.
     Missing cells are reported as such (``null``)."""
-    result: dict = {"protocol": PROTOCOL, "families": list(families), "tables": {}}
+    result: dict = {"protocol": protocol, "families": list(families), "tables": {}}
     versions = set()
     for row in rows:
         t = result["tables"].setdefault(row.table, {"title": TABLES[row.table], "rows": {}})
@@ -247,9 +253,9 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS) -> dic
                 continue
             with open(p) as f:
                 cell = json.load(f)
-            if cell["protocol"] != PROTOCOL:
-                raise ValueError(f"{p} was evaluated under protocol {cell['protocol']!r}, not {PROTOCOL!r}: "
-                                 "evaluate it again (delete the file) or write the tables with that version")
+            if cell["protocol"] != protocol:
+                raise ValueError(f"{p} was evaluated under protocol {cell['protocol']!r}, not {protocol!r}: "
+                                 "pass --protocol " + cell["protocol"] + " or use another --out folder")
             versions.add(cell["code"])
             entry["families"][fam] = _summary(cell["seeds"], cell["episodes"])
             for s, v in cell["seeds"].items():
@@ -345,6 +351,7 @@ class Plan:
     budget_s: float = 540.0
     jobs: int = 6
     tables: tuple[str, ...] = tuple(TABLES)
+    protocol: str = PROTOCOL
 
     def rows(self) -> list[Row]:
         return [r for r in ROWS if r.table in self.tables]
@@ -385,7 +392,7 @@ def train_command(plan: Plan, run: str, state: str) -> list:
 
 def cell_command(plan: Plan, row: Row, family: str) -> list:
     cmd = [sys.executable, "-m", "rspt_jax.experiments", "cell", "--out", plan.out, "--row", row.key,
-           "--family", family, "--episodes", str(plan.episodes)]
+           "--family", family, "--episodes", str(plan.episodes), "--protocol", plan.protocol]
     return cmd + (["--episode-length", str(plan.episode_length)] if plan.episode_length else [])
 
 
@@ -434,7 +441,7 @@ def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None
         (run_cells or _run_cells)(plan, todo, left(), run_cmd)
     for r, f in todo:
         (report["cells"] if os.path.exists(cell_path(plan.out, r, f)) else report["left"]).append(f"{r.evaluates}/{f}")
-    tables(plan.out, plan.families, plan.rows())
+    tables(plan.out, plan.families, plan.rows(), plan.protocol)
     return report
 
 
@@ -480,6 +487,7 @@ def _row_by_key(key: str) -> Row:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from rspt_jax.evaluate import protocols
     from rspt_jax.sim import scenes
 
     p = argparse.ArgumentParser(prog="python -m rspt_jax.experiments", description=__doc__.split("\n\n")[0])
@@ -493,6 +501,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="families of the tables (default: the six unseen)")
         s.add_argument("--episodes", type=int, default=50, help="episodes per family and seed")
         s.add_argument("--episode-length", type=int, default=None, help="override the episode length (tests)")
+        s.add_argument("--protocol", default=PROTOCOL, choices=sorted(protocols.PROTOCOLS),
+                       help="evaluation protocol (rspt_jax.evaluate.protocols); one per --out folder")
         if name == "paper":
             s.add_argument("--seeds", type=int, default=3, help="training seeds per trained row")
             s.add_argument("--num-envs", type=int, default=2048, help="envs per seed")
@@ -517,13 +527,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         from rspt_jax import enable_compilation_cache
 
         enable_compilation_cache()
-        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, ns.episodes, ns.episode_length)
+        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, ns.episodes, ns.episode_length, ns.protocol)
         return 0
     if ns.cmd == "status":
         print("\n".join(status(ns.out, ns.families)))
         return 0
     if ns.cmd == "tables":
-        print(markdown(tables(ns.out, ns.families)))
+        print(markdown(tables(ns.out, ns.families, protocol=ns.protocol)))
         return 0
     if ns.seeds < 1 or ns.num_envs < 1 or ns.total_env_steps < 1 or ns.jobs < 1 or ns.budget <= 0:
         print("experiments: error: --seeds, --num-envs, --total-env-steps, --jobs and --budget must be positive",
@@ -531,7 +541,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     plan = Plan(out=ns.out, seeds=ns.seeds, episodes=ns.episodes, families=tuple(ns.families), num_envs=ns.num_envs,
                 total_env_steps=ns.total_env_steps, train_extra=tuple(ns.train_extra),
-                episode_length=ns.episode_length, budget_s=ns.budget, jobs=ns.jobs, tables=tuple(ns.tables))
+                episode_length=ns.episode_length, budget_s=ns.budget, jobs=ns.jobs, tables=tuple(ns.tables),
+                protocol=ns.protocol)
     report = drive(plan)
     print(f"[experiments] trained {report['trained']}; {len(report['cells'])} cells written; "
           f"{len(report['left'])} steps left" + (" (call again to go on)" if report["left"] else " (all done)"))

@@ -157,3 +157,27 @@ def test_a_cell_holds_what_evaluate_gives_on_the_tables_episodes(tmp_path):
     np.testing.assert_array_equal(got["ar"], np.asarray(ref.stats.reward, np.float64))
     np.testing.assert_array_equal(got["el"], np.asarray(ref.stats.length, np.float64))
     assert cell["protocol"] == X.PROTOCOL and cell["eval_seed"] == E.FAMILY_ORDER.index("garage")
+
+
+def test_a_cell_under_another_protocol_evaluates_that_protocols_family_file(tmp_path, monkeypatch):
+    """--protocol cluttered_v2: the cell evaluates the protocol's file of the family (the same
+    seed), and records the protocol; the tables of that folder then need the same protocol."""
+    from rspt_jax.evaluate import evaluate as E
+    from rspt_jax.evaluate import protocols
+
+    seen = []
+    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, n, seed, **kw: seen.append((fam, seed)) or _Fake(n))
+    row = next(r for r in X.ROWS if r.baseline == "rule")
+    cell = X.evaluate_cell(str(tmp_path), row, "garage", episodes=2, protocol="cluttered_v2")
+    assert seen == [(protocols.family_path("cluttered_v2", "garage"), E.FAMILY_ORDER.index("garage"))]
+    assert seen[0][0] != "garage" and cell["protocol"] == "cluttered_v2"
+    with pytest.raises(ValueError, match="protocol"):
+        X.tables(str(tmp_path), ("garage",), [row])
+    assert X.tables(str(tmp_path), ("garage",), [row], protocol="cluttered_v2")["protocol"] == "cluttered_v2"
+
+
+class _Fake:
+    """What evaluate_family returns, as far as a cell reads it."""
+
+    def __init__(self, n):
+        self.stats = type("S", (), {"reward": np.zeros(n), "length": np.full(n, 3), "success": np.zeros(n, bool)})()
