@@ -9,6 +9,7 @@
 # PART h (session 5, first): the headline: v0 against HEAD (profiled), HEAD+im2col, HEAD+im2col+bf16, then v3/v4/v7/v10
 # PART n (session 6): every CNN formulation of encoder_bench (profiled), then HEAD vs HEAD with im2col
 #         for the policies only (the predictor's forward-only encoder stays on cuDNN)
+# PART p: the experiments issue's protocol calibration (VT+Rule / VT+Planner, 50 episodes, both protocols)
 # PART x: Brax's own PPO on the Brax view of the env beside our train stage, 2048 envs (issue #13)
 # PART s: --num-seeds 1 against 3 at 2048 envs (one program for three seeds), same card
 # Order for the next session (2026-12-15 lessons: a call was taken back after ~9 minutes and
@@ -26,6 +27,11 @@ case "${1:-}" in
   h) PROFILE="v13_head" NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v0_base v13_head v14_im2col v15_bf16conv v3_ctwin v4_slots v7_mapmax v10_ppogather ;;
   n) timeout 150 python docs/gpu/encoder_bench.py --learning-batch 16384 --json "$OUT/encoder.json" --profile "$OUT/enc_prof" 2>&1 | grep -v warp | grep -v '^|'
      NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol ;;
+  p) mkdir -p "$OUT/protocol"
+     for pr in cluttered_v2 open_v1; do timeout 280 python -m rspt_jax.evaluate.scene_stats --protocol $pr --episodes 50 \
+       --layouts 64 --out "$OUT/protocol/calibration_gpu_$pr.json" 2>&1 | grep -v warp; done
+     timeout 250 python eval.py --method rule planner --protocol cluttered_v2 --episodes 50 --out "$OUT/protocol/gpu_cluttered_v2" \
+       2>&1 | grep -v warp | tail -8 ;;
   x) timeout 400 python -m rspt_jax.evaluate.bench --stages train brax_ppo --num-envs 2048 --depth-sizes 64 --steps 32 \
        --no-floors --json "$OUT/brax.json" 2>&1 | grep -v warp ;;
   s) for n in 1 3; do timeout 200 python -m rspt_jax.evaluate.bench --stages train --num-envs 2048 --depth-sizes 64 \
@@ -37,5 +43,5 @@ case "${1:-}" in
   c) LIMIT=200 bash docs/gpu/startup.sh
      NUM_ENVS=2048 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v7_mapmax v8_im2col ;;
   d) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
-  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|s|x|a|b|b2|c|d" >&2; exit 2 ;;
+  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|s|x|p|a|b|b2|c|d" >&2; exit 2 ;;
 esac
