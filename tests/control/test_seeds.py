@@ -156,9 +156,9 @@ def test_train_py_num_seeds_end_to_end_and_resume(runs, tmp_path, capsys):
     # the run directory holds two policies: eval takes each seed's folder, load_trained refuses it
     with pytest.raises(ckpt.CheckpointError, match="several seeds"):
         ckpt.load_trained(run_dir)
-    from rspt_jax.evaluate import evaluate
+    from rspt_jax.evaluate import eval_cli, evaluate
 
-    assert evaluate._expand_seeds([run_dir]) == [os.path.join(run_dir, "seed0"), os.path.join(run_dir, "seed1")]
+    assert eval_cli._expand_seeds([run_dir]) == [os.path.join(run_dir, "seed0"), os.path.join(run_dir, "seed1")]
     assert evaluate.run_label(os.path.join(run_dir, "seed1")) == "s/seed1"
 
 
