@@ -30,4 +30,11 @@ for i, name in enumerate(names):
     d = mujoco.MjData(m)
     mujoco.mj_step(m, d, nstep=5)
     print(f"{name}: {slots['box']} box + {slots['cylinder']} cylinder slots, {m.ngeom} geoms, ncon {d.ncon}")
-print(f"wheel smoke ok: {len(names)} families from {scenes.SCENES_DIR}")
+from rspt_jax.evaluate import protocols  # noqa: E402
+
+for pname in sorted(protocols.PROTOCOLS):  # every protocol's family files are in the package too
+    for name in scenes.UNSEEN_FAMILIES:
+        path = protocols.family_path(pname, name)
+        assert path == name or path.startswith(where + os.sep), path
+        scenes.load_family(path)
+print(f"wheel smoke ok: {len(names)} families from {scenes.SCENES_DIR}, protocols {sorted(protocols.PROTOCOLS)}")
