@@ -102,7 +102,7 @@ RUNS: dict[str, tuple[str, ...]] = {
     "vist_pt": ("--method", "vist_pt"),
     "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
     "rspt": ("--method", "rspt"),
-    "rspt_gt": ("--method", "rspt", "--gt-target"),
+    "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
 }
 
 _MISSING_METHOD = "not implemented yet (the experiments issue, item 2)"
@@ -120,9 +120,8 @@ ROWS: tuple[Row, ...] = (
     Row("table2", "RSPT", run="rspt"),
     Row("table3", "Object Mask", missing=_MISSING_METHOD),
     Row("table3", "Target Mask", missing=_MISSING_METHOD),
-    # --gt-target gives the true relative position whenever the target is inside the fan, even
-    # behind an obstacle: the paper's "occlusion respected" variant is not built yet
-    Row("table3", "RSPT with GT (fan only, occlusion not respected)", run="rspt_gt"),
+    # the true relative position while the target is visible (--gt-occlusion: hidden, not found)
+    Row("table3", "RSPT with GT", run="rspt_gt"),
     Row("table4", "RSPT (clean)", run="rspt"),
     Row("table4", "RSPT (depth noise)", run="rspt", depth_noise=True),
     Row("table4", "RSPT (pose noise)", run="rspt", pose_noise=True),

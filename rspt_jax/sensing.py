@@ -47,11 +47,14 @@ class Sensor:
       perception: the perception stage's config (localisation, grid map, noise switches).
       gt_target: the percept's target position is the ground truth (``--gt-target``, "RSPT
         with GT") instead of the one localised from the depth image.
+      gt_occlusion: with ``gt_target``, the ground truth only while at least one target pixel
+        is in the hit-id image (``--gt-occlusion``; see :func:`gt_detection`).
     """
 
     env: TrackingEnv
     perception: perception.PerceptionConfig = perception.PerceptionConfig()
     gt_target: bool = False
+    gt_occlusion: bool = False
 
 
 @struct.dataclass
@@ -75,11 +78,16 @@ class SenseState:
 
 
 # ----------------------------------------------------------------------------- one env
-def gt_detection(env_cfg: EnvConfig, env_state: EnvState):
-    """Ground-truth (p01, found) of one env: the true relative position, found in the fan."""
+def gt_detection(env_cfg: EnvConfig, env_state: EnvState, hit_id: jax.Array | None = None,
+                 target_geom_id: int = -1):
+    """Ground-truth (p01, found) of one env: the true relative position, found in the fan;
+    with ``hit_id`` (H, W) also only where at least one pixel shows ``target_geom_id`` (a
+    target hidden behind an obstacle is not found)."""
     tracker, target = env_state.data.qpos[0:3], env_state.data.qpos[3:6]
     rho, theta = relative_polar(tracker, target)
     found = in_fan(env_cfg, rho, theta)
+    if hit_id is not None:
+        found = found & jnp.any(hit_id == target_geom_id)
     rel = groundtruth.relative_pose(tracker, target)[:2]
     return jnp.where(found, rel, 0.0), found
 
@@ -90,7 +98,8 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
     with jax.named_scope("render"):
         depth, hit_id = env.render(env_state)
     with jax.named_scope("perception"):
-        detection = gt_detection(env.cfg, env_state) if sensor.gt_target else None
+        detection = gt_detection(env.cfg, env_state, hit_id if sensor.gt_occlusion else None,
+                                 env.target_geom_id) if sensor.gt_target else None
         return perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
                                env_state.data.qpos[0:3], detection=detection)
 

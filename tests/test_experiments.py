@@ -140,7 +140,8 @@ def test_train_command_is_a_valid_train_py_command_line(tmp_path):
         assert cfg.num_seeds == 3 and cfg.num_envs == 128 and run_args.name == run
         assert run_args.runs_dir == os.path.join(str(tmp_path), "runs")
     assert cli.parse(X.train_command(plan, "rspt_kf", "new")[2:])[0].predictor.kind == "kf"
-    assert cli.parse(X.train_command(plan, "rspt_gt", "new")[2:])[0].gt_target
+    gt = cli.parse(X.train_command(plan, "rspt_gt", "new")[2:])[0]
+    assert gt.gt_target and gt.gt_occlusion
 
 
 # ----------------------------------------------------------------------------- one real cell

@@ -171,3 +171,35 @@ def test_step_keeps_the_profiler_stage_scopes():
     scopes = ("physics", "reset", "render", "perception")
     assert set(scopes) <= set(STAGES)
     assert set(scopes) <= parts, sorted(set(scopes) - parts)
+
+
+def test_gt_occlusion_withholds_a_hidden_target():
+    """--gt-target --gt-occlusion: the true position while a target pixel is in the image; a
+    target in the fan but behind a wall is not found (without --gt-occlusion it is)."""
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "sim"))
+    import sim_helpers as H
+
+    j = H.get_env("policy", 16)
+    wall = (2.0, 0.0, 0.0, 0.4, 3.0, 3.0)  # x, y, yaw, size_x, size_y, height: across the line of sight
+    hidden = H.layout(tracker=(0.0, 0.0, 0.0), target=(4.0, 0.0, 0.0), boxes=[wall])
+    seen = H.layout(tracker=(0.0, 0.0, 0.0), target=(4.0, 0.0, 0.0))
+    state = H.reset_batch(j, [hidden, seen])
+    _, hit_id = j.render(state)
+    gid = j.env.target_geom_id
+    for i, visible in ((0, False), (1, True)):
+        s = H.index(state, i)
+        rel, found = sensing.gt_detection(j.env.cfg, s)
+        assert bool(found)  # in the fan either way
+        np.testing.assert_allclose(np.asarray(rel), [4.0, 0.0], atol=1e-4)
+        _, found_occ = sensing.gt_detection(j.env.cfg, s, hit_id[i], gid)
+        assert bool(found_occ) is visible, i
+        assert bool(np.any(np.asarray(hit_id[i]) == gid)) is visible
+    # and through the sensing step's perception: the flag reaches what the policy sees
+    for occ, expect in ((True, [False, True]), (False, [True, True])):
+        sensor = sensing.Sensor(env=j.env, gt_target=True, gt_occlusion=occ)
+        p = sensing.init_memory(sensor, state)
+        _, percept = jax.jit(lambda p, s, k, sensor=sensor: sensing.perceive_batch(sensor, p, s, k))(
+            p, state, jax.random.PRNGKey(0))
+        assert [bool(f) for f in np.asarray(percept.found)[:2]] == expect, occ

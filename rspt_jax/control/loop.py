@@ -56,6 +56,10 @@ class TrainConfig:
         from ``method`` in ``__post_init__``, not flags).
       method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations).
       gt_target: tracker sees the ground-truth target position ("RSPT with GT").
+      gt_occlusion: with ``gt_target``, the true position only while the target is visible (at
+        least one of its pixels in the hit-id image); hidden behind an obstacle it is not found,
+        as a perfect detector would miss it (the paper's RSPT with GT respects occlusion). Off:
+        found whenever the target is inside the camera fan, even behind a wall.
       adversarial: train the target by PPO (asymmetric dueling); False = scripted target.
       num_envs: parallel environments (2048 default scale).
       rollout_steps: control steps per env per update (T).
@@ -75,6 +79,7 @@ class TrainConfig:
     target_net: TargetNetConfig = TargetNetConfig()
     method: str = "rspt"
     gt_target: bool = False
+    gt_occlusion: bool = False
     adversarial: bool = True
     num_envs: int = 2048
     rollout_steps: int = 32
@@ -120,6 +125,8 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
         raise ValueError("--num-envs and --rollout-steps must be positive")
     if cfg.num_seeds < 1:
         raise ValueError(f"--num-seeds must be >= 1, got {cfg.num_seeds}")
+    if cfg.gt_occlusion and not cfg.gt_target:
+        raise ValueError("--gt-occlusion applies to the ground-truth target: add --gt-target, or drop --gt-occlusion")
     if cfg.num_seeds > 1 and num_devices > 1:
         raise ValueError(f"--num-seeds {cfg.num_seeds} runs on one device, not sharded over {num_devices}: "
                          "make one device visible (e.g. CUDA_VISIBLE_DEVICES=0), or train one seed per run")
@@ -222,7 +229,8 @@ class System:
     @property
     def sensor(self) -> sensing.Sensor:
         """The sensing environment of the run: its env, perception config and ``gt_target``."""
-        return sensing.Sensor(env=self.env, perception=self.cfg.perception, gt_target=self.cfg.gt_target)
+        return sensing.Sensor(env=self.env, perception=self.cfg.perception, gt_target=self.cfg.gt_target,
+                              gt_occlusion=self.cfg.gt_occlusion)
 
 
 def build_system(cfg: TrainConfig) -> System:
