@@ -454,7 +454,7 @@ def _run_cells(plan: Plan, todo: list, budget_s: float, run_cmd: Runner) -> None
             r, f = pending.pop(0)
             env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
             active.append(subprocess.Popen(cell_command(plan, r, f), env=env))
-        if not pending or time.monotonic() - t0 >= budget_s - 30:
+        if time.monotonic() - t0 >= budget_s - 30:  # no new cell starts in the last 30 s
             pending = []
         for p in list(active):
             if p.poll() is not None:

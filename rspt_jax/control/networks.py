@@ -134,9 +134,6 @@ def _check_conv(cfg) -> None:
     check_conv_dtype(cfg.conv_dtype)
 
 
-_ortho = orthogonal
-
-
 class _ActorCriticHead(nn.Module):
     """MLP torso + policy logits (orthogonal 0.01 init) + scalar value (init 1.0)."""
 
@@ -146,9 +143,9 @@ class _ActorCriticHead(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         for f in self.mlp_features:
-            x = nn.relu(nn.Dense(f, kernel_init=_ortho(math.sqrt(2.0)))(x))
-        logits = nn.Dense(self.num_actions, kernel_init=_ortho(0.01), name="policy")(x)
-        value = nn.Dense(1, kernel_init=_ortho(1.0), name="value")(x)[..., 0]
+            x = nn.relu(nn.Dense(f, kernel_init=orthogonal(math.sqrt(2.0)))(x))
+        logits = nn.Dense(self.num_actions, kernel_init=orthogonal(0.01), name="policy")(x)
+        value = nn.Dense(1, kernel_init=orthogonal(1.0), name="value")(x)[..., 0]
         return logits, value
 
 
