@@ -2,7 +2,8 @@
 # One device call: the whole training update of several code versions, in the same run on the
 # same card (the speed issue's before/after table), each optionally with a jax.profiler trace.
 #
-# A spec file lists the versions, one per line: NAME COMMIT [extra bench args, e.g. --set K=V].
+# A spec file lists the versions, one per line: NAME COMMIT [VAR=VALUE ...] [extra bench args, e.g.
+# --set K=V]; leading VAR=VALUE words (e.g. XLA_FLAGS=--xla_gpu_...) are set for that version only.
 # Here (where git is), snapshot every version's rspt_jax/ and scenes/ under .variants/NAME/
 # (kept out of git; carry .variants):
 #   bash docs/gpu/variants.sh --make docs/gpu/s4_variants.txt
@@ -34,12 +35,16 @@ while read -r name commit extra; do
   if [ "$want" != "  " ]; then case "$want" in *" $name "*) ;; *) continue ;; esac; fi
   prof=()
   case "$PROFILE" in *" $name "*) prof=(--profile "/tmp/prof/$name") ;; esac
-  echo "== $name ($commit) $extra"
+  envs=()
+  read -r -a words <<< "$extra"
+  while [ ${#words[@]} -gt 0 ] && [[ "${words[0]}" =~ ^[A-Z_][A-Z0-9_]*= ]]; do envs+=("${words[0]}"); words=("${words[@]:1}"); done
+  extra="${words[*]}"
+  echo "== $name ($commit) ${envs[*]} $extra"
   # shellcheck disable=SC2086
   # run from inside the snapshot: `python -m` puts the working directory first on sys.path, so from
   # the repository root every version would import the checkout's rspt_jax, not its own
   (cd ".variants/$name" && PYTHONPATH="$site" python -c "import rspt_jax, os; print('imports', os.path.relpath(rspt_jax.__file__))")
-  (cd ".variants/$name" && PYTHONPATH="$site" timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train \
+  (cd ".variants/$name" && env "${envs[@]}" PYTHONPATH="$site" timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train \
     --num-envs $NUM_ENVS --depth-sizes 64 --steps "$STEPS" --no-floors --json "/tmp/rows/$name.json" "${prof[@]}" \
     $extra < /dev/null 2>&1 | grep -v "import warp\|import mujoco_warp")
   tar czf "$OUT/rows.tgz" -C /tmp/rows .
