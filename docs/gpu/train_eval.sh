@@ -9,6 +9,7 @@ read -r -a FAMS <<< "${FAMS:-urban_city urban_road garage garage_plus garden sno
 TRAIN=${TRAIN:---num-envs 2048 --total-env-steps 24000000}
 EPISODES=${EPISODES:-50}
 EVAL=${EVAL:-}
+REPRO=${REPRO:-}  # a committed policy export (e.g. docs/runs/gpu_rspt): its table is re-evaluated during training
 mkdir -p runs/logs
 # shellcheck disable=SC2086
 XLA_PYTHON_CLIENT_MEM_FRACTION=0.5 timeout -s INT -k 30 380 python train.py $TRAIN --name gpu_rspt \
@@ -19,6 +20,11 @@ for i in "${!FAMS[@]}"; do
   # shellcheck disable=SC2086
   timeout 300 python eval.py --method rule planner --families "${FAMS[$i]}" --seed "$i" --episodes "$EPISODES" \
     $EVAL --out "runs/eval_baselines/${FAMS[$i]}" > "runs/logs/baselines_${FAMS[$i]}.log" 2>&1 &
+  if [ -n "$REPRO" ]; then
+    # shellcheck disable=SC2086
+    timeout 300 python eval.py --checkpoint "$REPRO" --families "${FAMS[$i]}" --seed "$i" --episodes "$EPISODES" \
+      $EVAL --out "runs/eval_repro/${FAMS[$i]}" > "runs/logs/repro_${FAMS[$i]}.log" 2>&1 &
+  fi
 done
 wait $train; echo "train rc=$?"; tail -n 3 runs/logs/train.log
 for i in "${!FAMS[@]}"; do
