@@ -16,7 +16,11 @@ compute it (``impl``), the same function up to float rounding (tests/control/tes
 - ``"im2col"``: the nine taps as strided slices of the padded input, concatenated, and one
   matrix product with the reshaped kernel: a GEMM instead of a convolution library call.
   With 1-2 input channels the convolution libraries spend much of their time converting
-  layouts; the GEMM does not (docs/gpu/encoder_bench.py measures both).
+  layouts; the GEMM does not (docs/gpu/encoder_bench.py measures both);
+- ``"s2d"``: space-to-depth: the padded input folded into 2 x 2 blocks (contiguous reshapes, no
+  strided slices), a 2 x 2 window of blocks (16 C inputs, 7 of the 16 taps weighted zero) and
+  one matrix product; 16/9 the multiplies of im2col for contiguous memory access;
+- ``"tapsum"``: nine strided slices, each times its (C, F) tap, summed: no patch matrix.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-CONV_IMPLS = ("lax", "im2col")
+CONV_IMPLS = ("lax", "im2col", "s2d", "tapsum")
 CONV_DTYPES = ("float32", "bfloat16")
 
 
@@ -55,11 +59,43 @@ def _same_pads(size: int) -> tuple[int, int]:
 def conv3x3s2_im2col(x: jax.Array, kernel: jax.Array) -> jax.Array:
     """``x`` (B, H, W, C) convolved with ``kernel`` (3, 3, C, F), stride 2, "SAME", as one
     matmul over the nine taps -> (B, ceil(H/2), ceil(W/2), F)."""
-    _, h, w, c = x.shape
+    taps, _, _ = _taps(x)
+    return jnp.concatenate(taps, -1) @ kernel.reshape(9 * x.shape[-1], kernel.shape[-1])
+
+
+def _taps(x: jax.Array) -> tuple[list[jax.Array], int, int]:
+    """The nine (B, ceil(H/2), ceil(W/2), C) strided views of the "SAME"-padded ``x``, row-major."""
+    _, h, w, _ = x.shape
     oh, ow = (h + 1) // 2, (w + 1) // 2
     xp = jnp.pad(x, ((0, 0), _same_pads(h), _same_pads(w), (0, 0)))
-    taps = [xp[:, dy:dy + 2 * oh - 1:2, dx:dx + 2 * ow - 1:2, :] for dy in range(3) for dx in range(3)]
-    return jnp.concatenate(taps, -1) @ kernel.reshape(9 * c, kernel.shape[-1])
+    return [xp[:, dy:dy + 2 * oh - 1:2, dx:dx + 2 * ow - 1:2, :] for dy in range(3) for dx in range(3)], oh, ow
+
+
+def conv3x3s2_tapsum(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """As :func:`conv3x3s2_im2col`, as the sum of nine per-tap matrix products."""
+    taps, _, _ = _taps(x)
+    return sum(t @ kernel[i // 3, i % 3] for i, t in enumerate(taps))
+
+
+def conv3x3s2_s2d(x: jax.Array, kernel: jax.Array) -> jax.Array:
+    """As :func:`conv3x3s2_im2col`, by space-to-depth: output (i, j) reads padded rows
+    2i..2i+2 and columns 2j..2j+2, i.e. the 2 x 2 blocks (i, j)..(i+1, j+1) of the padded input
+    folded into (ceil(H/2)+1, ceil(W/2)+1) blocks of 4 C; the fourth row / column of that window
+    gets zero weight."""
+    b, h, w, c = x.shape
+    oh, ow = (h + 1) // 2, (w + 1) // 2
+    (ph, _), (pw, _) = _same_pads(h), _same_pads(w)
+    # pad to 2 (oh + 1) x 2 (ow + 1): the "SAME" low pad, the rest after
+    xp = jnp.pad(x, ((0, 0), (ph, 2 * oh + 2 - h - ph), (pw, 2 * ow + 2 - w - pw), (0, 0)))
+    blocks = xp.reshape(b, oh + 1, 2, ow + 1, 2, c).transpose(0, 1, 3, 2, 4, 5).reshape(b, oh + 1, ow + 1, 4 * c)
+    cols = jnp.concatenate([blocks[:, by:by + oh, bx:bx + ow] for by in (0, 1) for bx in (0, 1)], -1)
+    # block kernel (by, bx, sy, sx, c, f): tap (dy, dx) = (2 by + sy, 2 bx + sx), zero where 3
+    kp = jnp.pad(kernel, ((0, 1), (0, 1), (0, 0), (0, 0)))
+    kb = kp.reshape(2, 2, 2, 2, c, -1).transpose(0, 2, 1, 3, 4, 5)
+    return cols @ kb.reshape(16 * c, kernel.shape[-1])
+
+
+_CONV_FNS = {"im2col": conv3x3s2_im2col, "s2d": conv3x3s2_s2d, "tapsum": conv3x3s2_tapsum}
 
 
 class StridedConv(nn.Module):
@@ -69,7 +105,7 @@ class StridedConv(nn.Module):
       features: output channels.
       kernel_init: initialiser of the (3, 3, C_in, features) kernel (``nn.Conv``'s default
         when None).
-      impl: "lax" or "im2col" (:data:`CONV_IMPLS`).
+      impl: "lax", "im2col", "s2d" or "tapsum" (:data:`CONV_IMPLS`, module docstring).
       dtype: dtype of the computation (the parameters stay float32).
     """
 
@@ -85,8 +121,8 @@ class StridedConv(nn.Module):
         kernel = self.param("kernel", init, (3, 3, x.shape[-1], self.features), jnp.float32)
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,), jnp.float32)
         x, kernel = x.astype(self.dtype), kernel.astype(self.dtype)
-        if self.impl == "im2col":
-            y = conv3x3s2_im2col(x, kernel)
+        if self.impl in _CONV_FNS:
+            y = _CONV_FNS[self.impl](x, kernel)
         else:
             y = jax.lax.conv_general_dilated(x, kernel, (2, 2), "SAME",
                                              dimension_numbers=("NHWC", "HWIO", "NHWC"))

@@ -28,7 +28,7 @@ def _conv_reference(x, kernel, bias):
     return out + bias
 
 
-@pytest.mark.parametrize("impl", ["lax", "im2col"])
+@pytest.mark.parametrize("impl", ["lax", "im2col", "s2d", "tapsum"])
 @pytest.mark.parametrize("shape", [(3, 40, 40, 2), (2, 9, 6, 1), (2, 5, 5, 3)])
 def test_strided_conv_equals_a_float64_convolution(impl, shape):
     rng = np.random.default_rng(sum(shape))
