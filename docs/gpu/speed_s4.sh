@@ -9,7 +9,8 @@
 # PART h (session 5, first): the headline: v0 against HEAD (profiled), HEAD+im2col, HEAD+im2col+bf16, then v3/v4/v7/v10
 # PART n (session 6): every CNN formulation of encoder_bench (profiled), then HEAD vs HEAD with im2col
 #         for the policies only (the predictor's forward-only encoder stays on cuDNN)
-# PART n5 (2026-12-15, third stop): n without the profiles; the policies' convs as im2col (v16) and s2d (v19)
+# PART n5 (2026-12-15, third stop): n without the profiles; the policies' convs as im2col (v16) and s2d (v19),
+#         command buffers for while loops (v17)
 # PART cb: XLA command buffers (CUDA graphs) for while loops (v17) and none (v18) beside the default
 # PART p: the experiments issue's protocol calibration (VT+Rule / VT+Planner, 50 episodes, both protocols)
 # PART x: Brax's own PPO on the Brax view of the env beside our train stage, 2048 envs (issue #13)
@@ -29,8 +30,8 @@ case "${1:-}" in
   h) PROFILE="v13_head" NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v0_base v13_head v14_im2col v15_bf16conv v3_ctwin v4_slots v7_mapmax v10_ppogather ;;
   n) timeout 150 python docs/gpu/encoder_bench.py --learning-batch 16384 --json "$OUT/encoder.json" --profile "$OUT/enc_prof" 2>&1 | grep -v warp | grep -v '^|'
      NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol ;;
-  n5) timeout 120 python docs/gpu/encoder_bench.py --learning-batch 16384 --json "$OUT/encoder.json" 2>&1 | grep -v warp | grep -v '^|'
-     NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol v19_s2dpol ;;
+  n5) timeout 100 python docs/gpu/encoder_bench.py --learning-batch 16384 --repeats 5 --json "$OUT/encoder.json" 2>&1 | grep -v warp | grep -v '^|'
+     NUM_ENVS=8192 LIMIT=85 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol v19_s2dpol v17_cbwhile ;;
   cb) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v17_cbwhile v18_cboff ;;
   p) mkdir -p "$OUT/protocol"
      for pr in cluttered_v2 open_v1; do timeout 280 python -m rspt_jax.evaluate.scene_stats --protocol $pr --episodes 50 \
