@@ -21,6 +21,7 @@ def main():
     p.add_argument("--num-envs", type=int, default=2048)
     p.add_argument("--rollout-steps", type=int, default=32)
     p.add_argument("--depth", type=int, default=64)
+    p.add_argument("--num-seeds", type=int, default=1, help="seeds in one program (train.py --num-seeds)")
     p.add_argument("--json", default="")
     p.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE",
                    help="TrainConfig overrides (as the benchmark's --set)")
@@ -36,6 +37,11 @@ def main():
 
         cfg = apply_overrides(cfg, a.sets)
     parts = make_train_parts(cfg)
+    if a.num_seeds > 1:
+        from rspt_jax.control import seeds
+
+        init, _, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"])
+        parts = {**parts, "init": lambda k: init(jax.random.split(k, a.num_seeds)), "update": update}
     runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
     t0 = time.perf_counter()
     compiled = jax.jit(parts["update"], donate_argnums=0).lower(runner).compile()
@@ -44,7 +50,7 @@ def main():
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     mem = compiled.memory_analysis()
     row = {"code": os.path.basename(os.environ.get("PYTHONPATH", "").rstrip("/")), "sets": a.sets, "backend": jax.default_backend(), "num_envs": a.num_envs,
-           "rollout_steps": a.rollout_steps, "depth": a.depth, "compile_s": round(compile_s, 1),
+           "rollout_steps": a.rollout_steps, "depth": a.depth, "num_seeds": a.num_seeds, "compile_s": round(compile_s, 1),
            "flops": cost.get("flops"), "bytes_accessed": cost.get("bytes accessed"),
            "transcendentals": cost.get("transcendentals"),
            "temp_bytes": getattr(mem, "temp_size_in_bytes", None),

@@ -12,6 +12,12 @@ Outputs, per profiled call (``write_profile``): ``<tag>.json`` (the summary: per
 the top kernels, the update's wall time), ``<tag>.md`` (the same as Markdown tables) and
 ``<tag>.hlo.txt.gz`` (the optimised HLO, to read the hot fusions). The raw trace stays under
 ``<dir>/trace_<tag>/`` (open it in Perfetto or TensorBoard).
+
+:func:`loop_census` counts, without running anything, how often each device loop (``scan`` /
+``while``) of a jaxpr runs its body per call, by stage: on a GPU each iteration of a loop that is
+not inside a CUDA-graph command buffer is a host round trip (its predicate is copied to the host,
+which then launches the body's kernels), so a program of many short loop bodies is launch-bound
+(``docs/gpu/loops.py`` runs it on the training update).
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from collections import defaultdict
 from typing import Any, Callable
 
 import jax
+import jax.extend.core  # ClosedJaxpr, Jaxpr (loop_census)
 
 #: the named scopes of the training loop, in pipeline order (rspt_jax/control/loop.py, rspt_jax/sensing.py)
 STAGES = ("physics", "reset", "render", "perception", "predict", "ground_truth", "policies",
@@ -176,3 +183,53 @@ def profile_call(call: Callable[[], Any], hlo_text: str, out_dir: str, tag: str,
     with gzip.open(os.path.join(out_dir, f"{tag}.hlo.txt.gz"), "wt") as f:
         f.write(hlo_text)
     return summary
+
+
+def _scope_of(eqn) -> str:
+    return str(getattr(eqn.source_info, "name_stack", "") or "")
+
+
+def _sub_jaxprs(eqn) -> list:
+    """Every sub-jaxpr (open) among an equation's parameters."""
+    out = []
+    for v in eqn.params.values():
+        for x in v if isinstance(v, (tuple, list)) else (v,):
+            if isinstance(x, jax.extend.core.ClosedJaxpr):
+                out.append(x.jaxpr)
+            elif isinstance(x, jax.extend.core.Jaxpr):
+                out.append(x)
+    return out
+
+
+def loop_census(jaxpr, while_trips: int = 1, scope: str = "", mult: int = 1,
+                rows: dict | None = None) -> dict[tuple[str, str, str], int]:
+    """``{(stage, kind, detail): body runs per call}`` of every loop in ``jaxpr`` (a
+    ``jax.extend.core.Jaxpr``; ``jax.make_jaxpr(f)(*args).jaxpr``).
+
+    A ``scan`` of length L with ``unroll`` u runs ceil(L / u) iterations (fully unrolled: none,
+    straight-line code, but its body's loops still run L times); a ``while`` runs an unknown
+    number, counted as ``while_trips`` (e.g. MJX's solver loop: at most ``opt.iterations``).
+    Counts multiply through nesting; of a ``cond``'s branches the one with most iterations
+    counts. ``stage`` is :func:`stage_of` the scope path the loop sits in."""
+    rows = defaultdict(int) if rows is None else rows
+    for eqn in jaxpr.eqns:
+        name = eqn.primitive.name
+        here = "/".join(s for s in (scope, _scope_of(eqn)) if s)
+        if name == "scan":
+            length, unroll = eqn.params["length"], eqn.params.get("unroll", 1)
+            unroll = length if unroll is True else max(int(unroll), 1)
+            if unroll < length:
+                rows[(stage_of(here), "scan", f"length {length}")] += mult * -(-length // unroll)
+            loop_census(eqn.params["jaxpr"].jaxpr, while_trips, here, mult * length, rows)
+        elif name == "while":
+            rows[(stage_of(here), "while", f"{while_trips} trips")] += mult * while_trips
+            for sub in (eqn.params["cond_jaxpr"].jaxpr, eqn.params["body_jaxpr"].jaxpr):
+                loop_census(sub, while_trips, here, mult * while_trips, rows)
+        elif name == "cond":
+            branches = [loop_census(b.jaxpr, while_trips, here, mult) for b in eqn.params["branches"]]
+            for k, v in max(branches, key=lambda r: sum(r.values())).items():
+                rows[k] += v
+        else:
+            for sub in _sub_jaxprs(eqn):
+                loop_census(sub, while_trips, here, mult, rows)
+    return dict(rows)

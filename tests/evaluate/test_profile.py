@@ -51,3 +51,28 @@ def test_hlo_op_names_reads_instruction_metadata():
             'stack_frame_id=3}\n  ROOT %copy-start.3 = f32[4]{0} copy(%fusion.12), metadata={op_name="jit(f)/gae/x"}')
     names = profile.hlo_op_names(text)
     assert names["fusion_12"] == "jit(f)/physics/sin" and names["copy_start_3"] == "jit(f)/gae/x"
+
+
+def test_loop_census_counts_body_runs_through_nesting():
+    """A hand-counted program: a 5-step scan (scope "physics") holding a 3-step scan and a
+    while loop (2 trips assumed), a fully unrolled 4-step scan holding a 6-step scan, and a
+    cond whose larger branch holds a 7-step scan."""
+    import jax.numpy as jnp
+    from rspt_jax.evaluate.profile import loop_census
+
+    def inner(c, _):
+        c = jax.lax.scan(lambda a, _: (a + 1.0, None), c, None, length=3)[0]
+        return jax.lax.while_loop(lambda a: a < 100.0, lambda a: a * 2.0, c), None
+
+    def f(x):
+        with jax.named_scope("physics"):
+            x = jax.lax.scan(inner, x, None, length=5)[0]
+        x = jax.lax.scan(lambda c, _: (jax.lax.scan(lambda a, _: (a - 1.0, None), c, None, length=6)[0], None),
+                         x, None, length=4, unroll=True)[0]
+        return jax.lax.cond(x > 0, lambda y: jax.lax.scan(lambda a, _: (a + 1.0, None), y, None, length=7)[0],
+                            lambda y: y, x)
+
+    rows = loop_census(jax.make_jaxpr(f)(jnp.float32(1.0)).jaxpr, while_trips=2)
+    assert rows == {("physics", "scan", "length 5"): 5, ("physics", "scan", "length 3"): 15,
+                    ("physics", "while", "2 trips"): 10, ("other", "scan", "length 6"): 24,
+                    ("other", "scan", "length 7"): 7}
