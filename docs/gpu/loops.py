@@ -42,7 +42,7 @@ def main():
         cfg = apply_overrides(cfg, a.sets)
     parts = make_train_parts(cfg)
     runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
-    trips = int(build_model()[0].opt.iterations)
+    trips = cfg.env.solver_iterations or int(build_model()[0].opt.iterations)
     rows = loop_census(jax.make_jaxpr(parts["update"])(runner).jaxpr, while_trips=trips)
     out = [{"stage": s, "kind": k, "detail": d, "iterations": n} for (s, k, d), n in sorted(rows.items())]
     total = {k: sum(r["iterations"] for r in out if r["kind"] == k) for k in ("scan", "while")}

@@ -63,6 +63,13 @@ class EnvConfig:
         stops 1.4 cm inside its face (1 substep: 13 cm, 2: 1.9 cm; tests/sim/test_env.py).
       max_geom_pairs: nearest candidate pairs kept per collision function (MJX custom
         numeric); 8 covers both agents (BENCHMARKS.md has the speed figures).
+      solver_iterations: bound on MJX's constraint-solver iterations per substep (None: the
+        arena's, 4). Under vmap every env pays every iteration (an early exit becomes a
+        select), and 1 removes the solver's device loop (one iteration, straight-line code).
+      ls_iterations: line-search steps per solver iteration (None: the arena's, 8). The line
+        search is 84 % of the update's device-loop iterations (BENCHMARKS.md, loop census);
+        1 solver iteration with 4 line-search steps still passes the contact tests of
+        tests/sim/test_env.py. Both change the contacts' numbers, so the episodes.
       episode_length: steps before truncation (500, paper).
       lost_steps: consecutive steps out of the fan that terminate an episode (50 = 5 s, paper).
       fan_radius: visible fan radius in m (7.5, paper).
@@ -102,6 +109,8 @@ class EnvConfig:
     control_dt: float = 0.1
     substeps: int = 4
     max_geom_pairs: int = 8
+    solver_iterations: int | None = None
+    ls_iterations: int | None = None
     episode_length: int = 500
     lost_steps: int = 50
     fan_radius: float = 7.5
@@ -131,9 +140,10 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.nav_goal must be one of {NAV_GOALS}, got {self.nav_goal!r}")
         if not 0.0 <= self.nav_hide_prob <= 1.0:
             raise ValueError(f"EnvConfig.nav_hide_prob must be in [0, 1], got {self.nav_hide_prob}")
-        for name in ("substeps", "episode_length", "lost_steps", "num_box_slots", "num_cylinder_slots"):
+        for name in ("substeps", "episode_length", "lost_steps", "num_box_slots", "num_cylinder_slots",
+                     "solver_iterations", "ls_iterations"):
             value = getattr(self, name)
-            if value is None and name.startswith("num_"):
+            if value is None and (name.startswith("num_") or name.endswith("iterations")):
                 continue
             if value < 1 and not (name.startswith("num_") and value == 0):
                 raise ValueError(f"EnvConfig.{name} must be positive, got {value}")
@@ -277,7 +287,8 @@ class TrackingEnv:
         self.slots = resolve_slots(cfg)
         self.family = scenes.load_family(cfg.family, self.slots)
         self.mj_model, self.index = build_model(self.slots["box"], self.slots["cylinder"],
-                                                cfg.max_geom_pairs, cfg.control_dt / cfg.substeps)
+                                                cfg.max_geom_pairs, cfg.control_dt / cfg.substeps,
+                                                cfg.solver_iterations, cfg.ls_iterations)
         self.mjx_model = mjx.put_model(self.mj_model)
         self._data0 = mjx.make_data(self.mj_model)
         self.K = intrinsics(cfg.camera)
@@ -488,7 +499,7 @@ def make_mujoco_reference(env: TrackingEnv, state: EnvState):
     from rspt_jax.sim.model import apply_layout_mujoco
 
     m = build_model(env.slots["box"], env.slots["cylinder"], env.cfg.max_geom_pairs,
-                    env.cfg.control_dt / env.cfg.substeps)[0]
+                    env.cfg.control_dt / env.cfg.substeps, env.cfg.solver_iterations, env.cfg.ls_iterations)[0]
     apply_layout_mujoco(m, state.layout, env.index)
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(state.data.qpos)

@@ -70,8 +70,11 @@ class ModelIndex:
 
 
 def build_model(num_box_slots: int = 24, num_cylinder_slots: int = 16,
-                max_geom_pairs: int = 8, timestep: float = 0.05) -> tuple[mujoco.MjModel, ModelIndex]:
-    """Compiles the arena template with the obstacle slots appended."""
+                max_geom_pairs: int = 8, timestep: float = 0.05, solver_iterations: int | None = None,
+                ls_iterations: int | None = None) -> tuple[mujoco.MjModel, ModelIndex]:
+    """Compiles the arena template with the obstacle slots appended; ``solver_iterations`` /
+    ``ls_iterations`` override the template's constraint-solver and line-search iteration
+    bounds (None: the template's, 4 and 8)."""
     spec = mujoco.MjSpec.from_file(TEMPLATE)
     world = spec.worldbody
     for i in range(num_box_slots):
@@ -90,6 +93,10 @@ def build_model(num_box_slots: int = 24, num_cylinder_slots: int = 16,
         if num.name == "max_geom_pairs":
             num.data = [float(max_geom_pairs)]
     spec.option.timestep = timestep
+    if solver_iterations is not None:
+        spec.option.iterations = solver_iterations
+    if ls_iterations is not None:
+        spec.option.ls_iterations = ls_iterations
     m = spec.compile()
 
     def gid(name):

@@ -39,10 +39,11 @@ class Jitted:
 
 
 @functools.cache
-def get_env(target_mode: str = "policy", cam: int = 16) -> Jitted:
-    """One env per (target_mode, square camera size), with jitted vmapped functions."""
+def get_env(target_mode: str = "policy", cam: int = 16, **env_kw) -> Jitted:
+    """One env per (target_mode, square camera size, further EnvConfig fields), with jitted
+    vmapped functions."""
     env = TrackingEnv(EnvConfig(target_mode=target_mode, camera=CameraConfig(height=cam, width=cam),
-                                num_box_slots=NB, num_cylinder_slots=NC))
+                                num_box_slots=NB, num_cylinder_slots=NC, **env_kw))
     return Jitted(env=env,
                   reset_with_layout=jax.jit(jax.vmap(env.reset_with_layout)),
                   step=jax.jit(jax.vmap(env.step)),

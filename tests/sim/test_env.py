@@ -96,6 +96,19 @@ def policy():
 
 @pytest.fixture(scope="module")
 def rollout(policy):
+    return _rollout(policy)
+
+
+#: the fastest solver setting that passes the contact tests (EnvConfig.solver_iterations)
+FAST_SOLVER = dict(solver_iterations=1, ls_iterations=4)
+
+
+@pytest.fixture(scope="module")
+def fast_rollout():
+    return _rollout(H.get_env("policy", 16, **FAST_SOLVER))
+
+
+def _rollout(policy):
     lays, acts = scenarios()
     st = H.reset_batch(policy, lays)
     rec = {k: [] for k in ("qpos", "t", "lost", "visible", "terminated", "truncated", "reward", "ret")}
@@ -291,8 +304,9 @@ OBSTACLE_SDF = {
 MAX_STEP = 1.5 * DT  # the furthest an agent travels in one step
 
 
-def test_obstacles_stop_the_tracker(rollout):
-    rec, _, _ = rollout
+@pytest.mark.parametrize("which", ["rollout", "fast_rollout"])
+def test_obstacles_stop_the_tracker(which, request):
+    rec, _, _ = request.getfixturevalue(which)
     for name, sdf in OBSTACLE_SDF.items():
         q = rec["qpos"][:, S[name]].astype(np.float64)
         d = sdf(q[:, :2])
@@ -308,8 +322,9 @@ def test_obstacles_stop_the_tracker(rollout):
     assert np.ptp(rec["qpos"][15:31, S["wall"], 1]) > 0.5
 
 
-def test_tracker_does_not_pass_through_target(rollout):
-    rec, _, _ = rollout
+@pytest.mark.parametrize("which", ["rollout", "fast_rollout"])
+def test_tracker_does_not_pass_through_target(which, request):
+    rec, _, _ = request.getfixturevalue(which)
     q = rec["qpos"][:, S["push_target"]].astype(np.float64)
     dist = np.linalg.norm(q[:, 3:5] - q[:, 0:2], axis=1)
     assert dist[:31].min() < 2 * AGENT_RADIUS + 0.05  # they touched
@@ -318,13 +333,25 @@ def test_tracker_does_not_pass_through_target(rollout):
     assert (q[:, 0] < q[:, 3]).all()
 
 
-def test_no_penetration_at_first_contact(rollout):
-    rec, _, _ = rollout
+@pytest.mark.parametrize("which", ["rollout", "fast_rollout"])
+def test_no_penetration_at_first_contact(which, request):
+    rec, _, _ = request.getfixturevalue(which)
     for name, sdf in OBSTACLE_SDF.items():
         d = sdf(rec["qpos"][:, S[name], :2].astype(np.float64))
         assert d.min() >= AGENT_RADIUS - 0.02, f"{name}: tracker centre {d.min():.3f} m from the surface"
     q = rec["qpos"][:, S["push_target"]].astype(np.float64)
     assert np.linalg.norm(q[:, 3:5] - q[:, 0:2], axis=1).min() >= 2 * AGENT_RADIUS - 0.02
+
+
+def test_solver_options_reach_the_model_and_change_the_contacts(policy, rollout, fast_rollout):
+    """The arena's bounds by default; the fast setting is live: same free motion, different
+    numbers once contacts act."""
+    assert (policy.env.mj_model.opt.iterations, policy.env.mj_model.opt.ls_iterations) == (4, 8)
+    fast = H.get_env("policy", 16, **FAST_SOLVER).env.mj_model.opt
+    assert (fast.iterations, fast.ls_iterations) == (1, 4)
+    q, qf = rollout[0]["qpos"], fast_rollout[0]["qpos"]
+    np.testing.assert_array_equal(q[:3], qf[:3])  # no contact yet in the first steps
+    assert np.abs(q - qf).max() > 1e-6
 
 
 def test_agents_never_pass_through_in_dense_sampled_layouts(policy):
