@@ -70,11 +70,14 @@ class SenseState:
         Vis_t (N, 5), history (N, H, 2) + mask (N, H), found (N,), pose estimate (N, 3).
         :func:`step` does not read it (callers that keep only ``env`` and ``percept_state``
         may pass None).
+      frame: ``(depth (N, H, W), hit_id (N, H, W))``, the noise-free frame ``percept`` was
+        perceived from, with ``keep_frame=True`` (evaluation's detector and traces); else None.
     """
 
     env: EnvState
     percept_state: perception.PerceptionState
     percept: Any
+    frame: Any = None
 
 
 # ----------------------------------------------------------------------------- one env
@@ -92,16 +95,19 @@ def gt_detection(env_cfg: EnvConfig, env_state: EnvState, hit_id: jax.Array | No
     return jnp.where(found, rel, 0.0), found
 
 
-def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key):
-    """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``."""
+def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
+             with_frame: bool = False):
+    """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``, with
+    ``with_frame`` also the rendered ``(depth, hit_id)``."""
     env = sensor.env
     with jax.named_scope("render"):
         depth, hit_id = env.render(env_state)
     with jax.named_scope("perception"):
         detection = gt_detection(env.cfg, env_state, hit_id if sensor.gt_occlusion else None,
                                  env.target_geom_id) if sensor.gt_target else None
-        return perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
-                               env_state.data.qpos[0:3], detection=detection)
+        out = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
+                              env_state.data.qpos[0:3], detection=detection)
+    return (*out, (depth, hit_id)) if with_frame else out
 
 
 # ----------------------------------------------------------------------------- a batch of envs
@@ -111,10 +117,16 @@ def reset_where(done: jax.Array, fresh, old):
                                   fresh, old)
 
 
-def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key):
+def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
+                   with_frame: bool = False):
     """:func:`perceive` of N envs, env ``i`` with the ``i``-th key of ``split(key, N)``."""
     keys = jax.random.split(key, env_state.t.shape[0])
-    return jax.vmap(lambda p, s, k: perceive(sensor, p, s, k))(p_state, env_state, keys)
+    return jax.vmap(lambda p, s, k: perceive(sensor, p, s, k, with_frame))(p_state, env_state, keys)
+
+
+def _state(env_state, perceived) -> SenseState:
+    p_state, percept, *frame = perceived
+    return SenseState(env=env_state, percept_state=p_state, percept=percept, frame=frame[0] if frame else None)
 
 
 def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionState:
@@ -122,11 +134,11 @@ def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionSta
     return jax.vmap(lambda s: perception.init(sensor.perception, s.data.qpos[0:3]))(env_state)
 
 
-def start(sensor: Sensor, env_state: EnvState, key) -> SenseState:
+def start(sensor: Sensor, env_state: EnvState, key, keep_frame: bool = False) -> SenseState:
     """The sensing state of given (N,) env states at their episode start: empty perception
-    memory at the spawn pose, then the first frame perceived (keys from ``key``)."""
-    p_state, percept = perceive_batch(sensor, init_memory(sensor, env_state), env_state, key)
-    return SenseState(env=env_state, percept_state=p_state, percept=percept)
+    memory at the spawn pose, then the first frame perceived (keys from ``key``; with
+    ``keep_frame`` the frame is kept in the state)."""
+    return _state(env_state, perceive_batch(sensor, init_memory(sensor, env_state), env_state, key, keep_frame))
 
 
 def reset(sensor: Sensor, env_keys: jax.Array, key) -> SenseState:
@@ -135,7 +147,8 @@ def reset(sensor: Sensor, env_keys: jax.Array, key) -> SenseState:
     return start(sensor, jax.vmap(sensor.env.reset)(env_keys), key)
 
 
-def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: bool = True):
+def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: bool = True,
+         keep_frame: bool = False):
     """One control step of N envs; returns ``(next state, stepped)``.
 
     Args:
@@ -147,6 +160,7 @@ def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: 
       auto_reset: replace finished episodes by fresh ones (new layout, empty perception
         memory) before rendering. False (static): every env keeps stepping its episode
         (evaluation, which records each env's first episode only).
+      keep_frame: keep the rendered frame in the next state's ``frame`` (static).
 
     Returns:
       ``next``: :class:`SenseState` after the step (with the new frame perceived).
@@ -162,8 +176,7 @@ def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: 
         with jax.named_scope("reset"):
             env_state = jax.vmap(env.auto_reset)(stepped)
             p_state = reset_where(stepped.done, init_memory(sensor, env_state), p_state)
-    p_state, percept = perceive_batch(sensor, p_state, env_state, key)
-    return SenseState(env=env_state, percept_state=p_state, percept=percept), stepped
+    return _state(env_state, perceive_batch(sensor, p_state, env_state, key, keep_frame)), stepped
 
 
 # ----------------------------------------------------------------------------- observations

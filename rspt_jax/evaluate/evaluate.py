@@ -242,12 +242,15 @@ class RolloutOut:
     trace: Any
 
 
-def _detection(sys: loop.System, env_state, key):
-    """The detection the pipeline localises from (same key as inside ``perception.step``)."""
-    depth, hit_id = sys.env.render(env_state)
-    _, _, k_det = jax.random.split(key, 3)
-    det = localize.mask_bbox_source(k_det, depth, hit_id, sys.env.target_geom_id, sys.cfg.perception.localize.detector)
-    return det, depth, hit_id
+def _detections(sys: loop.System, frame, key):
+    """(N,) detections of the frames ``frame = (depth, hit_id)`` just perceived with ``key``: the
+    detector's box with the key ``perception.step`` gives it (env ``i``: ``split(key, N)[i]``, as
+    in ``sensing.perceive_batch``), so VT+Rule sees the box the pipeline localised from."""
+    depth, hit_id = frame
+    keys = jax.random.split(key, depth.shape[0])
+    cfg = sys.cfg.perception.localize.detector
+    return jax.vmap(lambda k, d, h: localize.mask_bbox_source(jax.random.split(k, 3)[2], d, h,
+                                                              sys.env.target_geom_id, cfg))(keys, depth, hit_id)
 
 
 def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, sample: bool = False,
@@ -266,13 +269,10 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
 
     sensor = sys.sensor
 
-    def frames(env_state, key):
-        """(detection, depth, hit_id) of the frames just perceived with ``key`` (each env's
-        key as in ``sensing.perceive_batch``), for VT+Rule and the trace; Nones without."""
-        if not need_det:
-            return None, None, None
-        keys = jax.random.split(key, env_state.t.shape[0])
-        return jax.vmap(lambda s, k: _detection(sys, s, k))(env_state, keys)
+    def detect(state, key):
+        """The (N,) detections of the frame ``state`` keeps (rendered once, by the sensing step
+        that perceived it with ``key``), for VT+Rule and the trace; None without."""
+        return _detections(sys, state.frame, key) if need_det else None
 
     def density(params, percept):
         if not use_pred:
@@ -285,19 +285,19 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
     def rollout(params, env_state0, key) -> RolloutOut:
         n = env_state0.t.shape[0]
         k_p0, k_run = jax.random.split(key)
-        state0 = sensing.start(sensor, env_state0, k_p0)
-        sensed = frames(env_state0, k_p0)
+        state0 = sensing.start(sensor, env_state0, k_p0, keep_frame=need_det)
+        det0 = detect(state0, k_p0)
         ctrl0 = ctrl_init(n)
 
         def step(carry, key):
-            state, sensed, ctrl, acc = carry
+            state, det, ctrl, acc = carry
             es, percept = state.env, state.percept
             k_act, k_p = jax.random.split(key)
-            det, depth, hit_id = sensed
+            depth, hit_id = state.frame if need_det else (None, None)
             ctrl, a0 = act(params, ctrl, percept, det, es, k_act)
             action = jnp.stack([a0, jnp.full_like(a0, target_action)], -1)
             # each env runs one episode: no auto-reset (the accumulator stops at the first done)
-            state, stepped = sensing.step(sensor, state, action, k_p, auto_reset=False)
+            state, stepped = sensing.step(sensor, state, action, k_p, auto_reset=False, keep_frame=need_det)
             r0 = stepped.reward[:, 0]
             acc = M.accumulator_update(acc, r0, stepped.done)
             rec = None
@@ -310,9 +310,9 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
                     bbox=det.bbox[R], det_found=det.found[R], action=a0[R], reward=r0[R], done=stepped.done[R],
                     density=density(params, percept),
                     depth=depth[R], hit_id=hit_id[R])
-            return (state, frames(state.env, k_p), ctrl, acc), rec
+            return (state, detect(state, k_p), ctrl, acc), rec
 
-        carry0 = (state0, sensed, ctrl0, M.accumulator_init(n))
+        carry0 = (state0, det0, ctrl0, M.accumulator_init(n))
         (final, *_, acc), trace = jax.lax.scan(step, carry0, jax.random.split(k_run, num_steps))
         return RolloutOut(acc=acc, final=final.env, trace=trace)
 

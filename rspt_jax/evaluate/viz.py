@@ -9,15 +9,17 @@ Drawing functions take plain NumPy arrays of one env, so eval and tests can reus
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import os
 import sys
+from typing import Annotated, Literal, Union
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import tyro  # noqa: E402
 from matplotlib import patches, transforms  # noqa: E402
 
 
@@ -141,56 +143,54 @@ def scene_gallery(out: str, families=None, seed: int = 0, size: int = 64) -> str
 
 
 def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed: int = 0,
-                size: int = 64, every: int = 2, fps: int = 8) -> str:
-    """A GIF of one episode driven by the VT+Rule baseline: top-down view beside the
-    tracker-centric map (obstacles white, free black, unexplored gray, tracker blue, target
-    red, the localised history orange), as in the paper's Fig. 4."""
+                size: int = 64, every: int = 2, fps: int = 8, method: str = "rule") -> str:
+    """A GIF of one episode driven by a baseline (VT+Rule by default, or VT+Planner): top-down
+    view beside the tracker-centric map (obstacles white, free black, unexplored gray, tracker
+    blue, target red, the localised history orange), as in the paper's Fig. 4.
+
+    The episode is the evaluation rollout's (:func:`rspt_jax.evaluate.evaluate.evaluate_family`
+    with one recorded episode: the sensing environment's step, each frame rendered once), with
+    the scripted navigating target, a ``size`` x ``size`` camera and ``steps`` steps at most."""
+    import dataclasses
+
     import imageio.v2 as imageio
-    import jax
 
-    from rspt_jax.evaluate import rule
-    from rspt_jax.perception import localize, pipeline
+    from rspt_jax.control.loop import TrainConfig
+    from rspt_jax.evaluate import evaluate as E
     from rspt_jax.perception.camera_model import world_to_ego
-    from rspt_jax.sim.camera import CameraConfig
-    from rspt_jax.sim.env import EnvConfig, TrackingEnv
 
-    env = TrackingEnv(EnvConfig(family=family, target_mode="navigate", camera=CameraConfig(height=size, width=size)))
-    pcfg = pipeline.PerceptionConfig()
-    rcfg = rule.RuleConfig(image_width=size, image_height=size)
-
-    def act_and_step(carry, key):
-        state, p_state, r_state = carry
-        depth, ids = env.render(state)
-        p_state, percept = pipeline.step(pcfg, env.K, env.target_geom_id, p_state, key, depth, ids, state.data.qpos[0:3])
-        bbox, count = localize.mask_bbox(ids, env.target_geom_id)
-        r_state, action = rule.rule_action(r_state, bbox, count >= pcfg.localize.detector.min_pixels, rcfg)
-        nxt = env.step(state, jax.numpy.stack([action, 6]))
-        true_rel = world_to_ego(state.data.qpos[0:3], state.data.qpos[3:5])
-        return (nxt, p_state, r_state), (state, percept, true_rel)
-
-    step = jax.jit(act_and_step)
-    state = jax.jit(env.reset)(jax.random.PRNGKey(seed))
-    carry = (state, pipeline.init(pcfg, state.data.qpos[0:3]), rule.rule_init())
-    frames, trail = [], []
-    for t in range(steps):
-        carry, (st, percept, rel) = step(carry, jax.random.PRNGKey(1000 + t))
-        trail.append(np.asarray(st.data.qpos[3:5]))
+    base = TrainConfig()
+    cfg = dataclasses.replace(base, env=dataclasses.replace(
+        base.env, camera=dataclasses.replace(base.env.camera, height=size, width=size)))
+    res = E.evaluate_family(E.baseline(method, cfg), family, 1, seed, episode_length=steps, record=1)
+    tr = res.trace
+    layout = _first(res.layouts)
+    env_cfg = E.eval_config(cfg, family).env
+    frames = []
+    for t in range(int(np.asarray(res.stats.length)[0])):
+        tp, gp = np.asarray(tr.tracker_pose[t, 0]), np.asarray(tr.target_pose[t, 0])
         if t % every == 0:
             fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.6), gridspec_kw={"width_ratios": [1.2, 1]})
-            draw_topdown(axes[0], st.layout, st.data.qpos[0:3], st.data.qpos[3:6], env.family.arena,
-                         env.cfg.fan_radius, env.cfg.fan_half_angle_deg, trail=trail)
-            axes[0].set_title(f"{family}  t={t}", fontsize=9)
-            draw_local_map(axes[1], percept.local_map, rel, percept.history, percept.history_mask)
+            draw_topdown(axes[0], layout, tp, gp, res.arena, env_cfg.fan_radius, env_cfg.fan_half_angle_deg,
+                         trail=np.asarray(tr.target_pose[: t + 1, 0, :2]))
+            axes[0].set_title(f"{E.family_label(family)}  t={t}", fontsize=9)
+            draw_local_map(axes[1], tr.local_map[t, 0], np.asarray(world_to_ego(tp, gp[:2])), tr.history[t, 0],
+                           tr.history_mask[t, 0])
             axes[1].set_title("tracker-centric map M0_t", fontsize=9)
             fig.tight_layout()
             fig.canvas.draw()
             frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
             plt.close(fig)
-        if bool(st.terminated | st.truncated):
-            break
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     imageio.mimsave(out, frames, duration=1.0 / fps, loop=0)
     return out
+
+
+def _first(layout):
+    """The first env's layout of a recorded batch (leaves (R, ...))."""
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[0], layout)
 
 
 def learning_curve(run_dir: str, out: str, smooth: int = 5) -> str:
@@ -225,30 +225,80 @@ def learning_curve(run_dir: str, out: str, smooth: int = 5) -> str:
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class Scenes:
+    """Gallery: one sampled layout and its depth image per family.
+
+    Attributes:
+      out: the PNG to write.
+      families: family names or .toml paths (default: every shipped family).
+      seed: family i's layout is drawn with PRNGKey(seed + i).
+      size: square camera size of the depth images, pixels.
+    """
+
+    out: str = "docs/scenes.png"
+    families: tuple[str, ...] | None = None
+    seed: int = 0
+    size: int = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class Rollout:
+    """GIF of one baseline episode: top-down view beside the tracker map (paper Fig. 4).
+
+    Attributes:
+      out: the GIF to write.
+      family: scene family (name or .toml path).
+      steps: episode length, steps (the GIF ends earlier if the target is lost).
+      seed: the episode's seed (as eval.py's seed index of the family).
+      size: square camera size, pixels.
+      method: the baseline that drives the tracker: rule (VT+Rule) or planner (VT+Planner).
+    """
+
+    out: str = "docs/rollout.gif"
+    family: str = "flexible_room"
+    steps: int = 150
+    seed: int = 0
+    size: int = 64
+    method: Literal["rule", "planner"] = "rule"
+
+
+@dataclasses.dataclass(frozen=True)
+class Curve:
+    """Learning curve (AR, EL, SR against env steps) of a training run.
+
+    Attributes:
+      run_dir: the run directory (runs/<name>, with its metrics.csv).
+      out: the PNG to write.
+    """
+
+    run_dir: tyro.conf.Positional[str]
+    out: str = "docs/learning_curve.png"
+
+
+Command = Union[Annotated[Scenes, tyro.conf.subcommand("scenes")],
+                Annotated[Rollout, tyro.conf.subcommand("rollout")],
+                Annotated[Curve, tyro.conf.subcommand("curve")]]
+
+
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description="rspt_jax pictures")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    s = sub.add_parser("scenes", help="gallery: one sampled layout + depth image per family")
-    s.add_argument("--out", default="docs/scenes.png")
-    s.add_argument("--families", nargs="*", default=None)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--size", type=int, default=64)
-    r = sub.add_parser("rollout", help="GIF of one VT+Rule episode: top-down + tracker map (paper Fig. 4)")
-    r.add_argument("--out", default="docs/rollout.gif")
-    r.add_argument("--family", default="flexible_room")
-    r.add_argument("--steps", type=int, default=150)
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--size", type=int, default=64)
-    c = sub.add_parser("curve", help="learning curve (AR, EL, SR vs env steps) of a training run")
-    c.add_argument("run_dir")
-    c.add_argument("--out", default="docs/learning_curve.png")
-    ns = p.parse_args(argv)
-    if ns.cmd == "curve":
-        print(learning_curve(ns.run_dir, ns.out))
-    elif ns.cmd == "scenes":
-        print(scene_gallery(ns.out, ns.families, ns.seed, ns.size))
-    else:
-        print(rollout_gif(ns.out, ns.family, ns.steps, ns.seed, ns.size))
+    from rspt_jax.cli_style import UsageError, parse
+
+    prog = "python -m rspt_jax.evaluate.viz"
+    try:
+        cmd = parse(Command, argv, prog, "rspt_jax pictures: scene gallery, rollout GIF, learning curve")
+        if isinstance(cmd, Curve):
+            print(learning_curve(cmd.run_dir, cmd.out))
+        elif isinstance(cmd, Scenes):
+            print(scene_gallery(cmd.out, list(cmd.families) if cmd.families else None, cmd.seed, cmd.size))
+        else:
+            print(rollout_gif(cmd.out, cmd.family, cmd.steps, cmd.seed, cmd.size, method=cmd.method))
+    except (UsageError, FileNotFoundError) as e:  # also learning_curve's missing metrics.csv / rows
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # a bad family (FamilyError), a run without rows
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 

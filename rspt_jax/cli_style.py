@@ -1,0 +1,77 @@
+"""The one command-line style of the project: a documented dataclass parsed by tyro.
+
+Every command (``train.py``, ``eval.py``, ``python -m rspt_jax.evaluate.bench``, ``prediction``,
+``viz``, ``python -m rspt_jax.control.export``, ``scene_stats``) declares its options as a frozen
+dataclass whose fields are documented under ``Attributes:`` (tyro reads that section for
+``--help``; field docstrings work too), and parses with :func:`parse`. A bad command line raises
+:class:`UsageError` with one line (tyro's boxed message, flattened), which the command prints as
+``<prog>: error: <line>`` and exits 2; ``--help`` prints tyro's help and exits 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import sys
+from collections.abc import Sequence
+from typing import TypeVar
+
+T = TypeVar("T")
+
+_BOX = "╭╮╰╯│─"
+
+
+class UsageError(ValueError):
+    """A bad command line: the command prints ``<prog>: error: <message>`` and exits 2."""
+
+
+def _one_line(boxed: str) -> str:
+    """tyro's error box -> its message on one line (the lines before the box's first rule)."""
+    lines = []
+    for raw in boxed.splitlines():
+        body = raw.strip().strip("│").strip()
+        if raw.strip().startswith("╭"):
+            continue
+        if not body or set(body) <= set(_BOX + " "):
+            if lines:
+                break
+            continue
+        lines.append(body)
+    text = re.sub(r"\s+", " ", " ".join(lines)).strip()
+    if text:
+        return text
+    return boxed.strip().splitlines()[-1] if boxed.strip() else "bad command line"
+
+
+def parse(cls: type[T], argv: Sequence[str] | None, prog: str, description: str | None = None,
+          default: T | None = None) -> T:
+    """``cls`` filled from ``argv`` (default ``sys.argv[1:]``) by tyro.
+
+    Raises:
+      UsageError: unknown flags, values that do not parse (one line, naming the flag).
+      SystemExit(0): after ``--help``.
+    """
+    import tyro
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            return tyro.cli(cls, args=argv, prog=prog, description=description,
+                            **({} if default is None else {"default": default}))
+    except SystemExit as e:
+        if e.code in (0, None):
+            sys.stderr.write(err.getvalue())
+            raise
+        raise UsageError(f"{_one_line(err.getvalue())} (see {prog} --help)") from None
+
+
+def run(main_fn, prog: str, argv: Sequence[str] | None = None) -> int:
+    """Calls ``main_fn(argv)``; a :class:`UsageError` becomes one line ``<prog>: error: ...`` on
+    stderr and exit status 2."""
+    try:
+        return main_fn(argv)
+    except UsageError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,50 @@
+"""Evaluation renders each frame once: the sensing step keeps the frame it perceived
+(``keep_frame``) and VT+Rule's detection and the trace read it, instead of rendering again.
+
+The recorded results below were taken before the second render was removed (commit 07c9596,
+2-core CPU): the rule's episodes under the DiMP-like detector of ``cluttered_v2`` (its key
+must be the one the pipeline used) and the first two episodes' whole trace are unchanged.
+"""
+
+import hashlib
+
+import jax
+import numpy as np
+
+from rspt_jax.control import loop
+from rspt_jax.evaluate import evaluate as E
+from rspt_jax.evaluate import protocols
+from rspt_jax.sim.env import TrackingEnv
+
+CFG = E.tiny_config(camera=32, episode_length=40)
+
+
+def _renders_traced(monkeypatch, kind: str, record: int) -> int:
+    calls = []
+    real = TrackingEnv.render
+    monkeypatch.setattr(TrackingEnv, "render", lambda self, s: (calls.append(1), real(self, s))[1])
+    sys = loop.build_system(E.eval_config(CFG, "garage"))
+    rollout = E.make_rollout(sys, kind, 5, record=record)
+    env0 = jax.eval_shape(jax.vmap(sys.env.reset), jax.random.split(jax.random.PRNGKey(0), 2))
+    env0 = jax.tree_util.tree_map(lambda x: np.zeros(x.shape, x.dtype) if not jax.dtypes.issubdtype(
+        x.dtype, jax.dtypes.prng_key) else jax.random.split(jax.random.key(0), x.shape), env0)
+    jax.eval_shape(rollout, None, env0, jax.random.PRNGKey(1))
+    return len(calls)
+
+
+def test_each_step_renders_once(monkeypatch):
+    # traced once for the first frame (sensing.start) and once in the scan's step body
+    assert _renders_traced(monkeypatch, "rule", record=1) == 2
+    assert _renders_traced(monkeypatch, "rule", record=0) == 2
+
+
+def test_rule_results_equal_those_recorded_before():
+    res = E.evaluate_family(E.baseline("rule", CFG), protocols.family_path("cluttered_v2", "garden"), 3, 4,
+                            record=2)
+    assert [float(x).hex() for x in np.asarray(res.stats.reward)] == [
+        "0x1.92b3420000000p+4", "0x1.cabb940000000p+4", "0x1.7f781a0000000p+4"]
+    assert np.asarray(res.stats.length).tolist() == [40, 40, 40]
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves(res.trace):
+        h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
+    assert h.hexdigest() == "401ab6063bf005b616b610706fbc21db938d47dfbd9aa3e4c4b79c8d9ea233f0"
