@@ -5,14 +5,14 @@
     python eval.py --checkpoint runs/<name> --noise-table --render 2
     python eval.py --help
 
-See :mod:`rspt_jax.evaluate.evaluate` for what runs and what is written.
+See :mod:`rspt_jax.evaluate.evaluate` for what runs and what is written. The command lives in the
+package (:mod:`rspt_jax.evaluate.eval_cli`; installed as ``rspt-eval``): this file is its shim for a
+checkout.
 """
 
 import sys
 
 if __name__ == "__main__":
-    from rspt_jax import enable_compilation_cache
-    from rspt_jax.evaluate.eval_cli import main
+    from rspt_jax.evaluate.eval_cli import console_main
 
-    enable_compilation_cache()  # a family's rollout compiles once per config, then loads from disk
-    sys.exit(main())
+    sys.exit(console_main(prog="eval.py"))

@@ -1,13 +1,19 @@
 """CI smoke test of an installed wheel, run from outside the repository (see .ci/run).
 
-Checks that ``rspt_jax`` comes from the installed package (not a checkout) and that its packaged
-scene files work: every shipped family loads, and one layout of each is built into the MuJoCo
-arena and stepped. train.py and eval.py live at the repository root, not in the package, so they
-are not run here.
+Checks that ``rspt_jax`` comes from the installed package (not a checkout), that its packaged
+scene files work (every shipped family loads, and one layout of each is built into the MuJoCo
+arena and stepped), and that the installed commands work: ``rspt-train --small`` trains (the
+README's first command; about 3.5 minutes on a 2-core CPU, mostly compiling), ``rspt-eval`` evaluates one family from that run's
+checkpoint with two short episodes (about 1 minute), and every console script answers ``--help``.
+Timings go to stdout (``SMOKE_SKIP_TRAIN=1`` skips the two runs).
 """
 
+import json
 import os
+import subprocess
 import sys
+import tempfile
+import time
 
 import jax
 import mujoco
@@ -18,6 +24,7 @@ from rspt_jax.sim import model, scenes
 repo = os.path.abspath(sys.argv[1]) if len(sys.argv) > 1 else None
 where = os.path.dirname(os.path.abspath(rspt_jax.__file__))
 assert repo is None or not where.startswith(repo + os.sep), f"rspt_jax imported from the checkout: {where}"
+assert repo is None or not os.path.exists("train.py"), "run from outside the checkout"
 assert scenes.SCENES_DIR == os.path.join(where, "scenes"), scenes.SCENES_DIR
 names = scenes.available_families()
 assert {scenes.TRAIN_FAMILY, *scenes.UNSEEN_FAMILIES} <= set(names), names
@@ -38,3 +45,33 @@ for pname in sorted(protocols.PROTOCOLS):  # every protocol's family files are i
         assert path == name or path.startswith(where + os.sep), path
         scenes.load_family(path)
 print(f"wheel smoke ok: {len(names)} families from {scenes.SCENES_DIR}, protocols {sorted(protocols.PROTOCOLS)}")
+
+# ----------------------------------------------------------------------------- the installed commands
+BIN = os.path.dirname(sys.executable)
+SCRIPTS = ("rspt-train", "rspt-eval", "rspt-bench", "rspt-prediction", "rspt-viz", "rspt-scene-stats",
+           "rspt-export", "rspt-experiments")
+
+
+def cmd(name: str, *args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    t0 = time.perf_counter()
+    out = subprocess.run([os.path.join(BIN, name), *args], capture_output=True, text=True, timeout=timeout)
+    assert out.returncode == 0, f"{name} {' '.join(args)}: exit {out.returncode}\n{out.stdout[-3000:]}\n{out.stderr[-3000:]}"
+    print(f"{name} {' '.join(args)}: {time.perf_counter() - t0:.0f} s")
+    return out
+
+
+for name in SCRIPTS:
+    assert "usage:" in cmd(name, "--help").stdout, name
+
+if os.environ.get("SMOKE_SKIP_TRAIN") != "1":
+    tmp = tempfile.mkdtemp(prefix="rspt_smoke_", dir=os.getcwd())  # .ci/run removes its folder
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.join(tmp, "jax_cache"))  # cold, and left behind
+    cmd("rspt-train", "--small", "--runs-dir", tmp, "--name", "smoke", "--no-progress")
+    run_dir = os.path.join(tmp, "smoke")
+    assert os.path.isfile(os.path.join(run_dir, "policy", "config.json")), os.listdir(run_dir)
+    cmd("rspt-eval", "--checkpoint", run_dir, "--families", "garage", "--episodes", "2", "--episode-length", "20",
+        "--out", os.path.join(tmp, "eval"))
+    with open(os.path.join(tmp, "eval", "eval.json")) as f:
+        table = json.load(f)
+    assert "garage" in json.dumps(table), table
+    print(f"wheel smoke ok: rspt-train and rspt-eval in {tmp}")

@@ -4,7 +4,7 @@ Every config field is a flag; nested configs use dotted prefixes::
 
     python train.py --small                                  # CPU-sized smoke run (~2-4 min on a laptop CPU)
     python train.py --num-envs 2048                          # default scale (GPU)
-    python train.py --env.family garage --tracker-ppo.lr 1e-4 --perception.pose-noise.enabled
+    python train.py --env.family garage --tracker-ppo.learning-rate 1e-4 --perception.pose-noise.enabled
     python train.py --method vist --no-adversarial --env.target-mode navigate
     python train.py --resume runs/<name>                     # continue a run (its saved config)
     python train.py --num-seeds 3                            # seeds 0, 1, 2 in one compiled program
@@ -85,7 +85,7 @@ _NONNEG = (0.0, None, False, False)  # >= 0
 _PROB = (0.0, 1.0, False, False)     # [0, 1]
 _FLOAT_RANGES = {
     "tracker_ppo.gamma": (0.0, 1.0, True, False), "tracker_ppo.gae_lambda": _PROB, "tracker_ppo.clip_eps": _POS,
-    "tracker_ppo.vf_coef": _NONNEG, "tracker_ppo.ent_coef": _NONNEG, "tracker_ppo.lr": _POS,
+    "tracker_ppo.vf_coef": _NONNEG, "tracker_ppo.ent_coef": _NONNEG, "tracker_ppo.learning_rate": _POS,
     "tracker_ppo.max_grad_norm": _POS, "tracker_ppo.value_clip_eps": _POS, "tracker_ppo.adam_eps": _POS,
     "env.control_dt": _POS, "env.fan_radius": _POS, "env.fan_half_angle_deg": (0.0, 180.0, True, False),
     "env.expected_distance": _POS, "env.reward_distance_scale": _POS, "env.reward_angle_scale_deg": _POS,
@@ -115,7 +115,7 @@ _INT_MIN = {"seed": None, "env.num_box_slots": 0, "env.num_cylinder_slots": 0, "
 
 
 def flag(path: str) -> str:
-    """The command-line flag of a config field path, e.g. ``tracker_ppo.lr`` -> ``--tracker-ppo.lr``."""
+    """The command-line flag of a config field path, e.g. ``tracker_ppo.learning_rate`` -> ``--tracker-ppo.learning-rate``."""
     return "--" + path.replace("_", "-")
 
 
@@ -181,13 +181,27 @@ def default_name(cfg: TrainConfig) -> str:
     return f"{cfg.method}-{fam}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def parse(argv: list[str] | None = None) -> tuple[TrainConfig, RunArgs]:
-    """Parses the command line into ``(TrainConfig, RunArgs)`` (no validation; see :func:`check`).
+def legacy_flags(argv: list[str]) -> list[str]:
+    """``argv`` with the flags of renamed config fields (``config_codec.LEGACY_RENAMES``, e.g.
+    ``--tracker-ppo.lr``) spelled as today's (``--tracker-ppo.learning-rate``)."""
+    from rspt_jax.control.config_codec import LEGACY_RENAMES
+
+    renamed = {flag(f"{section}.{old}"): flag(f"{section}.{new}") for (section, old), new in LEGACY_RENAMES.items()}
+    out = []
+    for a in argv:
+        name, eq, value = a.partition("=")
+        out.append(renamed[name] + eq + value if name in renamed else a)
+    return out
+
+
+def parse(argv: list[str] | None = None, prog: str = "train.py") -> tuple[TrainConfig, RunArgs]:
+    """Parses the command line into ``(TrainConfig, RunArgs)`` (no validation; see :func:`check`);
+    ``prog`` is the command's name in ``--help``.
 
     Raises:
       UsageError: ``--resume`` of a directory that is not a run (CheckpointError message).
     """
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = legacy_flags(list(sys.argv[1:] if argv is None else argv))
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--small", action="store_true")
     pre.add_argument("--resume", default=None)
@@ -203,7 +217,7 @@ def parse(argv: list[str] | None = None) -> tuple[TrainConfig, RunArgs]:
         default_cfg = small_config()
     else:
         default_cfg = TrainConfig()
-    args = tyro.cli(Args, args=argv, default=Args(train=default_cfg), prog="train.py",
+    args = tyro.cli(Args, args=argv, default=Args(train=default_cfg), prog=prog,
                     description=__doc__.split("\n\n")[0])
     return args.train, args.run
 

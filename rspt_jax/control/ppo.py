@@ -46,7 +46,8 @@ class PPOConfig:
         PureJaxRL, brax).
       ent_coef: entropy bonus coefficient (default 0.01; AD-VAT+ A3C entropy weight 0.01,
         PureJaxRL).
-      lr: Adam learning rate (default 3e-4; PureJaxRL/brax).
+      learning_rate: Adam learning rate (default 3e-4; PureJaxRL/brax). Saved configs and
+        flags of older versions spell it ``lr`` (still read: ``config_codec.LEGACY_RENAMES``).
       max_grad_norm: global gradient-norm clip (default 0.5; PureJaxRL).
       num_epochs: passes over the rollout per update (default 4; PureJaxRL).
       num_minibatches: minibatches per epoch; must divide the number of transitions
@@ -64,7 +65,7 @@ class PPOConfig:
     clip_eps: float = 0.2
     vf_coef: float = 0.5
     ent_coef: float = 0.01
-    lr: float = 3e-4
+    learning_rate: float = 3e-4
     max_grad_norm: float = 0.5
     num_epochs: int = 4
     num_minibatches: int = 4
@@ -238,9 +239,9 @@ def ppo_loss(apply_fn: ApplyFn, params: Any, batch: Transition,
 
 
 def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
-    """``chain(clip_by_global_norm(max_grad_norm), adam(lr, eps=adam_eps))``."""
+    """``chain(clip_by_global_norm(max_grad_norm), adam(learning_rate, eps=adam_eps))``."""
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm),
-                       optax.adam(cfg.lr, eps=cfg.adam_eps))
+                       optax.adam(cfg.learning_rate, eps=cfg.adam_eps))
 
 
 def create_train_state(apply_fn: ApplyFn, params: Any, cfg: PPOConfig) -> TrainState:

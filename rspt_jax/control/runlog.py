@@ -30,7 +30,7 @@ def read_rows(run_dir: str) -> list[dict]:
 def truncate_rows(run_dir: str, upto: int) -> int:
     """Keeps the ``metrics.csv`` rows of updates ``<= upto`` (and those whose update cannot be read:
     a torn last line is dropped). Rewrites the file atomically; returns the number of rows dropped."""
-    from rspt_jax.control.checkpoint import _atomic_write
+    from rspt_jax.control.runfiles import atomic_write as _atomic_write
 
     path = os.path.join(run_dir, METRICS_FILE)
     if not os.path.exists(path):

@@ -61,7 +61,6 @@ nothing.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import json
@@ -69,9 +68,12 @@ import os
 import platform
 import sys
 import time
-from typing import Callable
+from typing import Annotated, Callable
 
 import jax
+import tyro
+
+from rspt_jax.cli_style import UsageError, parse
 
 from rspt_jax.control.loop import TrainConfig
 from rspt_jax.evaluate.bench_plot import _plot_title, plot_rows
@@ -127,81 +129,60 @@ def _print_row(tag: str, row: dict) -> None:
           f"{row['compile_s']:9.1f} {peak}", flush=True)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                epilog=__doc__.split("\n\n", 1)[1],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    d = BenchArgs()
-    p.add_argument("--stages", nargs="+", default=list(d.stages),
-                   choices=list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE, BRAX_STAGE],
-                   help="stages to time (see above); default: %(default)s")
-    p.add_argument("--num-envs", nargs="+", type=int, default=list(d.num_envs),
-                   help="env batch sizes (also the predictor's forward batch); default: %(default)s")
-    p.add_argument("--depth-sizes", nargs="+", type=int, default=list(d.depth_sizes),
-                   help="square image sizes of the rendering stages; default: %(default)s")
-    p.add_argument("--steps", type=int, default=d.steps,
-                   help="env steps (rollout length; predictor forwards) per timed call; default: %(default)s")
-    p.add_argument("--repeats", type=int, default=d.repeats, help="timed calls after a warm-up; default: %(default)s")
-    p.add_argument("--max-geom-pairs", nargs="+", type=int, default=list(d.max_geom_pairs),
-                   help="physics stage only; -1 = all candidate pairs")
-    p.add_argument("--substeps", nargs="+", type=int, default=list(d.substeps), help="physics stage only")
-    p.add_argument("--casters", nargs="+", default=list(d.casters), choices=list(CASTERS),
-                   help="depth casters of the rendering stages (prism: separable vertical-prism tests; "
-                        "general: full 3-D test per ray; auto: prism on a GPU, general on the CPU); default: %(default)s")
-    p.add_argument("--family", default=d.family, help="scene family; default: %(default)s")
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--json", default=d.json, help="write header (device, rates) and rows to this JSON file (rewritten after every row)")
-    p.add_argument("--predictor", nargs="+", default=list(d.predictor), choices=["mdn", "kf", "regression"],
-                   help="predictor stage: PredictorConfig.kind(s) to time; default: %(default)s")
-    p.add_argument("--predictor-batch", nargs="+", type=int, default=list(d.predictor_batch),
-                   help="predictor stage: windows per supervised update (TrainConfig.predictor_batch, "
-                        "the loop's minibatch); default: %(default)s")
-    p.add_argument("--predictor-updates", type=int, default=d.predictor_updates,
-                   help="predictor stage: updates per timed call; default: %(default)s")
-    p.add_argument("--no-floors", dest="floors", action="store_false",
-                   help="skip the device micro-benchmarks and the floor columns")
-    p.add_argument("--plot", default=d.plot, help="write a PNG of SPS against num_envs (log-log, floors dashed)")
-    p.add_argument("--plot-from", default=d.plot_from, metavar="JSON",
-                   help="with --plot: draw from this --json file and measure nothing")
-    p.add_argument("--profile", default=d.profile, metavar="DIR",
-                   help="train stages: trace one more call of each row with jax.profiler and write its "
-                        "per-stage summary (DIR/<row>.md, .json, optimised HLO) beside the trace")
-    p.add_argument("--set", dest="sets", nargs="+", default=list(d.sets), metavar="KEY=VALUE",
-                   help="train stages: override TrainConfig fields by dotted path, e.g. "
-                        "tracker_net.conv_impl=im2col env.substeps=2")
-    p.add_argument("--num-seeds", type=int, default=d.num_seeds,
-                   help="policies / train stages: seeds in one program (vmapped), SPS summed over them; "
-                        "default: %(default)s")
-    ns = p.parse_args(argv)
+@dataclasses.dataclass(frozen=True)
+class BenchCLI(BenchArgs):
+    """The benchmark's command line: :class:`~rspt_jax.evaluate.bench_stages.BenchArgs` (its
+    ``Attributes:`` are the flags' help), with ``sets`` spelled ``--set KEY=VALUE ...``."""
+
+    sets: Annotated[tuple[str, ...], tyro.conf.arg(name="set", metavar="KEY=VALUE")] = ()
+
+
+PROG = "python -m rspt_jax.evaluate.bench"
+_CHOICES = {"stages": list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE, BRAX_STAGE],
+            "casters": list(CASTERS), "predictor": ["mdn", "kf", "regression"]}
+
+
+def parse_args(argv=None) -> BenchArgs:
+    """The command line as :class:`BenchArgs`; UsageError (one line) for anything it cannot run."""
+    ns = parse(BenchCLI, argv, PROG, __doc__)
+    for name, allowed in _CHOICES.items():
+        bad = [v for v in getattr(ns, name) if v not in allowed]
+        if bad:
+            raise UsageError(f"--{name.replace('_', '-')}: unknown {bad[0]!r} (choose from {', '.join(allowed)})")
     if ns.plot:
         out_dir = os.path.dirname(os.path.abspath(ns.plot))
         if not os.path.isdir(out_dir):
-            p.error(f"--plot {ns.plot}: directory {out_dir} does not exist")
-    if ns.plot_from:
-        if not ns.plot:
-            p.error("--plot-from needs --plot PATH (the PNG to write)")
-        try:
-            header, rows = _load_rows(ns.plot_from)
-            plot_rows(rows, ns.plot, _plot_title(header))
-        except ValueError as e:
-            p.error(f"--plot-from: {e}")
-        print(f"wrote {ns.plot}")
-        return 0
-    if (min(ns.num_envs) < 1 or ns.steps < 1 or ns.repeats < 1 or min(ns.predictor_batch) < 1
+            raise UsageError(f"--plot {ns.plot}: directory {out_dir} does not exist")
+    if ns.plot_from and not ns.plot:
+        raise UsageError("--plot-from needs --plot PATH (the PNG to write)")
+    if (min(ns.num_envs, default=0) < 1 or ns.steps < 1 or ns.repeats < 1 or min(ns.predictor_batch, default=0) < 1
             or ns.predictor_updates < 1 or ns.num_seeds < 1):
-        p.error("--num-envs, --steps, --repeats, --predictor-batch, --predictor-updates and --num-seeds must be positive")
-    if min(ns.depth_sizes) < 1:
-        p.error("--depth-sizes must be positive")
-    args = BenchArgs(stages=tuple(ns.stages), num_envs=tuple(ns.num_envs), depth_sizes=tuple(ns.depth_sizes),
-                     steps=ns.steps, repeats=ns.repeats, max_geom_pairs=tuple(ns.max_geom_pairs),
-                     substeps=tuple(ns.substeps), casters=tuple(ns.casters), family=ns.family, seed=ns.seed, json=ns.json,
-                     predictor=tuple(ns.predictor), predictor_batch=tuple(ns.predictor_batch),
-                     predictor_updates=ns.predictor_updates, floors=ns.floors, plot=ns.plot,
-                     profile=ns.profile, sets=tuple(ns.sets), num_seeds=ns.num_seeds)
+        raise UsageError("--num-envs, --steps, --repeats, --predictor-batch, --predictor-updates and --num-seeds "
+                         "must be positive")
+    if min(ns.depth_sizes, default=0) < 1:
+        raise UsageError("--depth-sizes must be positive")
     try:
-        apply_overrides(TrainConfig(), args.sets)
+        apply_overrides(TrainConfig(), ns.sets)
     except ValueError as e:
-        p.error(str(e))
+        raise UsageError(str(e)) from None
+    return BenchArgs(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(BenchArgs)})
+
+
+def main(argv=None) -> int:
+    """Runs the benchmark the command line asks for; exit 2 with one line for a bad one."""
+    try:
+        args = parse_args(argv)
+        if args.plot_from:
+            try:
+                header, rows = _load_rows(args.plot_from)
+                plot_rows(rows, args.plot, _plot_title(header))
+            except ValueError as e:
+                raise UsageError(f"--plot-from: {e}") from None
+            print(f"wrote {args.plot}")
+            return 0
+    except UsageError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
     dev = jax.devices()[0]
     header = {"device": getattr(dev, "device_kind", str(dev)), "platform": dev.platform,
               "jax": jax.__version__, "python": platform.python_version(),

@@ -17,7 +17,7 @@ frame whose origin is within ``gridmap.world_cells * world_cell_m / 2`` of the r
 
 This module imports no MuJoCo / MJX (checked by a test): a robot needs JAX, flax and this
 package's perception / predict / control.networks modules. Only :meth:`from_checkpoint` reads a
-run directory through :mod:`rspt_jax.control.checkpoint`, which imports the simulator.
+run directory through :mod:`rspt_jax.control.policy_export`, which imports the simulator.
 """
 
 from __future__ import annotations
@@ -80,11 +80,11 @@ class DeployedTracker:
         Raises:
           rspt_jax.control.checkpoint.CheckpointError: missing or unreadable checkpoint.
         """
-        # checkpoint imports the simulator (MJX): only here
-        from rspt_jax.control import checkpoint
+        # these import the simulator (MJX): only here
+        from rspt_jax.control import checkpoint, policy_export
 
         if step is None:
-            cfg, params, _ = checkpoint.load_trained(run_dir)
+            cfg, params, _ = policy_export.load_trained(run_dir)
             return cls(cfg, jax.device_put(params["tracker"]), jax.device_put(params["predictor"]), sample=sample)
         cfg, runner = checkpoint.restore(run_dir, step=step)
         return cls(cfg, runner.tracker.params, runner.predictor.params, sample=sample)

@@ -47,8 +47,8 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{message} (see python eval.py --help)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="eval.py", description="Headless evaluation on the unseen scene families (AR/EL/SR).")
+def build_parser(prog: str = "eval.py") -> argparse.ArgumentParser:
+    p = _Parser(prog=prog, description="Headless evaluation on the unseen scene families (AR/EL/SR).")
     p.add_argument("--checkpoint", nargs="+", default=[], metavar="RUN_DIR",
                    help="run directories written by train.py (runs/<name>); one table row each")
     p.add_argument("--method", nargs="+", default=[], metavar="M",
@@ -140,17 +140,20 @@ def _expand_seeds(paths: list[str]) -> list[str]:
     """``--checkpoint`` paths with each multi-seed run directory replaced by its seeds' folders
     (``runs/<name>/seed<s>``, one policy each)."""
     from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control import policy_export as pe
 
     out = []
     for path in paths:
-        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and ckpt.policy_dir(path) is None
-        out.extend((ckpt.seed_dirs(path) or [path]) if multi else [path])
+        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and pe.policy_dir(path) is None
+        out.extend((pe.seed_dirs(path) or [path]) if multi else [path])
     return out
 
 
 def load_methods(ns) -> list[Method]:
     """Checks the command line (cheap, nothing compiled) and loads the checkpoints."""
     from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control import policy_export as pe
+    from rspt_jax.control import runfiles
 
     if ns.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {ns.episodes}")
@@ -180,11 +183,11 @@ def load_methods(ns) -> list[Method]:
                                  "(runs/<name>)")
             if ckpt.latest_step(run_dir) is not None:
                 cfg = ckpt.load_config(run_dir)
-            elif ckpt.policy_dir(run_dir) is not None:
-                cfg = ckpt.load_policy(run_dir)[0]
+            elif pe.policy_dir(run_dir) is not None:
+                cfg = pe.load_policy(run_dir)[0]
             else:
-                raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step> or "
-                                 f"{ckpt.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
+                raise UsageError(f"{run_dir} holds no saved checkpoint (no {runfiles.CKPT_DIR}/<step> or "
+                                 f"{runfiles.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
                                  "another run directory")
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
@@ -253,18 +256,32 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     return table
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from rspt_jax.control.checkpoint import CheckpointError
+def main(argv: Sequence[str] | None = None, prog: str = "eval.py") -> int:
+    """Evaluates (or merges) as the command line says: exit status 0, or 2 with one line."""
+    from rspt_jax.control.runfiles import CheckpointError
 
     try:
-        ns = build_parser().parse_args(argv)
+        ns = build_parser(prog).parse_args(argv)
         if ns.merge:
             merge(ns)
             return 0
         ns.families = protocols.family_paths(ns.protocol, ns.families)
         methods = load_methods(ns)
     except (UsageError, CheckpointError, scenes.FamilyError) as e:
-        print(f"eval.py: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     run(ns, methods)
     return 0
+
+
+def console_main(argv: Sequence[str] | None = None, prog: str = "rspt-eval") -> int:
+    """The ``rspt-eval`` console script (and ``eval.py``): :func:`main` with JAX's persistent
+    compilation cache on (a family's rollout compiles once per config, then loads from disk)."""
+    from rspt_jax import enable_compilation_cache
+
+    enable_compilation_cache()
+    return main(argv, prog)
+
+
+if __name__ == "__main__":
+    sys.exit(console_main(prog="python -m rspt_jax.evaluate.eval_cli"))

@@ -105,8 +105,8 @@ def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | No
 
 
 def run_dir_of(path: str) -> str:
-    """The run directory of ``path`` (see ``rspt_jax.control.checkpoint.run_dir_of``)."""
-    from rspt_jax.control.checkpoint import run_dir_of as of
+    """The run directory of ``path`` (see ``rspt_jax.control.policy_export.run_dir_of``)."""
+    from rspt_jax.control.policy_export import run_dir_of as of
 
     return of(path)
 
@@ -114,7 +114,7 @@ def run_dir_of(path: str) -> str:
 def run_label(path: str) -> str:
     """Row name of a run: the name of its run directory (``<name>/seed<s>`` for one seed of a
     multi-seed run)."""
-    from rspt_jax.control.checkpoint import seed_run_of
+    from rspt_jax.control.policy_export import seed_run_of
 
     seed_run = seed_run_of(path)
     if seed_run is not None:
@@ -124,14 +124,14 @@ def run_label(path: str) -> str:
 
 def load_trained(path: str, label: str | None = None, sample: bool = False) -> Method:
     """The tracker of a run directory or of a policy export (``runs/<name>/policy``, written
-    at every checkpoint; small), see ``rspt_jax.control.checkpoint.load_trained``.
+    at every checkpoint; small), see ``rspt_jax.control.policy_export.load_trained``.
 
     Raises:
-      rspt_jax.control.checkpoint.CheckpointError: missing, unreadable or mismatched files.
+      rspt_jax.control.runfiles.CheckpointError: missing, unreadable or mismatched files.
     """
-    from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control.policy_export import load_trained as load
 
-    cfg, params, _ = ckpt.load_trained(path)
+    cfg, params, _ = load(path)
     return Method(kind="policy", label=label or run_label(path), cfg=cfg, tracker_params=params["tracker"],
                   predictor_params=params["predictor"], sample=sample)
 

@@ -7,7 +7,6 @@ module loads the program instead of compiling it again; keep the two in step.
 
 import csv
 import dataclasses
-import importlib.util
 import json
 import os
 import shutil
@@ -19,6 +18,11 @@ import numpy as np
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import config_codec as codec
+from rspt_jax.control import export
+from rspt_jax.control import guards
+from rspt_jax.control import policy_export as pe
+from rspt_jax.control import runfiles
 from rspt_jax.control.cli import small_config
 from rspt_jax.control.loop import TrainConfig, make_train
 from rspt_jax.control.ppo import PPOConfig
@@ -31,7 +35,7 @@ REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 def tiny_config() -> TrainConfig:
     # == test_train_loop.learn_config() (shared compiled program)
-    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=4, num_minibatches=4)
+    p = PPOConfig(learning_rate=1e-3, ent_coef=0.01, num_epochs=4, num_minibatches=4)
     return TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
                        method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
                        num_envs=32, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,
@@ -52,7 +56,7 @@ def _host(tree):
 def test_config_json_round_trip():
     cfg = dataclasses.replace(small_config(), method="vist_pt", seed=7,
                               env=dataclasses.replace(EnvConfig(), family="garage", nav_speed=(0.3, 0.9)))
-    back = ckpt.config_from_dict(json.loads(json.dumps(ckpt.config_to_dict(cfg))))
+    back = codec.config_from_dict(json.loads(json.dumps(codec.config_to_dict(cfg))))
     assert back == cfg
     assert isinstance(back.env.nav_speed, tuple) and isinstance(back.env.camera, CameraConfig)
 
@@ -60,10 +64,10 @@ def test_config_json_round_trip():
 def test_old_config_keeps_the_behaviour_it_was_trained_with():
     """A config saved before ``map_excludes_target`` existed loads with it off (as trained);
     one that has the field keeps its value."""
-    d = ckpt.config_to_dict(small_config())
+    d = codec.config_to_dict(small_config())
     assert d["perception"].pop("map_excludes_target") is True
-    assert ckpt.config_from_dict(d).perception.map_excludes_target is False
-    assert ckpt.config_from_dict(ckpt.config_to_dict(small_config())).perception.map_excludes_target is True
+    assert codec.config_from_dict(d).perception.map_excludes_target is False
+    assert codec.config_from_dict(codec.config_to_dict(small_config())).perception.map_excludes_target is True
 
 
 def test_resume_is_identical(trained, tmp_path):
@@ -110,35 +114,35 @@ def test_resume_is_identical(trained, tmp_path):
     assert int(res.update) == 3 and float(m_res["tracker/grad_norm"]) > 0
 
     # the policy export written beside the checkpoint: the networks alone, equal to the saved ones
-    cfg3, params, meta = ckpt.load_policy(run_dir, check=True)
+    cfg3, params, meta = pe.load_policy(run_dir, check=True)
     assert cfg3 == cfg and meta["update"] == 2
-    for part in ckpt.POLICY_PARTS:
+    for part in runfiles.POLICY_PARTS:
         a_leaves = jax.tree_util.tree_leaves(getattr(alone, part).params)
         b_leaves = jax.tree_util.tree_leaves(params[part])
         assert len(a_leaves) == len(b_leaves) and (a_leaves or part == "predictor")  # KF: no parameters
         for a, b in zip(a_leaves, b_leaves):
             np.testing.assert_array_equal(a, b)
-    assert ckpt.load_trained(run_dir)[2] == 2
+    assert pe.load_trained(run_dir)[2] == 2
     # exported again by the command line, from the checkpoint
     out = os.path.join(str(tmp_path), "exported")
-    assert ckpt.main(["export", run_dir, "--out", out]) == 0
-    again = ckpt.load_policy(out)[1]
+    assert export.main([run_dir, "--out", out]) == 0
+    again = pe.load_policy(out)[1]
     assert jax.tree_util.tree_structure(again) == jax.tree_util.tree_structure(params)
     for a, b in zip(jax.tree_util.tree_leaves(again), jax.tree_util.tree_leaves(params)):
         np.testing.assert_array_equal(a, b)
     # networks that do not fit the export's config are refused with the offending leaf named
     other = dataclasses.replace(cfg, method="rspt")
-    ckpt.export_policy(out, other, alone)
+    pe.export_policy(out, other, alone)
     with pytest.raises(ckpt.CheckpointError, match=r"does not fit its config \(tracker/"):
-        ckpt.load_policy(out, check=True)
+        pe.load_policy(out, check=True)
     with pytest.raises(ckpt.CheckpointError, match="no policy export"):
-        ckpt.load_policy(str(tmp_path / "nowhere"))
+        pe.load_policy(str(tmp_path / "nowhere"))
     # a damaged export in a run dir: load_trained falls back to the checkpoint
-    with open(os.path.join(run_dir, ckpt.POLICY_DIR, ckpt.PARAMS_FILE), "r+b") as fh:
+    with open(os.path.join(run_dir, runfiles.POLICY_DIR, runfiles.PARAMS_FILE), "r+b") as fh:
         fh.truncate(10)
     with pytest.raises(ckpt.CheckpointError, match=r"is corrupt .*export .*run"):
-        ckpt.load_policy(run_dir)
-    _, fallback, update = ckpt.load_trained(run_dir)
+        pe.load_policy(run_dir)
+    _, fallback, update = pe.load_trained(run_dir)
     assert update == 2
     for a, b in zip(jax.tree_util.tree_leaves(fallback["tracker"]), jax.tree_util.tree_leaves(params["tracker"])):
         np.testing.assert_array_equal(a, b)
@@ -152,8 +156,8 @@ def test_resume_is_identical(trained, tmp_path):
     saver.close()
     assert sorted(int(d) for d in os.listdir(os.path.join(run_dir, "checkpoints")) if d.isdigit()) == [3, 4, 5]
     # the export follows every save, and leaves no temporary files
-    assert ckpt.load_policy(run_dir)[2]["update"] == 5
-    assert not [f for f in os.listdir(os.path.join(run_dir, ckpt.POLICY_DIR)) if f.endswith(".tmp")]
+    assert pe.load_policy(run_dir)[2]["update"] == 5
+    assert not [f for f in os.listdir(os.path.join(run_dir, runfiles.POLICY_DIR)) if f.endswith(".tmp")]
 
 
 def test_missing_checkpoint_message(tmp_path):
@@ -224,10 +228,10 @@ def test_cli_rejects_bad_flags_before_compiling(flags, message, tmp_path):
 
 
 def _train_module():
-    spec = importlib.util.spec_from_file_location("train_script", os.path.join(REPO, "train.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """The command train.py runs (its shim's ``main`` is this module's, tested in test_train_cli.py)."""
+    from rspt_jax.control import train_cli
+
+    return train_cli
 
 
 def _main():
@@ -244,7 +248,7 @@ def _main():
     (["--tracker-ppo.num-minibatches", "0"], "--tracker-ppo.num-minibatches must be >= 1, got 0"),
     (["--total-env-steps", "-1"], "--total-env-steps must be >= 1, got -1"),
     (["--small", "--predictor-batch", "0"], "--predictor-batch must be >= 1, got 0"),
-    (["--target-ppo.lr", "nan"], "--target-ppo.lr must be a finite number"),
+    (["--target-ppo.learning-rate", "nan"], "--target-ppo.learning-rate must be a finite number"),
     (["--tracker-ppo.gamma", "1.5"], "--tracker-ppo.gamma must be in (0, 1], got 1.5"),
     (["--perception.localize.detector.miss-rate", "-0.1"], "--perception.localize.detector.miss-rate must be in"),
     (["--env.nav-speed", "1.0", "0.5"], "--env.nav-speed is (min, max)"),
@@ -259,10 +263,10 @@ def test_cli_messages_in_process(flags, message, capsys):
 def test_small_preset_and_overrides():
     from rspt_jax.control import cli
 
-    cfg, run = cli.parse(["--small", "--seed", "3", "--env.family", "garage", "--tracker-ppo.lr", "1e-4",
+    cfg, run = cli.parse(["--small", "--seed", "3", "--env.family", "garage", "--tracker-ppo.learning-rate", "1e-4",
                           "--perception.pose-noise.enabled", "--max-updates", "2"])
     assert (cfg.num_envs, cfg.rollout_steps, cfg.env.camera.height, cfg.seed) == (8, 16, 32, 3)
-    assert cfg.env.family == "garage" and cfg.tracker_ppo.lr == 1e-4 and cfg.perception.pose_noise.enabled
+    assert cfg.env.family == "garage" and cfg.tracker_ppo.learning_rate == 1e-4 and cfg.perception.pose_noise.enabled
     assert run.small and run.max_updates == 2
     assert cfg.total_env_steps == 2_048 and cfg.num_updates == 16
     cli.check(cfg, run, 1)
@@ -271,16 +275,16 @@ def test_small_preset_and_overrides():
 
 
 def test_guards():
-    assert ckpt.nonfinite_metrics({"a": 1.0, "b": float("nan"), "c": float("inf")}) == ["b", "c"]
-    assert ckpt.is_oom(RuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 1GiB"))
-    assert not ckpt.is_oom(RuntimeError("INVALID_ARGUMENT"))
+    assert guards.nonfinite_metrics({"a": 1.0, "b": float("nan"), "c": float("inf")}) == ["b", "c"]
+    assert guards.is_oom(RuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 1GiB"))
+    assert not guards.is_oom(RuntimeError("INVALID_ARGUMENT"))
 
 
 TINY_FLAGS = ["--method", "vist", "--no-adversarial", "--env.target-mode", "navigate",
               "--env.camera.height", "16", "--env.camera.width", "16", "--predictor.kind", "kf",
               "--num-envs", "32", "--rollout-steps", "16", "--predictor-batch", "16",
               *[x for a in ("tracker", "target")
-                for k, v in (("lr", "1e-3"), ("num-epochs", "4"), ("num-minibatches", "4"))
+                for k, v in (("learning-rate", "1e-3"), ("num-epochs", "4"), ("num-minibatches", "4"))
                 for x in (f"--{a}-ppo.{k}", v)]]
 
 
@@ -337,7 +341,7 @@ def test_folders_without_checkpoints_are_never_reused(tmp_path, capsys):
     export = tmp_path / "gpu_rspt"
     shutil.copytree(os.path.join(REPO, "docs", "runs", "gpu_rspt"), export)
     unsaved = tmp_path / "unsaved"
-    ckpt.save_config(str(unsaved), tiny_config())
+    codec.save_config(str(unsaved), tiny_config())
     (unsaved / "metrics.csv").write_text("update,x\n1,0.5\n")
     for d in (export, unsaved):
         before = _files(d)
@@ -416,7 +420,7 @@ def test_kill_9_drill(trained, tmp_path):
     uninterrupted = jax.jit(init)(jax.random.PRNGKey(cfg.seed))
     for _ in range(4):
         uninterrupted, _ = step(uninterrupted)
-    _, params, meta = ckpt.load_policy(str(run_dir))
+    _, params, meta = pe.load_policy(str(run_dir))
     assert meta["update"] == 4
     for part in ("tracker", "target"):
         a, b = jax.tree_util.tree_leaves(getattr(uninterrupted, part).params), jax.tree_util.tree_leaves(params[part])
@@ -448,7 +452,7 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
     capsys.readouterr()
 
     # non-finite values: a resumed run (override accepted) stops before saving; config.json is unchanged
-    monkeypatch.setattr(ckpt, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
+    monkeypatch.setattr(guards, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
     assert mod.main(["--resume", str(run_dir), "--total-env-steps", "99999999", "--no-progress"]) == 4
     err = capsys.readouterr().err
     assert "Resume from the last good checkpoint" in err and f"--resume {run_dir}" in err, err

@@ -10,6 +10,7 @@ import re
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import config_codec as codec
 from rspt_jax.control import cli
 from rspt_jax.control.loop import METHODS, TrainConfig
 
@@ -55,7 +56,7 @@ def test_every_train_flag_has_help(monkeypatch, capsys):
     helps = flag_help(help_text(monkeypatch, capsys))
     # the reading above sees every flag: one per leaf of the config tree, plus the run options
     leaves = [p for p, _ in cli._leaves(TrainConfig())]
-    assert len(helps) > 100 and {"--method", "--tracker-ppo.lr", "--target-net.dist-scale", "--small"} <= set(helps)
+    assert len(helps) > 100 and {"--method", "--tracker-ppo.learning-rate", "--target-net.dist-scale", "--small"} <= set(helps)
     for path in leaves:
         if cli.flag(path) not in DERIVED:
             assert cli.flag(path) in helps, f"{cli.flag(path)} missing from train.py --help"
@@ -94,11 +95,11 @@ COMMITTED = sorted(glob.glob(os.path.join(REPO, "docs", "runs", "*", "config.jso
 def test_committed_run_configs_still_load(path):
     with open(path) as f:
         d = json.load(f)
-    cfg = ckpt.config_from_dict(d)
+    cfg = codec.config_from_dict(d)
     assert cfg.method == d["method"] and cfg.num_envs == d["num_envs"]
-    assert cfg.tracker_ppo.lr == d["tracker_ppo"]["lr"] and cfg.env.family == d["env"]["family"]
+    assert cfg.tracker_ppo.learning_rate == d["tracker_ppo"]["lr"] and cfg.env.family == d["env"]["family"]
     assert (cfg.tracker_net.use_map, cfg.tracker_net.use_pred) == (cfg.use_map, cfg.use_pred)
-    assert ckpt.config_from_dict(json.loads(json.dumps(ckpt.config_to_dict(cfg)))) == cfg
+    assert codec.config_from_dict(json.loads(json.dumps(codec.config_to_dict(cfg)))) == cfg
     # the folder's own loader (a policy export or a run without checkpoints reads config.json)
     assert ckpt.load_config(os.path.dirname(path)) == cfg
 

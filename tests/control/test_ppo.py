@@ -213,7 +213,7 @@ def _bandit_apply(params, obs):
 
 
 def test_ppo_update_bandit_increases_rewarded_action():
-    cfg = PPOConfig(lr=1e-2)
+    cfg = PPOConfig(learning_rate=1e-2)
     params = {"logits": jnp.zeros(4), "v": jnp.zeros(())}
     state = create_train_state(_bandit_apply, params, cfg)
     batch = _bandit_batch(jax.random.PRNGKey(0), params["logits"])
@@ -243,7 +243,7 @@ def test_ppo_update_rejects_uneven_minibatches():
 def test_ppo_update_axis_name_averages_gradients():
     """Two identical shards under a named vmap axis == one unsharded update (full-batch
     minibatches make the shuffle irrelevant); different shards stay synchronised."""
-    cfg = PPOConfig(lr=1e-2, num_epochs=2, num_minibatches=1)
+    cfg = PPOConfig(learning_rate=1e-2, num_epochs=2, num_minibatches=1)
     params = {"logits": jnp.zeros(4), "v": jnp.zeros(())}
     state = create_train_state(_bandit_apply, params, cfg)
     b1 = _bandit_batch(jax.random.PRNGKey(0), params["logits"], T=4, N=8)

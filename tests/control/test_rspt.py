@@ -8,7 +8,6 @@ one the MDN training step or the adversary's PPO update could be deleted with th
 """
 
 import dataclasses
-import importlib.util
 import os
 
 import jax
@@ -17,19 +16,19 @@ import numpy as np
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import policy_export as pe
+from rspt_jax.control import runfiles
 from rspt_jax.control.cli import small_config
 from rspt_jax.control.loop import METHODS, build_system
 from rspt_jax.control.networks import TrackerObs
 from rspt_jax.predict import GMM, as_features
 
-REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
 def _train_main():
-    spec = importlib.util.spec_from_file_location("train_script_rspt", os.path.join(REPO, "train.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.main
+    from rspt_jax.control.train_cli import main
+
+    return main
 
 
 def _changed(a, b) -> bool:
@@ -54,9 +53,9 @@ def test_small_rspt_run_trains_every_part(tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err[-3000:]
     run_dir = str(tmp_path / "small")
     _, first = ckpt.restore(run_dir, step=1)
-    _, params, meta = ckpt.load_policy(run_dir, check=True)
+    _, params, meta = pe.load_policy(run_dir, check=True)
     assert meta["update"] == 2
-    for part in ckpt.POLICY_PARTS:  # update 2 moved every network: tracker PPO, target PPO, MDN NLL step
+    for part in runfiles.POLICY_PARTS:  # update 2 moved every network: tracker PPO, target PPO, MDN NLL step
         assert _changed(getattr(first, part).params, params[part]), f"{part} parameters did not change"
     rows = open(os.path.join(run_dir, "metrics.csv")).read().splitlines()
     header = rows[0].split(",")

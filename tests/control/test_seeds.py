@@ -23,6 +23,9 @@ import numpy as np
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import export
+from rspt_jax.control import policy_export as pe
+from rspt_jax.control import runfiles
 from rspt_jax.control import seeds
 from rspt_jax.control.loop import make_train, validate
 
@@ -134,28 +137,28 @@ def test_train_py_num_seeds_end_to_end_and_resume(runs, tmp_path, capsys):
         assert float(r["env_steps"]) == int(r["update"]) * cfg.steps_per_update
         for name, v in single.items():
             np.testing.assert_allclose(float(r[name]), float(v), rtol=RTOL, atol=ATOL, err_msg=f"{r['seed']} {name}")
-    assert not os.path.exists(os.path.join(run_dir, ckpt.POLICY_DIR))
+    assert not os.path.exists(os.path.join(run_dir, runfiles.POLICY_DIR))
     for k, s in enumerate(seeds.seed_values(cfg)):
         seed_dir = os.path.join(run_dir, f"seed{s}")
         assert any(f.startswith("events.out.tfevents") for f in os.listdir(seed_dir))
         with open(os.path.join(seed_dir, "last_metrics.json")) as f:
             assert json.load(f)["episodes"] >= 0
         # the export is a single-seed one of that seed, equal to the state after 3 updates
-        cfg_k, params, update = ckpt.load_trained(seed_dir)
+        cfg_k, params, update = pe.load_trained(seed_dir)
         assert cfg_k == seeds.seed_config(cfg, k) and update == 3
         _assert_tree_close(_host(seeds.seed_runner(runner, k).tracker.params), _host(params["tracker"]), "export")
-        assert ckpt.load_trained(os.path.join(seed_dir, ckpt.POLICY_DIR))[2] == 3
+        assert pe.load_trained(os.path.join(seed_dir, runfiles.POLICY_DIR))[2] == 3
     # the checkpoint holds both seeds; a damaged export falls back to it
-    with open(os.path.join(run_dir, "seed1", ckpt.POLICY_DIR, ckpt.PARAMS_FILE), "r+b") as fh:
+    with open(os.path.join(run_dir, "seed1", runfiles.POLICY_DIR, runfiles.PARAMS_FILE), "r+b") as fh:
         fh.truncate(10)
-    cfg_1, params_1, _ = ckpt.load_trained(os.path.join(run_dir, "seed1"))
+    cfg_1, params_1, _ = pe.load_trained(os.path.join(run_dir, "seed1"))
     assert cfg_1.seed == 1
     _assert_tree_close(_host(seeds.seed_runner(runner, 1).tracker.params), _host(params_1["tracker"]), "fallback")
-    assert ckpt.main(["export", run_dir]) == 0  # rewrites both exports from the checkpoint
-    assert ckpt.load_policy(os.path.join(run_dir, "seed1"), check=True)[2]["update"] == 3
+    assert export.main([run_dir]) == 0  # rewrites both exports from the checkpoint
+    assert pe.load_policy(os.path.join(run_dir, "seed1"), check=True)[2]["update"] == 3
     # the run directory holds two policies: eval takes each seed's folder, load_trained refuses it
     with pytest.raises(ckpt.CheckpointError, match="several seeds"):
-        ckpt.load_trained(run_dir)
+        pe.load_trained(run_dir)
     from rspt_jax.evaluate import eval_cli, evaluate
 
     assert eval_cli._expand_seeds([run_dir]) == [os.path.join(run_dir, "seed0"), os.path.join(run_dir, "seed1")]
@@ -173,5 +176,4 @@ def test_bench_train_stage_over_seeds(runs, monkeypatch):
     args = BS.BenchArgs(stages=("train",), num_envs=(cfg.num_envs,), steps=cfg.rollout_steps, repeats=1, num_seeds=2)
     row = BS.time_train_stage("train", cfg.num_envs, cfg.env.camera.height, args)
     assert row["num_seeds"] == 2 and row["checksum_finite"] and row["sps_median"] > 0
-    with pytest.raises(SystemExit):
-        B.main(["--num-seeds", "0"])
+    assert B.main(["--num-seeds", "0"]) == 2

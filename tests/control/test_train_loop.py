@@ -21,7 +21,7 @@ WINDOW = 10
 
 def learn_config() -> TrainConfig:
     # == test_checkpoint.tiny_config() (shared compiled program)
-    p = PPOConfig(lr=1e-3, ent_coef=0.01, num_epochs=4, num_minibatches=4)
+    p = PPOConfig(learning_rate=1e-3, ent_coef=0.01, num_epochs=4, num_minibatches=4)
     return TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
                        method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
                        num_envs=32, rollout_steps=16, predictor_batch=16, tracker_ppo=p, target_ppo=p,

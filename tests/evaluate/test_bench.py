@@ -249,9 +249,7 @@ def test_plot_from_bad_input(tmp_path, capsys, content):
     src = tmp_path / "missing.json"
     if content is not None:
         src.write_text(content)
-    with pytest.raises(SystemExit) as e:
-        B.main(["--plot-from", str(src), "--plot", str(tmp_path / "x.png")])
-    assert e.value.code == 2
+    assert B.main(["--plot-from", str(src), "--plot", str(tmp_path / "x.png")]) == 2
     err = capsys.readouterr().err
     assert "--plot-from" in err and ("missing.json" in err or "no rows" in err)
     assert not (tmp_path / "x.png").exists()
@@ -259,11 +257,9 @@ def test_plot_from_bad_input(tmp_path, capsys, content):
 
 def test_plot_flag_errors(tmp_path, capsys):
     src = os.path.join(ROOT, "docs", "bench", "2026-12-13_h100_env.json")
-    with pytest.raises(SystemExit):
-        B.main(["--plot-from", src])
+    assert B.main(["--plot-from", src]) == 2
     assert "needs --plot" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        B.main(["--plot-from", src, "--plot", str(tmp_path / "no" / "dir" / "x.png")])
+    assert B.main(["--plot-from", src, "--plot", str(tmp_path / "no" / "dir" / "x.png")]) == 2
     assert "does not exist" in capsys.readouterr().err
 
 
@@ -272,9 +268,9 @@ def test_set_overrides_reach_the_train_config_and_reject_nonsense():
     from rspt_jax.evaluate.bench_stages import apply_overrides
 
     cfg = apply_overrides(TrainConfig(), ["tracker_net.conv_impl=im2col", "env.substeps=2", "adversarial=false",
-                                          "env.num_box_slots=24", "tracker_ppo.lr=1e-3"])
+                                          "env.num_box_slots=24", "tracker_ppo.learning_rate=1e-3"])
     assert (cfg.tracker_net.conv_impl, cfg.env.substeps, cfg.adversarial) == ("im2col", 2, False)
-    assert (cfg.env.num_box_slots, cfg.tracker_ppo.lr) == (24, 1e-3)
+    assert (cfg.env.num_box_slots, cfg.tracker_ppo.learning_rate) == (24, 1e-3)
     assert TrainConfig().tracker_net.conv_impl == "lax"  # the default is untouched
     for bad, msg in ((["nope=1"], "no field 'nope'"), (["env.substeps=x"], "expected a number"),
                      (["env"], "KEY=VALUE"), (["adversarial=maybe"], "true or false")):

@@ -52,11 +52,11 @@ def test_deployed_tracker_replays_the_simulator_actions():
 def test_from_checkpoint_of_an_export_acts_like_the_runner(tmp_path):
     """A policy export on disk gives the tracker the runner gives: same parameters, same
     actions and logits on the same frames."""
-    from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control import policy_export as pe
     from rspt_jax.sim.camera import intrinsics
 
     runner = tiny_runner()
-    ckpt.export_policy(str(tmp_path / "policy"), POLICY_CFG, runner)
+    pe.export_policy(str(tmp_path / "policy"), POLICY_CFG, runner)
     loaded = DeployedTracker.from_checkpoint(str(tmp_path))
     direct = DeployedTracker.from_runner(POLICY_CFG, runner)
     for a, b in zip(jax.tree_util.tree_leaves(loaded.tracker_params), jax.tree_util.tree_leaves(direct.tracker_params)):

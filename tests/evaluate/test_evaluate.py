@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import runfiles
+from rspt_jax.control.config_codec import save_config
 from rspt_jax.evaluate import eval_cli as EC
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import metrics as M
@@ -152,7 +154,7 @@ def test_policy_of_a_fresh_runner_evaluates():
 def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     runner = tiny_runner()
     run_dir = tmp_path / "tiny_run"
-    ckpt.save_config(str(run_dir), POLICY_CFG)
+    save_config(str(run_dir), POLICY_CFG)
     saver = ckpt.Checkpointer(str(run_dir), POLICY_CFG)
     saver.save(runner)
     saver.close()
@@ -184,21 +186,21 @@ def test_cli_checkpoint_round_trip_and_errors(tmp_path, capsys):
     assert "holds no saved checkpoint" in err(["--checkpoint", str(tmp_path)])
     # the policy export alone (what comes back from a remote GPU) gives the same numbers
     alone = tmp_path / "elsewhere" / "tiny_run"
-    shutil.copytree(run_dir / ckpt.POLICY_DIR, alone / ckpt.POLICY_DIR)
-    assert os.path.getsize(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE) < 2**20
-    rc = EC.main(["--checkpoint", str(alone / ckpt.POLICY_DIR), "--families", FAMILY, "--episodes", "2"])
+    shutil.copytree(run_dir / runfiles.POLICY_DIR, alone / runfiles.POLICY_DIR)
+    assert os.path.getsize(alone / runfiles.POLICY_DIR / runfiles.PARAMS_FILE) < 2**20
+    rc = EC.main(["--checkpoint", str(alone / runfiles.POLICY_DIR), "--families", FAMILY, "--episodes", "2"])
     assert rc == 0 and "| tiny_run |" in capsys.readouterr().out
     assert (alone / "eval" / "eval.json").exists()  # beside the export, not inside it
     cell2 = json.loads((alone / "eval" / "eval.json").read_text())["methods"]["tiny_run"][FAMILY]
     assert cell2 == cell
     # a damaged policy export
-    with open(alone / ckpt.POLICY_DIR / ckpt.PARAMS_FILE, "r+b") as fh:
+    with open(alone / runfiles.POLICY_DIR / runfiles.PARAMS_FILE, "r+b") as fh:
         fh.truncate(10)
     assert "is corrupt" in err(["--checkpoint", str(alone), "--families", FAMILY])
     # checkpoints alone (no export): restored, the same numbers
     bad = tmp_path / "bad_run"
     shutil.copytree(run_dir, bad)
-    shutil.rmtree(bad / ckpt.POLICY_DIR)
+    shutil.rmtree(bad / runfiles.POLICY_DIR)
     assert EC.main(["--checkpoint", str(bad), "--families", FAMILY, "--episodes", "2", "--out", str(tmp_path / "out3")]) == 0
     capsys.readouterr()
     assert json.loads((tmp_path / "out3" / "eval.json").read_text())["methods"]["bad_run"][FAMILY] == cell
