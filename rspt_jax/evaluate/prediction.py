@@ -25,7 +25,6 @@
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -80,7 +79,25 @@ def follower_action(rel_xy: jax.Array, near: float = 1.5, far: float = 2.5,
 # ----------------------------------------------------------------------------- rollouts
 @dataclasses.dataclass(frozen=True)
 class ExperimentConfig:
-    """Sizes of one experiment run (see the CLI flags)."""
+    """Sizes of one experiment run (the command line's flags, :class:`PredictionArgs`).
+
+    Attributes:
+      num_envs: envs rolled out side by side per family.
+      steps: rollout steps per family.
+      train_updates: supervised updates of the MDN-RNN and of the regression.
+      batch: windows per predictor update.
+      camera: depth image side, pixels.
+      train_family: the family the predictors are trained on.
+      families: held-out families (names or .toml paths).
+      history_len: H, past positions fed to the predictors.
+      future_len: F, future positions predicted.
+      kf_meas_std: the Kalman filter's measurement noise, m.
+      kf_accel_std: the Kalman filter's acceleration noise, m/s^2.
+      learning_rate: Adam learning rate of the trained predictors.
+      seed: PRNG seed of the rollouts and the training.
+      eval_chunk: held-out windows per evaluation call (memory only; results do not depend on it).
+      log_every: updates per training log line.
+    """
 
     num_envs: int = 32
     steps: int = 400
@@ -356,33 +373,33 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     return results
 
 
+@dataclasses.dataclass(frozen=True)
+class PredictionArgs(ExperimentConfig):
+    """The experiment's command line: :class:`ExperimentConfig` and where its outputs go.
+
+    Attributes:
+      out_dir: folder of metrics.json.
+      plot: write a figure of held-out frames (MDN vs KF) to this PNG (default: none).
+    """
+
+    out_dir: str = "runs/prediction/"
+    plot: str | None = None
+
+
+PROG = "python -m rspt_jax.evaluate.prediction"
+
+
 def main(argv=None) -> int:
-    d = ExperimentConfig()
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--num-envs", type=int, default=d.num_envs)
-    p.add_argument("--steps", type=int, default=d.steps, help="rollout steps per family")
-    p.add_argument("--train-updates", type=int, default=d.train_updates)
-    p.add_argument("--batch", type=int, default=d.batch, help="windows per predictor update")
-    p.add_argument("--camera", type=int, default=d.camera, help="depth image side, pixels")
-    p.add_argument("--train-family", default=d.train_family)
-    p.add_argument("--families", nargs="+", default=list(d.families), help="held-out families")
-    p.add_argument("--history-len", type=int, default=d.history_len)
-    p.add_argument("--future-len", type=int, default=d.future_len)
-    p.add_argument("--kf-meas-std", type=float, default=d.kf_meas_std)
-    p.add_argument("--kf-accel-std", type=float, default=d.kf_accel_std)
-    p.add_argument("--learning-rate", type=float, default=d.learning_rate)
-    p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--log-every", type=int, default=d.log_every, help="updates per training log line")
-    p.add_argument("--out-dir", default="runs/prediction/")
-    p.add_argument("--plot", default=None, help="write held-out frames (MDN vs KF) here")
-    ns = p.parse_args(argv)
-    cfg = ExperimentConfig(num_envs=ns.num_envs, steps=ns.steps, train_updates=ns.train_updates,
-                           batch=ns.batch, camera=ns.camera, train_family=ns.train_family,
-                           families=tuple(ns.families), history_len=ns.history_len,
-                           future_len=ns.future_len, kf_meas_std=ns.kf_meas_std,
-                           kf_accel_std=ns.kf_accel_std, learning_rate=ns.learning_rate,
-                           seed=ns.seed, log_every=ns.log_every)
+    from rspt_jax.cli_style import UsageError, parse
+
+    try:
+        ns = parse(PredictionArgs, argv, PROG, __doc__)
+        for fam in (ns.train_family, *ns.families):
+            scenes.load_family(fam)  # FamilyError (a ValueError) names the file and field
+    except (UsageError, scenes.FamilyError) as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
+    cfg = ExperimentConfig(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(ExperimentConfig)})
     res = run(cfg, out_dir=ns.out_dir, plot=ns.plot, log=lambda s: print(s, flush=True))
     print(res["markdown"])
     print(f"\nwrote {os.path.join(ns.out_dir, 'metrics.json')} ({res['seconds']} s)")

@@ -26,7 +26,6 @@ Step fractions count each episode's steps up to and including its first ``done``
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import datetime
 import json
@@ -38,6 +37,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from rspt_jax.evaluate.protocols import DEFAULT as DEFAULT_PROTOCOL
 from rspt_jax.sim import scenes
 
 COVERAGE_CELL_M = 0.05  # m, raster cell of the coverage estimate
@@ -260,24 +260,49 @@ def to_markdown(rows: Sequence[SceneStats], protocol: str) -> str:
     return head + body
 
 
+@dataclasses.dataclass(frozen=True)
+class SceneStatsArgs:
+    """Scene statistics of the unseen families under evaluation protocols (one JSON of rows).
+
+    Attributes:
+      protocol: evaluation protocol(s) (rspt_jax.evaluate.protocols).
+      families: unseen family names (each protocol maps a name to its own file).
+      episodes: VT+Rule episodes per family, all traced.
+      layouts: sampled layouts per family for the coverage.
+      seed: base seed (family i uses seed + i, as eval.py).
+      episode_length: override the episode length (default: the config's).
+      camera: square camera size (default 64).
+      out: JSON file to write (rows, command, date, commit).
+    """
+
+    protocol: tuple[str, ...] = (DEFAULT_PROTOCOL,)
+    families: tuple[str, ...] = tuple(scenes.UNSEEN_FAMILIES)
+    episodes: int = 8
+    layouts: int = 64
+    seed: int = 0
+    episode_length: int | None = None
+    camera: int | None = None
+    out: str | None = None
+
+
+PROG = "python -m rspt_jax.evaluate.scene_stats"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from rspt_jax.cli_style import UsageError, parse
     from rspt_jax.evaluate import evaluate as E
     from rspt_jax.evaluate import protocols
 
-    p = argparse.ArgumentParser(prog="python -m rspt_jax.evaluate.scene_stats", description=__doc__.split("\n")[0])
-    p.add_argument("--protocol", nargs="+", default=[protocols.DEFAULT], choices=sorted(protocols.PROTOCOLS),
-                   help="evaluation protocol(s) (rspt_jax.evaluate.protocols)")
-    p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES),
-                   help="unseen family names (each protocol maps a name to its own file)")
-    p.add_argument("--episodes", type=int, default=8, help="VT+Rule episodes per family, all traced")
-    p.add_argument("--layouts", type=int, default=64, help="sampled layouts per family for the coverage")
-    p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i, as eval.py)")
-    p.add_argument("--episode-length", type=int, default=None, help="override the episode length")
-    p.add_argument("--camera", type=int, default=None, help="square camera size (default 64)")
-    p.add_argument("--out", default=None, help="JSON file to write (rows, command, date, commit)")
-    ns = p.parse_args(argv)
-    if ns.episodes < 1 or ns.layouts < 1:
-        p.error("--episodes and --layouts must be >= 1")
+    try:
+        ns = parse(SceneStatsArgs, argv, PROG, " ".join(__doc__.split("\n\n")[0].split()))
+        bad = [p for p in ns.protocol if p not in protocols.PROTOCOLS]
+        if bad:
+            raise UsageError(f"--protocol: unknown {bad[0]!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+        if ns.episodes < 1 or ns.layouts < 1:
+            raise UsageError("--episodes and --layouts must be >= 1")
+    except UsageError as e:
+        print(f"{PROG}: error: {e}", file=sys.stderr)
+        return 2
     from rspt_jax import enable_compilation_cache
 
     enable_compilation_cache()

@@ -48,3 +48,25 @@ def test_rule_results_equal_those_recorded_before():
     for leaf in jax.tree_util.tree_leaves(res.trace):
         h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
     assert h.hexdigest() == "401ab6063bf005b616b610706fbc21db938d47dfbd9aa3e4c4b79c8d9ea233f0"
+
+
+def test_viz_rollout_is_the_evaluation_rollout(monkeypatch, tmp_path):
+    """viz's GIF is drawn from the evaluation rollout of a baseline (the sensing environment's
+    step), not from a loop of its own."""
+    import imageio.v2 as imageio
+
+    from rspt_jax.evaluate import viz
+
+    calls = []
+    real = E.evaluate_family
+
+    def spy(method, family, episodes, seed_index, **kw):
+        res = real(method, family, episodes, seed_index, **kw)
+        calls.append((method.kind, family, episodes, kw.get("record"), int(np.asarray(res.stats.length)[0])))
+        return res
+
+    monkeypatch.setattr(E, "evaluate_family", spy)
+    out = viz.rollout_gif(str(tmp_path / "r.gif"), family="garage", steps=6, size=16, every=2, method="planner")
+    (kind, family, episodes, record, length), = calls
+    assert (kind, family, episodes, record) == ("planner", "garage", 1, 1) and 1 <= length <= 6
+    assert len(imageio.mimread(out)) == (length + 1) // 2

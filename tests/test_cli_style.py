@@ -1,0 +1,142 @@
+"""One command-line style (rspt_jax/cli_style.py): every command parses a documented dataclass
+with tyro, documents each flag in --help, keeps its flag spellings (README, BENCHMARKS.md,
+RESULTS.md, docs/gpu/*.sh, docs/protocol call them) and answers a bad command line with exit 2
+and one line ``<prog>: error: ...``. Nothing here compiles."""
+
+import os
+import re
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from rspt_jax import cli_style
+from rspt_jax.control import export
+from rspt_jax.evaluate import bench, prediction, scene_stats, viz
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+
+# (main, argv that must parse, prog) per command; the argv are those of the docs and scripts
+COMMANDS = {
+    "bench": (bench.main, ["--stages", "train", "brax_ppo", "--num-envs", "2048", "--depth-sizes", "64", "--steps",
+                           "32", "--casters", "general", "prism", "--no-floors", "--set", "env.substeps=2",
+                           "tracker_net.conv_impl=im2col", "--num-seeds", "3", "--json", "x.json", "--profile", "p",
+                           "--predictor", "mdn", "regression", "--max-geom-pairs", "4", "8", "-1", "--substeps", "1",
+                           "2", "4", "--repeats", "2", "--predictor-batch", "64", "--predictor-updates", "2"],
+              bench.PROG),
+    "prediction": (prediction.main, ["--num-envs", "16", "--steps", "250", "--train-updates", "300", "--batch", "128",
+                                     "--out-dir", "runs/prediction/", "--plot", "docs/prediction.png",
+                                     "--families", "urban_city", "garage", "--learning-rate", "1e-3"], prediction.PROG),
+    "scene_stats": (scene_stats.main, ["--protocol", "open_v1", "cluttered_v2", "--episodes", "8", "--layouts", "64",
+                                       "--out", "stats.json", "--families", "garage", "garden"], scene_stats.PROG),
+    "export": (export.main, ["runs/x", "--step", "4", "--out", "DIR"], export.PROG),
+}
+PARSERS = {"bench": (bench.parse_args, None), "prediction": (None, prediction.PredictionArgs),
+           "scene_stats": (None, scene_stats.SceneStatsArgs), "export": (None, export.ExportArgs)}
+
+
+def _flag_helps(text: str) -> dict[str, str]:
+    """{flag: help} of tyro's --help (one column at COLUMNS=80; see tests/control/test_cli_help.py)."""
+    out, current = {}, None
+    for raw in text.splitlines():
+        body = raw.strip().strip("│").strip()
+        m = re.match(r"(--[a-z][a-z0-9.-]*)(?:, --[a-z0-9.-]+)?(?: [A-Z{\[][^ ]*)*\s*(.*)", body)
+        if m:
+            current = m.group(1)
+            out[current] = m.group(2)
+        elif current and body and not body.startswith(("╭", "╰", "-h")):
+            out[current] += " " + body
+        else:
+            current = None
+    return {k: re.sub(r"\(default: [^)]*\)", "", v).strip() for k, v in out.items()}
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_help_documents_every_flag(name, monkeypatch, capsys):
+    monkeypatch.setenv("COLUMNS", "80")
+    main, _, prog = COMMANDS[name]
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    text = capsys.readouterr().out
+    assert text.startswith(f"usage: {prog}")
+    helps = _flag_helps(text)
+    assert len(helps) >= 2, text
+    assert not [k for k, v in helps.items() if not v], helps
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_documented_command_lines_parse(name):
+    fn, cls = PARSERS[name]
+    argv = COMMANDS[name][1]
+    ns = fn(argv) if fn is not None else cli_style.parse(cls, argv, COMMANDS[name][2])
+    if name == "bench":
+        assert ns.sets == ("env.substeps=2", "tracker_net.conv_impl=im2col") and not ns.floors
+        assert ns.stages == ("train", "brax_ppo") and ns.max_geom_pairs == (4, 8, -1)
+    if name == "prediction":
+        assert ns.families == ("urban_city", "garage") and ns.learning_rate == 1e-3 and ns.plot == "docs/prediction.png"
+    if name == "scene_stats":
+        assert ns.protocol == ("open_v1", "cluttered_v2") and ns.layouts == 64
+    if name == "export":
+        assert (ns.run_dir, ns.step, ns.out) == ("runs/x", 4, "DIR")
+
+
+@pytest.mark.parametrize("name, argv, message", [
+    ("bench", ["--bogus"], "Unrecognized options: --bogus"),
+    ("bench", ["--steps", "x"], "--steps"),
+    ("bench", ["--stages", "nope"], "--stages: unknown 'nope'"),
+    ("bench", ["--set", "nope=1"], "no field 'nope'"),
+    ("prediction", ["--num-envs", "many"], "--num-envs"),
+    ("scene_stats", ["--protocol", "v9"], "--protocol: unknown 'v9'"),
+    ("scene_stats", ["--episodes", "0"], "--episodes and --layouts must be >= 1"),
+    ("export", [], "RUN_DIR"),
+    ("export", ["r", "--step", "last"], "--step"),
+])
+def test_bad_command_lines_give_one_line(name, argv, message, capsys):
+    main, _, prog = COMMANDS[name]
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], captured.err
+    assert lines[0].startswith(("export: error:", f"{prog}: error:")), lines
+    assert "╭" not in captured.err and captured.out == ""
+
+
+def test_viz_commands(monkeypatch, capsys, tmp_path):
+    monkeypatch.setenv("COLUMNS", "80")
+    for sub in ("scenes", "rollout", "curve"):
+        with pytest.raises(SystemExit) as e:
+            viz.main([sub, "--help"])
+        assert e.value.code == 0
+        helps = _flag_helps(capsys.readouterr().out)
+        assert "--out" in helps and not [k for k, v in helps.items() if not v], helps
+    assert viz.main(["rollout", "--method", "policy"]) == 2
+    assert viz.main(["curve", str(tmp_path)]) == 2  # no metrics.csv: one line, no traceback
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(ln.startswith("python -m rspt_jax.evaluate.viz: error:") for ln in err), err
+
+
+def test_console_scripts_point_at_callables():
+    with open(os.path.join(REPO, "pyproject.toml"), "rb") as f:
+        scripts = tomllib.load(f)["project"]["scripts"]
+    assert {"rspt-train", "rspt-eval", "rspt-bench", "rspt-export"} <= set(scripts)
+    import importlib
+
+    for name, target in scripts.items():
+        mod, func = target.split(":")
+        assert callable(getattr(importlib.import_module(mod), func)), name
+
+
+def test_train_and_eval_shims_run_the_package_commands():
+    """train.py / eval.py of the checkout are shims: the same --help as the package's commands."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu", COLUMNS="80")
+    for shim, module in (("train.py", "rspt_jax.control.train_cli"), ("eval.py", "rspt_jax.evaluate.eval_cli")):
+        a = subprocess.run([sys.executable, os.path.join(REPO, shim), "--help"], capture_output=True, text=True,
+                           env=env, cwd=REPO, timeout=120)
+        b = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, env=env,
+                           cwd=REPO, timeout=120)
+        assert a.returncode == b.returncode == 0, (a.stderr, b.stderr)
+        same = [" ".join(x.stdout.replace(f"python -m {module}", shim).split()) for x in (a, b)]
+        assert same[0] == same[1]  # (argparse wraps by the length of the name)
+        assert a.stdout.startswith(f"usage: {shim}"), a.stdout[:200]
