@@ -14,6 +14,7 @@ import pytest
 from rspt_jax import cli_style
 from rspt_jax.control import export
 from rspt_jax.evaluate import bench, prediction, scene_stats, viz
+from rspt_jax.evaluate import eval_cli
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 
@@ -31,9 +32,13 @@ COMMANDS = {
     "scene_stats": (scene_stats.main, ["--protocol", "open_v1", "cluttered_v2", "--episodes", "8", "--layouts", "64",
                                        "--out", "stats.json", "--families", "garage", "garden"], scene_stats.PROG),
     "export": (export.main, ["runs/x", "--step", "4", "--out", "DIR"], export.PROG),
+    "eval": (eval_cli.main, ["--checkpoint", "runs/a", "runs/b", "--families", "garage", "x.toml", "--seed", "2",
+                             "--noise-table", "--render", "2", "--episodes", "50", "--out", "DIR", "--protocol",
+                             "cluttered_v2", "--episode-length", "20", "--sample"], "eval.py"),
 }
 PARSERS = {"bench": (bench.parse_args, None), "prediction": (None, prediction.PredictionArgs),
-           "scene_stats": (None, scene_stats.SceneStatsArgs), "export": (None, export.ExportArgs)}
+           "scene_stats": (None, scene_stats.SceneStatsArgs), "export": (None, export.ExportArgs),
+           "eval": (eval_cli.parse_args, None)}
 
 
 def _flag_helps(text: str) -> dict[str, str]:
@@ -80,6 +85,12 @@ def test_documented_command_lines_parse(name):
         assert ns.protocol == ("open_v1", "cluttered_v2") and ns.layouts == 64
     if name == "export":
         assert (ns.run_dir, ns.step, ns.out) == ("runs/x", 4, "DIR")
+    if name == "eval":
+        assert ns.checkpoint == ("runs/a", "runs/b") and ns.noise_table and ns.sample and not ns.depth_noise
+        assert (ns.render, ns.episode_length, ns.protocol) == (2, 20, "cluttered_v2")
+        merged = eval_cli.parse_args(["--merge", "a/eval.json", "b/eval.json", "--out", "DIR"])
+        assert merged.merge == ("a/eval.json", "b/eval.json")
+        assert eval_cli.parse_args(["--method", "rule", "planner", "--depth-noise"]).method == ("rule", "planner")
 
 
 @pytest.mark.parametrize("name, argv, message", [
@@ -92,6 +103,9 @@ def test_documented_command_lines_parse(name):
     ("scene_stats", ["--episodes", "0"], "--episodes and --layouts must be >= 1"),
     ("export", [], "RUN_DIR"),
     ("export", ["r", "--step", "last"], "--step"),
+    ("eval", ["--bogus"], "Unrecognized options: --bogus"),
+    ("eval", ["--episodes", "many"], "--episodes"),
+    ("eval", ["--method", "rule", "--protocol", "v9"], "--protocol: unknown 'v9'"),
 ])
 def test_bad_command_lines_give_one_line(name, argv, message, capsys):
     main, _, prog = COMMANDS[name]

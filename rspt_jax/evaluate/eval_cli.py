@@ -8,12 +8,15 @@ and files it writes (the library it drives is :mod:`rspt_jax.evaluate.evaluate`)
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
 from collections.abc import Sequence
+from typing import Annotated
 
+import tyro
+
+from rspt_jax.cli_style import UsageError, parse
 from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
@@ -38,42 +41,56 @@ from rspt_jax.sim.env import resolve_slots
 
 
 # ----------------------------------------------------------------------------- command line
-class UsageError(ValueError):
-    """A bad command line: exit 2 with one line."""
+@dataclasses.dataclass
+class EvalArgs:
+    """Headless evaluation on the unseen scene families (AR/EL/SR).
+
+    Attributes:
+      checkpoint: run directories written by train.py (runs/<name>) or their policy/ exports; one
+        table row each (a multi-seed run: one row per seed).
+      method: baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with a
+        checkpoint an optional check of the run's method (rspt, vist, vist_rs, vist_pt).
+      families: family names or paths of family .toml files (default: the six unseen).
+      protocol: evaluation protocol (rspt_jax.evaluate.protocols), open_v1 or cluttered_v2: the
+        family files, the target and the detector.
+      episodes: episodes per family (envs run side by side).
+      seed: base seed (family i uses seed + i).
+      episode_length: override the config's episode length.
+      depth_noise: ICL-NUIM depth noise on.
+      pose_noise: Gaussian pose noise on.
+      noise_table: rows clean / depth / pose / depth+pose (Table 4).
+      sample: sample the policy's actions (default greedy argmax).
+      render: GIFs of N episodes per family + SR plot.
+      camera: baselines only: square camera size in pixels (default 64).
+      out: output folder (default: RUN_DIR/eval, or runs/eval for baselines).
+      merge: evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family on
+        one GPU, so that the compiles run in parallel) into one table in the --out folder (their
+        families and episodes, whatever --families / --episodes say).
+    """
+
+    checkpoint: Annotated[tuple[str, ...], tyro.conf.arg(metavar="RUN_DIR [RUN_DIR ...]")] = ()
+    method: Annotated[tuple[str, ...], tyro.conf.arg(metavar="M [M ...]")] = ()
+    families: Annotated[tuple[str, ...], tyro.conf.arg(metavar="F [F ...]")] = tuple(scenes.UNSEEN_FAMILIES)
+    protocol: str = protocols.DEFAULT
+    episodes: int = 50
+    seed: int = 0
+    episode_length: Annotated[int | None, tyro.conf.arg(metavar="STEPS")] = None
+    depth_noise: bool = False
+    pose_noise: bool = False
+    noise_table: bool = False
+    sample: bool = False
+    render: Annotated[int, tyro.conf.arg(metavar="N")] = 0
+    camera: Annotated[int | None, tyro.conf.arg(metavar="PX")] = None
+    out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
+    merge: Annotated[tuple[str, ...], tyro.conf.arg(metavar="JSON [JSON ...]")] = ()
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise UsageError(f"{message} (see python eval.py --help)")
-
-
-def build_parser(prog: str = "eval.py") -> argparse.ArgumentParser:
-    p = _Parser(prog=prog, description="Headless evaluation on the unseen scene families (AR/EL/SR).")
-    p.add_argument("--checkpoint", nargs="+", default=[], metavar="RUN_DIR",
-                   help="run directories written by train.py (runs/<name>); one table row each")
-    p.add_argument("--method", nargs="+", default=[], metavar="M",
-                   help="baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with "
-                        f"--checkpoint an optional check of the run's method ({', '.join(loop.METHODS)})")
-    p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES), metavar="F",
-                   help="family names or paths of family .toml files (default: the six unseen)")
-    p.add_argument("--protocol", default=protocols.DEFAULT, choices=sorted(protocols.PROTOCOLS),
-                   help="evaluation protocol (rspt_jax.evaluate.protocols): family files, target, detector")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per family (envs run side by side)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i)")
-    p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
-    p.add_argument("--depth-noise", action="store_true", help="ICL-NUIM depth noise on")
-    p.add_argument("--pose-noise", action="store_true", help="Gaussian pose noise on")
-    p.add_argument("--noise-table", action="store_true", help="rows clean / depth / pose / depth+pose (Table 4)")
-    p.add_argument("--sample", action="store_true", help="sample the policy's actions (default greedy argmax)")
-    p.add_argument("--render", type=int, default=0, metavar="N", help="GIFs of N episodes per family + SR plot")
-    p.add_argument("--camera", type=int, default=None, metavar="PX",
-                   help="baselines only: square camera size (default 64)")
-    p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/eval, or runs/eval for baselines)")
-    p.add_argument("--merge", nargs="+", default=[], metavar="JSON",
-                   help="evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family "
-                        "on one GPU, so that the compiles run in parallel) into one table in --out "
-                        "(their families and episodes, whatever --families / --episodes say)")
-    return p
+def parse_args(argv: Sequence[str] | None = None, prog: str = "eval.py") -> EvalArgs:
+    """The command line as :class:`EvalArgs`; UsageError (one line) for a bad one."""
+    ns = parse(EvalArgs, argv, prog, "Headless evaluation on the unseen scene families (AR/EL/SR).")
+    if ns.protocol not in protocols.PROTOCOLS:
+        raise UsageError(f"--protocol: unknown {ns.protocol!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+    return ns
 
 
 def merge(ns, log=print) -> dict:
@@ -261,7 +278,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "eval.py") -> int:
     from rspt_jax.control.runfiles import CheckpointError
 
     try:
-        ns = build_parser(prog).parse_args(argv)
+        ns = parse_args(argv, prog)
         if ns.merge:
             merge(ns)
             return 0

@@ -35,7 +35,7 @@ def test_open_v1_is_the_old_evaluation():
                                   adversarial=False)
         assert E.eval_config(cfg, fam) == old
         assert protocols.of_family(fam).name == "open_v1"
-    assert EC.build_parser().parse_args(["--method", "rule"]).protocol == "open_v1"
+    assert EC.parse_args(["--method", "rule"]).protocol == "open_v1"
 
 
 def test_cluttered_v2_config_through_eval_config_only():
