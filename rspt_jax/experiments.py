@@ -379,8 +379,9 @@ def _run_process(cmd: list, timeout_s: float) -> int:
 
 
 def train_command(plan: Plan, run: str, state: str) -> list:
-    """The train.py command line that starts or continues ``run``."""
-    base = [sys.executable, os.path.join(_repo_root(), "train.py")]
+    """The train.py command line that starts or continues ``run`` (train.py's command from the
+    package, ``python -m rspt_jax.control.train_cli``, so an installed wheel drives it too)."""
+    base = [sys.executable, "-m", "rspt_jax.control.train_cli"]
     common = ["--no-progress", "--log-every", "10"]
     if state == "partial":
         return base + ["--resume", run_dir(plan.out, run)] + common
@@ -393,10 +394,6 @@ def cell_command(plan: Plan, row: Row, family: str) -> list:
     cmd = [sys.executable, "-m", "rspt_jax.experiments", "cell", "--out", plan.out, "--row", row.key,
            "--family", family, "--episodes", str(plan.episodes), "--protocol", plan.protocol]
     return cmd + (["--episode-length", str(plan.episode_length)] if plan.episode_length else [])
-
-
-def _repo_root() -> str:
-    return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None = None,

@@ -135,12 +135,13 @@ def test_train_command_is_a_valid_train_py_command_line(tmp_path):
     plan = X.Plan(out=str(tmp_path), seeds=3, num_envs=128, total_env_steps=10_000)
     for run in X.RUNS:
         cmd = X.train_command(plan, run, "new")
-        cfg, run_args = cli.parse(cmd[2:])
+        assert cmd[1:3] == ["-m", "rspt_jax.control.train_cli"]
+        cfg, run_args = cli.parse(cmd[3:])
         cli.check(cfg, run_args, 1)
         assert cfg.num_seeds == 3 and cfg.num_envs == 128 and run_args.name == run
         assert run_args.runs_dir == os.path.join(str(tmp_path), "runs")
-    assert cli.parse(X.train_command(plan, "rspt_kf", "new")[2:])[0].predictor.kind == "kf"
-    gt = cli.parse(X.train_command(plan, "rspt_gt", "new")[2:])[0]
+    assert cli.parse(X.train_command(plan, "rspt_kf", "new")[3:])[0].predictor.kind == "kf"
+    gt = cli.parse(X.train_command(plan, "rspt_gt", "new")[3:])[0]
     assert gt.gt_target and gt.gt_occlusion
 
 

@@ -46,8 +46,8 @@ class PPOConfig:
         PureJaxRL, brax).
       ent_coef: entropy bonus coefficient (default 0.01; AD-VAT+ A3C entropy weight 0.01,
         PureJaxRL).
-      learning_rate: Adam learning rate (default 3e-4; PureJaxRL/brax). Saved configs and
-        flags of older versions spell it ``lr`` (still read: ``config_codec.LEGACY_RENAMES``).
+      learning_rate: Adam learning rate (default 3e-4; PureJaxRL/brax); ``lr`` in older configs
+        and flags, still read.
       max_grad_norm: global gradient-norm clip (default 0.5; PureJaxRL).
       num_epochs: passes over the rollout per update (default 4; PureJaxRL).
       num_minibatches: minibatches per epoch; must divide the number of transitions
