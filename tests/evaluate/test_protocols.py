@@ -94,4 +94,4 @@ def test_eval_cli_protocol_errors(capsys):
     assert EC.main(["--method", "rule", "--protocol", "cluttered_v2", "--families", "nope"]) == 2
     assert "no family 'nope'" in capsys.readouterr().err
     assert EC.main(["--method", "rule", "--protocol", "bogus"]) == 2
-    assert "invalid choice: 'bogus'" in capsys.readouterr().err
+    assert "--protocol: unknown 'bogus'" in capsys.readouterr().err
