@@ -154,3 +154,12 @@ def test_train_and_eval_shims_run_the_package_commands():
         same = [" ".join(x.stdout.replace(f"python -m {module}", shim).split()) for x in (a, b)]
         assert same[0] == same[1]  # (argparse wraps by the length of the name)
         assert a.stdout.startswith(f"usage: {shim}"), a.stdout[:200]
+
+
+def test_old_export_spelling_still_runs(tmp_path):
+    """``python -m rspt_jax.control.checkpoint export RUN_DIR`` (the README's spelling before the split)
+    is the export command."""
+    out = subprocess.run([sys.executable, "-m", "rspt_jax.control.checkpoint", "export", str(tmp_path / "none")],
+                         capture_output=True, text=True, cwd=REPO, env=dict(os.environ, JAX_PLATFORMS="cpu"),
+                         timeout=120)
+    assert out.returncode == 2 and out.stderr.startswith("export: error: no checkpoints in"), out.stderr
