@@ -41,7 +41,6 @@ folder holds one protocol.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import os
@@ -50,8 +49,10 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
+from typing import Annotated, Union
 
 import numpy as np
+import tyro
 
 #: the default evaluation protocol of the cells (see the module docstring)
 PROTOCOL = "open_v1"
@@ -482,53 +483,133 @@ def _row_by_key(key: str) -> Row:
     raise SystemExit(f"experiments: error: unknown row {key!r}; rows: {', '.join(r.key for r in ROWS)}")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from rspt_jax.evaluate import protocols
-    from rspt_jax.sim import scenes
+def _unseen_families() -> tuple[str, ...]:
+    from rspt_jax.sim import scenes  # imports JAX: only when the command line is parsed
 
-    p = argparse.ArgumentParser(prog="python -m rspt_jax.experiments", description=__doc__.split("\n\n")[0])
-    sub = p.add_subparsers(dest="cmd", required=True)
-    for name, help_ in (("paper", "train and evaluate what the budget allows, then write the tables"),
-                        ("status", "what is done and what is left"), ("tables", "write the tables from the cells"),
-                        ("cell", "evaluate one (row, family) cell (the paper command runs these)")):
-        s = sub.add_parser(name, help=help_)
-        s.add_argument("--out", required=True, help="experiment folder (runs/, cells/, paper_tables.*)")
-        s.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES),
-                       help="families of the tables (default: the six unseen)")
-        s.add_argument("--episodes", type=int, default=50, help="episodes per family and seed")
-        s.add_argument("--episode-length", type=int, default=None, help="override the episode length (tests)")
-        s.add_argument("--protocol", default=PROTOCOL, choices=sorted(protocols.PROTOCOLS),
-                       help="evaluation protocol (rspt_jax.evaluate.protocols); one per --out folder")
-        if name == "paper":
-            s.add_argument("--seeds", type=int, default=3, help="training seeds per trained row")
-            s.add_argument("--num-envs", type=int, default=2048, help="envs per seed")
-            s.add_argument("--total-env-steps", type=int, default=24_000_000, help="env steps per seed")
-            s.add_argument("--budget", type=float, default=540.0, help="seconds this call may take")
-            s.add_argument("--jobs", type=int, default=6, help="evaluation processes at a time")
-            s.add_argument("--tables", nargs="+", default=list(TABLES), choices=list(TABLES))
-            s.add_argument("--train-extra", nargs=argparse.REMAINDER, default=[],
-                           help="further train.py flags for every run (last on the line)")
-        if name == "cell":
-            s.add_argument("--row", required=True, help="row key (see `status`)")
-            s.add_argument("--family", required=True)
-    return p
+    return tuple(scenes.UNSEEN_FAMILIES)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class CommonArgs:
+    """Options every subcommand takes.
+
+    Attributes:
+      out: experiment folder (runs/, cells/, paper_tables.*).
+      families: families of the tables (default: the six unseen).
+      episodes: episodes per family and seed.
+      episode_length: override the episode length (tests).
+      protocol: evaluation protocol (rspt_jax.evaluate.protocols); one per --out folder.
+    """
+
+    out: Annotated[str, tyro.conf.arg(metavar="DIR")]
+    families: tuple[str, ...] = dataclasses.field(default_factory=_unseen_families)
+    episodes: int = 50
+    episode_length: Annotated[int | None, tyro.conf.arg(metavar="STEPS")] = None
+    protocol: str = PROTOCOL
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PaperArgs(CommonArgs):
+    """Train and evaluate what the budget allows, then write the tables.
+
+    Attributes:
+      seeds: training seeds per trained row.
+      num_envs: envs per seed.
+      total_env_steps: env steps per seed.
+      budget: seconds this call may take.
+      jobs: evaluation processes at a time.
+      tables: the tables to fill (table1 ... table4).
+      train_extra: further train.py flags for every run (last on the line: everything after it).
+    """
+
+    seeds: int = 3
+    num_envs: int = 2048
+    total_env_steps: int = 24_000_000
+    budget: float = 540.0
+    jobs: int = 6
+    tables: tuple[str, ...] = tuple(TABLES)
+    train_extra: Annotated[tuple[str, ...], tyro.conf.arg(metavar="FLAG ...")] = ()
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class StatusArgs(CommonArgs):
+    """What is done and what is left."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TablesArgs(CommonArgs):
+    """Write the tables from the cells."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class CellArgs(CommonArgs):
+    """Evaluate one (row, family) cell (the paper command runs these).
+
+    Attributes:
+      row: row key (see `status`).
+      family: the family of the cell.
+    """
+
+    row: str
+    family: str
+
+
+#: the command line: one subcommand each
+Command = Union[Annotated[PaperArgs, tyro.conf.subcommand("paper")],
+                Annotated[StatusArgs, tyro.conf.subcommand("status")],
+                Annotated[TablesArgs, tyro.conf.subcommand("tables")],
+                Annotated[CellArgs, tyro.conf.subcommand("cell")]]
+
+
+PROG = "python -m rspt_jax.experiments"
+
+
+def parse_args(argv: Sequence[str] | None = None):
+    """The command line as a :data:`Command` (:class:`PaperArgs`, :class:`StatusArgs`, :class:`TablesArgs`, :class:`CellArgs`);
+    UsageError (one line) for a bad one. ``--train-extra`` takes the rest of the line as it is."""
+    from rspt_jax.cli_style import UsageError, parse
+    from rspt_jax.evaluate import protocols
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra: list[str] = []
+    if "--train-extra" in argv:
+        i = argv.index("--train-extra")
+        argv, extra = argv[:i], argv[i + 1:]
+    ns = parse(Command, argv, PROG, __doc__.split("\n\n")[0])
+    if extra:
+        if not hasattr(ns, "train_extra"):
+            raise UsageError("--train-extra belongs to the paper subcommand")
+        ns = dataclasses.replace(ns, train_extra=tuple(extra))
+    if ns.protocol not in protocols.PROTOCOLS:
+        raise UsageError(f"--protocol: unknown {ns.protocol!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+    bad = [t for t in getattr(ns, "tables", ()) if t not in TABLES]
+    if bad:
+        raise UsageError(f"--tables: unknown {bad[0]!r} (choose from {', '.join(TABLES)})")
+    return ns
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ns = build_parser().parse_args(argv)
+    from rspt_jax.cli_style import UsageError
+
+    try:
+        ns = parse_args(argv)
+    except UsageError as e:
+        print(f"experiments: error: {e}", file=sys.stderr)
+        return 2
+    cmd = type(ns).__name__.removesuffix("Args").lower()
     if ns.episodes < 1:
         print("experiments: error: --episodes must be >= 1", file=sys.stderr)
         return 2
-    if ns.cmd == "cell":
+    if cmd == "cell":
         from rspt_jax import enable_compilation_cache
 
         enable_compilation_cache()
         evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, ns.episodes, ns.episode_length, ns.protocol)
         return 0
-    if ns.cmd == "status":
+    if cmd == "status":
         print("\n".join(status(ns.out, ns.families)))
         return 0
-    if ns.cmd == "tables":
+    if cmd == "tables":
         print(markdown(tables(ns.out, ns.families, protocol=ns.protocol)))
         return 0
     if ns.seeds < 1 or ns.num_envs < 1 or ns.total_env_steps < 1 or ns.jobs < 1 or ns.budget <= 0:

@@ -12,6 +12,7 @@ import tomllib
 import pytest
 
 from rspt_jax import cli_style
+from rspt_jax import experiments as X
 from rspt_jax.control import export
 from rspt_jax.evaluate import bench, prediction, scene_stats, viz
 from rspt_jax.evaluate import eval_cli
@@ -35,10 +36,13 @@ COMMANDS = {
     "eval": (eval_cli.main, ["--checkpoint", "runs/a", "runs/b", "--families", "garage", "x.toml", "--seed", "2",
                              "--noise-table", "--render", "2", "--episodes", "50", "--out", "DIR", "--protocol",
                              "cluttered_v2", "--episode-length", "20", "--sample"], "eval.py"),
+    "experiments": (X.main, ["paper", "--out", "runs/paper", "--budget", "540", "--seeds", "3", "--jobs", "2",
+                             "--tables", "table1", "table4", "--train-extra", "--tracker-ppo.lr", "1e-4",
+                             "--no-adversarial"], X.PROG),
 }
 PARSERS = {"bench": (bench.parse_args, None), "prediction": (None, prediction.PredictionArgs),
            "scene_stats": (None, scene_stats.SceneStatsArgs), "export": (None, export.ExportArgs),
-           "eval": (eval_cli.parse_args, None)}
+           "eval": (eval_cli.parse_args, None), "experiments": (X.parse_args, None)}
 
 
 def _flag_helps(text: str) -> dict[str, str]:
@@ -61,11 +65,12 @@ def _flag_helps(text: str) -> dict[str, str]:
 def test_help_documents_every_flag(name, monkeypatch, capsys):
     monkeypatch.setenv("COLUMNS", "80")
     main, _, prog = COMMANDS[name]
+    sub = ["paper"] if name == "experiments" else []  # its flags are its subcommands'
     with pytest.raises(SystemExit) as e:
-        main(["--help"])
+        main([*sub, "--help"])
     assert e.value.code == 0
     text = capsys.readouterr().out
-    assert text.startswith(f"usage: {prog}")
+    assert text.startswith(" ".join(["usage:", prog, *sub]))
     helps = _flag_helps(text)
     assert len(helps) >= 2, text
     assert not [k for k, v in helps.items() if not v], helps
@@ -85,6 +90,13 @@ def test_documented_command_lines_parse(name):
         assert ns.protocol == ("open_v1", "cluttered_v2") and ns.layouts == 64
     if name == "export":
         assert (ns.run_dir, ns.step, ns.out) == ("runs/x", 4, "DIR")
+    if name == "experiments":
+        assert isinstance(ns, X.PaperArgs) and ns.tables == ("table1", "table4") and ns.budget == 540.0
+        assert ns.train_extra == ("--tracker-ppo.lr", "1e-4", "--no-adversarial")  # the rest of the line, as it is
+        plan = X.Plan(out="o", seeds=1, num_envs=8, total_env_steps=64, episode_length=20)
+        cell = X.parse_args(X.cell_command(plan, X.ROWS[0], "garage")[3:])
+        assert isinstance(cell, X.CellArgs) and (cell.row, cell.family, cell.episode_length) == (X.ROWS[0].key,
+                                                                                                "garage", 20)
     if name == "eval":
         assert ns.checkpoint == ("runs/a", "runs/b") and ns.noise_table and ns.sample and not ns.depth_noise
         assert (ns.render, ns.episode_length, ns.protocol) == (2, 20, "cluttered_v2")
@@ -104,6 +116,9 @@ def test_documented_command_lines_parse(name):
     ("export", [], "RUN_DIR"),
     ("export", ["r", "--step", "last"], "--step"),
     ("eval", ["--bogus"], "Unrecognized options: --bogus"),
+    ("experiments", ["status"], "--out"),
+    ("experiments", ["paper", "--out", "o", "--tables", "t9"], "--tables: unknown 't9'"),
+    ("experiments", ["status", "--out", "o", "--train-extra", "--x"], "--train-extra belongs to the paper"),
     ("eval", ["--episodes", "many"], "--episodes"),
     ("eval", ["--method", "rule", "--protocol", "v9"], "--protocol: unknown 'v9'"),
 ])
@@ -113,7 +128,7 @@ def test_bad_command_lines_give_one_line(name, argv, message, capsys):
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], captured.err
-    assert lines[0].startswith(("export: error:", f"{prog}: error:")), lines
+    assert lines[0].startswith(("export: error:", "experiments: error:", f"{prog}: error:")), lines
     assert "╭" not in captured.err and captured.out == ""
 
 
