@@ -178,3 +178,13 @@ def test_old_export_spelling_still_runs(tmp_path):
                          capture_output=True, text=True, cwd=REPO, env=dict(os.environ, JAX_PLATFORMS="cpu"),
                          timeout=120)
     assert out.returncode == 2 and out.stderr.startswith("export: error: no checkpoints in"), out.stderr
+
+
+@pytest.mark.parametrize("argv, message", [(["--bogus", "1"], "Unrecognized options: --bogus"),
+                                           (["--num-envs", "abc"], "Error parsing --num-envs")])
+def test_train_bad_flags_give_one_line(argv, message, capsys):
+    from rspt_jax.control import train_cli
+
+    assert train_cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("train.py: error: ") and message in err[0], err

@@ -199,7 +199,9 @@ def parse(argv: list[str] | None = None, prog: str = "train.py") -> tuple[TrainC
     ``prog`` is the command's name in ``--help``.
 
     Raises:
-      UsageError: ``--resume`` of a directory that is not a run (CheckpointError message).
+      UsageError: flags that do not parse (one line), ``--resume`` of a directory that is not a run
+        (CheckpointError message).
+      SystemExit(0): after ``--help``.
     """
     argv = legacy_flags(list(sys.argv[1:] if argv is None else argv))
     pre = argparse.ArgumentParser(add_help=False)
@@ -217,8 +219,12 @@ def parse(argv: list[str] | None = None, prog: str = "train.py") -> tuple[TrainC
         default_cfg = small_config()
     else:
         default_cfg = TrainConfig()
-    args = tyro.cli(Args, args=argv, default=Args(train=default_cfg), prog=prog,
-                    description=__doc__.split("\n\n")[0])
+    from rspt_jax import cli_style
+
+    try:
+        args = cli_style.parse(Args, argv, prog, __doc__.split("\n\n")[0], default=Args(train=default_cfg))
+    except cli_style.UsageError as e:  # unknown flag, unparsable value: one line
+        raise UsageError(str(e)) from None
     return args.train, args.run
 
 

@@ -75,9 +75,8 @@ def test_values_derived_from_the_method_are_not_flags(monkeypatch, capsys):
     helps = flag_help(help_text(monkeypatch, capsys))
     assert not set(DERIVED) & set(helps)
     for bad in (["--tracker-net.no-use-map"], ["--tracker-net.use-pred"], ["--tracker-net.num-actions", "5"]):
-        with pytest.raises(SystemExit) as e:
+        with pytest.raises(cli.UsageError, match="Unrecognized options"):  # one line, exit 2 from train.py
             cli.parse(bad)
-        assert e.value.code == 2
     for method in METHODS:
         cfg, _ = cli.parse(["--method", method])
         assert (cfg.tracker_net.use_map, cfg.tracker_net.use_pred) == (cfg.use_map, cfg.use_pred)
