@@ -3,9 +3,10 @@
 Checks that ``rspt_jax`` comes from the installed package (not a checkout), that its packaged
 scene files work (every shipped family loads, and one layout of each is built into the MuJoCo
 arena and stepped), and that the installed commands work: ``rspt-train --small`` trains (the
-README's first command; about 3.5 minutes on a 2-core CPU, mostly compiling), ``rspt-eval`` evaluates one family from that run's
-checkpoint with two short episodes (about 1 minute), and every console script answers ``--help``.
-Timings go to stdout (``SMOKE_SKIP_TRAIN=1`` skips the two runs).
+README's first command; 1.5 minutes on a 2-core CPU, up to 3.5 when the cores are shared, mostly
+compiling), ``rspt-eval`` evaluates one family from that run's checkpoint with two short episodes
+(under a minute), and every console script answers ``--help``; about 3 minutes in all. Timings go
+to stdout (``SMOKE_SKIP_TRAIN=1`` skips the two runs).
 """
 
 import json
