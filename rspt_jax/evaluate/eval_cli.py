@@ -8,12 +8,15 @@ and files it writes (the library it drives is :mod:`rspt_jax.evaluate.evaluate`)
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
 from collections.abc import Sequence
+from typing import Annotated
 
+import tyro
+
+from rspt_jax.cli_style import UsageError, parse
 from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
@@ -38,42 +41,56 @@ from rspt_jax.sim.env import resolve_slots
 
 
 # ----------------------------------------------------------------------------- command line
-class UsageError(ValueError):
-    """A bad command line: exit 2 with one line."""
+@dataclasses.dataclass
+class EvalArgs:
+    """Headless evaluation on the unseen scene families (AR/EL/SR).
+
+    Attributes:
+      checkpoint: run directories written by train.py (runs/<name>) or their policy/ exports; one
+        table row each (a multi-seed run: one row per seed).
+      method: baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with a
+        checkpoint an optional check of the run's method (rspt, vist, vist_rs, vist_pt).
+      families: family names or paths of family .toml files (default: the six unseen).
+      protocol: evaluation protocol (rspt_jax.evaluate.protocols), open_v1 or cluttered_v2: the
+        family files, the target and the detector.
+      episodes: episodes per family (envs run side by side).
+      seed: base seed (family i uses seed + i).
+      episode_length: override the config's episode length.
+      depth_noise: ICL-NUIM depth noise on.
+      pose_noise: Gaussian pose noise on.
+      noise_table: rows clean / depth / pose / depth+pose (Table 4).
+      sample: sample the policy's actions (default greedy argmax).
+      render: GIFs of N episodes per family + SR plot.
+      camera: baselines only: square camera size in pixels (default 64).
+      out: output folder (default: RUN_DIR/eval, or runs/eval for baselines).
+      merge: evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family on
+        one GPU, so that the compiles run in parallel) into one table in the --out folder (their
+        families and episodes, whatever --families / --episodes say).
+    """
+
+    checkpoint: Annotated[tuple[str, ...], tyro.conf.arg(metavar="RUN_DIR [RUN_DIR ...]")] = ()
+    method: Annotated[tuple[str, ...], tyro.conf.arg(metavar="M [M ...]")] = ()
+    families: Annotated[tuple[str, ...], tyro.conf.arg(metavar="F [F ...]")] = tuple(scenes.UNSEEN_FAMILIES)
+    protocol: str = protocols.DEFAULT
+    episodes: int = 50
+    seed: int = 0
+    episode_length: Annotated[int | None, tyro.conf.arg(metavar="STEPS")] = None
+    depth_noise: bool = False
+    pose_noise: bool = False
+    noise_table: bool = False
+    sample: bool = False
+    render: Annotated[int, tyro.conf.arg(metavar="N")] = 0
+    camera: Annotated[int | None, tyro.conf.arg(metavar="PX")] = None
+    out: Annotated[str | None, tyro.conf.arg(metavar="DIR")] = None
+    merge: Annotated[tuple[str, ...], tyro.conf.arg(metavar="JSON [JSON ...]")] = ()
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise UsageError(f"{message} (see python eval.py --help)")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="eval.py", description="Headless evaluation on the unseen scene families (AR/EL/SR).")
-    p.add_argument("--checkpoint", nargs="+", default=[], metavar="RUN_DIR",
-                   help="run directories written by train.py (runs/<name>); one table row each")
-    p.add_argument("--method", nargs="+", default=[], metavar="M",
-                   help="baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with "
-                        f"--checkpoint an optional check of the run's method ({', '.join(loop.METHODS)})")
-    p.add_argument("--families", nargs="+", default=list(scenes.UNSEEN_FAMILIES), metavar="F",
-                   help="family names or paths of family .toml files (default: the six unseen)")
-    p.add_argument("--protocol", default=protocols.DEFAULT, choices=sorted(protocols.PROTOCOLS),
-                   help="evaluation protocol (rspt_jax.evaluate.protocols): family files, target, detector")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per family (envs run side by side)")
-    p.add_argument("--seed", type=int, default=0, help="base seed (family i uses seed + i)")
-    p.add_argument("--episode-length", type=int, default=None, help="override the config's episode length")
-    p.add_argument("--depth-noise", action="store_true", help="ICL-NUIM depth noise on")
-    p.add_argument("--pose-noise", action="store_true", help="Gaussian pose noise on")
-    p.add_argument("--noise-table", action="store_true", help="rows clean / depth / pose / depth+pose (Table 4)")
-    p.add_argument("--sample", action="store_true", help="sample the policy's actions (default greedy argmax)")
-    p.add_argument("--render", type=int, default=0, metavar="N", help="GIFs of N episodes per family + SR plot")
-    p.add_argument("--camera", type=int, default=None, metavar="PX",
-                   help="baselines only: square camera size (default 64)")
-    p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/eval, or runs/eval for baselines)")
-    p.add_argument("--merge", nargs="+", default=[], metavar="JSON",
-                   help="evaluate nothing: join eval.json tables of earlier calls (e.g. one process per family "
-                        "on one GPU, so that the compiles run in parallel) into one table in --out "
-                        "(their families and episodes, whatever --families / --episodes say)")
-    return p
+def parse_args(argv: Sequence[str] | None = None, prog: str = "eval.py") -> EvalArgs:
+    """The command line as :class:`EvalArgs`; UsageError (one line) for a bad one."""
+    ns = parse(EvalArgs, argv, prog, "Headless evaluation on the unseen scene families (AR/EL/SR).")
+    if ns.protocol not in protocols.PROTOCOLS:
+        raise UsageError(f"--protocol: unknown {ns.protocol!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+    return ns
 
 
 def merge(ns, log=print) -> dict:
@@ -140,17 +157,20 @@ def _expand_seeds(paths: list[str]) -> list[str]:
     """``--checkpoint`` paths with each multi-seed run directory replaced by its seeds' folders
     (``runs/<name>/seed<s>``, one policy each)."""
     from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control import policy_export as pe
 
     out = []
     for path in paths:
-        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and ckpt.policy_dir(path) is None
-        out.extend((ckpt.seed_dirs(path) or [path]) if multi else [path])
+        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and pe.policy_dir(path) is None
+        out.extend((pe.seed_dirs(path) or [path]) if multi else [path])
     return out
 
 
 def load_methods(ns) -> list[Method]:
     """Checks the command line (cheap, nothing compiled) and loads the checkpoints."""
     from rspt_jax.control import checkpoint as ckpt
+    from rspt_jax.control import policy_export as pe
+    from rspt_jax.control import runfiles
 
     if ns.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {ns.episodes}")
@@ -180,11 +200,11 @@ def load_methods(ns) -> list[Method]:
                                  "(runs/<name>)")
             if ckpt.latest_step(run_dir) is not None:
                 cfg = ckpt.load_config(run_dir)
-            elif ckpt.policy_dir(run_dir) is not None:
-                cfg = ckpt.load_policy(run_dir)[0]
+            elif pe.policy_dir(run_dir) is not None:
+                cfg = pe.load_policy(run_dir)[0]
             else:
-                raise UsageError(f"{run_dir} holds no saved checkpoint (no {ckpt.CKPT_DIR}/<step> or "
-                                 f"{ckpt.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
+                raise UsageError(f"{run_dir} holds no saved checkpoint (no {runfiles.CKPT_DIR}/<step> or "
+                                 f"{runfiles.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
                                  "another run directory")
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
@@ -253,18 +273,32 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     return table
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from rspt_jax.control.checkpoint import CheckpointError
+def main(argv: Sequence[str] | None = None, prog: str = "eval.py") -> int:
+    """Evaluates (or merges) as the command line says: exit status 0, or 2 with one line."""
+    from rspt_jax.control.runfiles import CheckpointError
 
     try:
-        ns = build_parser().parse_args(argv)
+        ns = parse_args(argv, prog)
         if ns.merge:
             merge(ns)
             return 0
         ns.families = protocols.family_paths(ns.protocol, ns.families)
         methods = load_methods(ns)
     except (UsageError, CheckpointError, scenes.FamilyError) as e:
-        print(f"eval.py: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     run(ns, methods)
     return 0
+
+
+def console_main(argv: Sequence[str] | None = None, prog: str = "rspt-eval") -> int:
+    """The ``rspt-eval`` console script (and ``eval.py``): :func:`main` with JAX's persistent
+    compilation cache on (a family's rollout compiles once per config, then loads from disk)."""
+    from rspt_jax import enable_compilation_cache
+
+    enable_compilation_cache()
+    return main(argv, prog)
+
+
+if __name__ == "__main__":
+    sys.exit(console_main(prog="python -m rspt_jax.evaluate.eval_cli"))
