@@ -9,9 +9,9 @@
 # PART h (session 5, first): the headline: v0 against HEAD (profiled), HEAD+im2col, HEAD+im2col+bf16, then v3/v4/v7/v10
 # PART n (session 6): every CNN formulation of encoder_bench (profiled), then HEAD vs HEAD with im2col
 #         for the policies only (the predictor's forward-only encoder stays on cuDNN)
-# PART n5 (2026-12-15, third stop): n without the profiles; the policies' convs as im2col (v16) and s2d (v19),
-#         command buffers for while loops (v17)
-# PART cb: XLA command buffers (CUDA graphs) for while loops (v17) and none (v18) beside the default
+# PART n5 (2026-12-15, third stop): n without the profiles; the policies' convs as im2col (v16) and s2d (v19)
+# PART cb: the update's device loops (docs/gpu/loops.py): XLA command buffers (CUDA graphs) for while
+#         loops (v17), MJX's solver at 1 iteration x 4 line-search steps (v21), both (v22); cb0: none (v18)
 # PART p: the experiments issue's protocol calibration (VT+Rule / VT+Planner, 50 episodes, both protocols)
 # PART x: Brax's own PPO on the Brax view of the env beside our train stage, 2048 envs (issue #13)
 # PART s: --num-seeds 1 against 3 at 2048 envs (one program for three seeds), same card
@@ -31,8 +31,9 @@ case "${1:-}" in
   n) timeout 150 python docs/gpu/encoder_bench.py --learning-batch 16384 --json "$OUT/encoder.json" --profile "$OUT/enc_prof" 2>&1 | grep -v warp | grep -v '^|'
      NUM_ENVS=8192 LIMIT=110 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol ;;
   n5) timeout 100 python docs/gpu/encoder_bench.py --learning-batch 16384 --repeats 5 --json "$OUT/encoder.json" 2>&1 | grep -v warp | grep -v '^|'
-     NUM_ENVS=8192 LIMIT=85 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol v19_s2dpol v17_cbwhile ;;
-  cb) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v17_cbwhile v18_cboff ;;
+     NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol v19_s2dpol ;;
+  cb) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v17_cbwhile v21_fastsolver v22_fastcb ;;
+  cb0) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v18_cboff ;;
   p) mkdir -p "$OUT/protocol"
      for pr in cluttered_v2 open_v1; do timeout 280 python -m rspt_jax.evaluate.scene_stats --protocol $pr --episodes 50 \
        --layouts 64 --out "$OUT/protocol/calibration_gpu_$pr.json" 2>&1 | grep -v warp; done
@@ -49,5 +50,5 @@ case "${1:-}" in
   c) LIMIT=200 bash docs/gpu/startup.sh
      NUM_ENVS=2048 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v7_mapmax v8_im2col ;;
   d) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
-  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|n5|cb|s|x|p|a|b|b2|c|d" >&2; exit 2 ;;
+  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|n5|cb|cb0|s|x|p|a|b|b2|c|d" >&2; exit 2 ;;
 esac
