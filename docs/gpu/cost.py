@@ -16,17 +16,20 @@ import time
 import jax
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--num-envs", type=int, default=2048)
+def config_args(p: argparse.ArgumentParser, num_envs: int) -> argparse.ArgumentParser:
+    """The update's size and overrides (shared with docs/gpu/loops.py)."""
+    p.add_argument("--num-envs", type=int, default=num_envs)
     p.add_argument("--rollout-steps", type=int, default=32)
     p.add_argument("--depth", type=int, default=64)
-    p.add_argument("--num-seeds", type=int, default=1, help="seeds in one program (train.py --num-seeds)")
     p.add_argument("--json", default="")
     p.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE",
                    help="TrainConfig overrides (as the benchmark's --set)")
-    a = p.parse_args()
-    from rspt_jax.control.loop import TrainConfig, make_train_parts
+    return p
+
+
+def train_config(a):
+    """The TrainConfig of the parsed :func:`config_args` (the benchmark's train stage)."""
+    from rspt_jax.control.loop import TrainConfig
     from rspt_jax.sim.camera import CameraConfig
     from rspt_jax.sim.env import EnvConfig
 
@@ -36,6 +39,16 @@ def main():
         from rspt_jax.evaluate.bench_stages import apply_overrides
 
         cfg = apply_overrides(cfg, a.sets)
+    return cfg
+
+
+def main():
+    p = config_args(argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), 2048)
+    p.add_argument("--num-seeds", type=int, default=1, help="seeds in one program (train.py --num-seeds)")
+    a = p.parse_args()
+    from rspt_jax.control.loop import make_train_parts
+
+    cfg = train_config(a)
     parts = make_train_parts(cfg)
     if a.num_seeds > 1:
         from rspt_jax.control import seeds

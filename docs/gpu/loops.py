@@ -20,26 +20,14 @@ import jax
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--num-envs", type=int, default=8192)
-    p.add_argument("--rollout-steps", type=int, default=32)
-    p.add_argument("--depth", type=int, default=64)
-    p.add_argument("--json", default="")
-    p.add_argument("--set", dest="sets", nargs="*", default=[], metavar="KEY=VALUE",
-                   help="TrainConfig overrides (as the benchmark's --set)")
-    a = p.parse_args()
-    from rspt_jax.control.loop import TrainConfig, make_train_parts
+    from cost import config_args, train_config  # docs/gpu/cost.py, beside this script
+
+    a = config_args(argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), 8192).parse_args()
+    from rspt_jax.control.loop import make_train_parts
     from rspt_jax.evaluate.profile import loop_census
-    from rspt_jax.sim.camera import CameraConfig
-    from rspt_jax.sim.env import EnvConfig
     from rspt_jax.sim.model import build_model
 
-    cfg = TrainConfig(env=EnvConfig(target_mode="policy", camera=CameraConfig(height=a.depth, width=a.depth)),
-                      num_envs=a.num_envs, rollout_steps=a.rollout_steps)
-    if a.sets:
-        from rspt_jax.evaluate.bench_stages import apply_overrides
-
-        cfg = apply_overrides(cfg, a.sets)
+    cfg = train_config(a)
     parts = make_train_parts(cfg)
     runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
     trips = cfg.env.solver_iterations or int(build_model()[0].opt.iterations)
