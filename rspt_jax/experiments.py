@@ -103,14 +103,18 @@ RUNS: dict[str, tuple[str, ...]] = {
     "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
     "rspt": ("--method", "rspt"),
     "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
+    "seg_vt": ("--method", "seg_vt"),
+    "e2e": ("--method", "e2e"),
+    "object_mask": ("--method", "object_mask"),
+    "target_mask": ("--method", "target_mask"),
 }
 
 _MISSING_METHOD = "not implemented yet (the experiments issue, item 2)"
 ROWS: tuple[Row, ...] = (
     Row("table1", "VT+Rule", baseline="rule"),
     Row("table1", "VT+Planner", baseline="planner"),
-    Row("table1", "Seg+VT+RL", missing=_MISSING_METHOD),
-    Row("table1", "AD-VAT+ / TS (end-to-end)", missing=_MISSING_METHOD),
+    Row("table1", "Seg+VT+RL", run="seg_vt"),
+    Row("table1", "AD-VAT+ / TS (end-to-end)", run="e2e"),
     Row("table1", "VT+RL (VisT)", run="vist"),
     Row("table1", "RSPT", run="rspt"),
     Row("table2", "VisT", run="vist"),
@@ -118,8 +122,8 @@ ROWS: tuple[Row, ...] = (
     Row("table2", "VisT+PT", run="vist_pt"),
     Row("table2", "RSPT(KF)", run="rspt_kf"),
     Row("table2", "RSPT", run="rspt"),
-    Row("table3", "Object Mask", missing=_MISSING_METHOD),
-    Row("table3", "Target Mask", missing=_MISSING_METHOD),
+    Row("table3", "Object Mask", run="object_mask"),
+    Row("table3", "Target Mask", run="target_mask"),
     # the true relative position while the target is visible (--gt-occlusion: hidden, not found)
     Row("table3", "RSPT with GT", run="rspt_gt"),
     Row("table4", "RSPT (clean)", run="rspt"),

@@ -1,5 +1,8 @@
 """Network layers shared by the policies (control/networks.py) and the predictor (predict/mdn.py).
 
+:class:`ImageEncoder` (at the end) encodes the policy image of the image-based comparison
+methods (Seg+VT+RL, the end-to-end baseline, Object / Target Mask).
+
 :class:`MapEncoder` (the paper's E_map / E'_map) and :class:`SeqEncoder` (E_traj / E'_traj)
 exist once: the predictor and the tracker use the same modules with their own parameters and
 options (the paper: "identical architecture as E_map and E_traj, but independent parameters";
@@ -165,3 +168,41 @@ class SeqEncoder(nn.Module):
             x = jnp.concatenate([jnp.where(m > 0, x, 0.0), m], axis=-1)
         out = nn.RNN(nn.OptimizedLSTMCell(self.features), unroll=x.shape[1])(x)
         return out[:, -1].reshape(lead + (self.features,))
+
+
+class ImageEncoder(nn.Module):
+    """The policy image's encoder ``(..., S, S, C) -> (..., features)``: per frame, 3 x 3 stride-2
+    convolutions + ReLU (:class:`StridedConv`, orthogonal init) and dense + ReLU; with ``frames``
+    = k > 1 the channels are k frames of C / k channels (oldest first), each encoded by the same
+    CNN, and an LSTM over the k frame features gives its last hidden state.
+
+    The end-to-end baseline's CNN-LSTM: a short fixed window of frames (kept by the sensing state)
+    instead of a hidden state carried across steps, so the PPO loop stays feed-forward.
+
+    Attributes:
+      conv_features: output channels of the convolutions (32 -> 16 -> 8 -> 4 pixels for three).
+      features: size of each frame's feature vector (and the output with ``frames`` = 1).
+      frames: k, frames stacked along the channels.
+      rnn_features: LSTM size (the output size with ``frames`` > 1).
+    """
+
+    conv_features: Sequence[int] = (16, 32, 32)
+    features: int = 128
+    frames: int = 1
+    rnn_features: int = 128
+
+    @nn.compact
+    def __call__(self, image: jax.Array) -> jax.Array:
+        x, lead = _flatten_lead(image.astype(jnp.float32), 3)
+        b, h, w, c = x.shape
+        k = self.frames
+        if c % k:
+            raise ValueError(f"ImageEncoder: {c} channels are not {k} frames of equal size")
+        x = x.reshape(b, h, w, k, c // k).transpose(0, 3, 1, 2, 4).reshape(b * k, h, w, c // k)
+        for i, f in enumerate(self.conv_features):
+            x = nn.relu(StridedConv(f, orthogonal(math.sqrt(2.0)), name=f"Conv_{i}")(x))
+        x = nn.relu(nn.Dense(self.features, kernel_init=orthogonal(math.sqrt(2.0)))(x.reshape(b, k, -1)))
+        if k == 1:
+            return x[:, 0].reshape(lead + (self.features,))
+        out = nn.RNN(nn.OptimizedLSTMCell(self.rnn_features), unroll=k)(x)
+        return out[:, -1].reshape(lead + (self.rnn_features,))

@@ -28,11 +28,24 @@ class TrackerObs:
       pred: (..., F, 5K) float32. Predicted target trajectory per future step, as made by
         :func:`flatten_prediction`: ``[softmax weights (K), means (2K, m, xy interleaved
         per component), stds (2K, m)]``. May be ``None`` when ``use_pred=False``.
+      image: (..., S, S, C) uint8, the policy image of the image-based methods
+        (``rspt_jax.sensing.policy_image``, built from the depth render and its hit ids,
+        downsampled to S x S = ``ImageConfig.size``, default 32); ``None`` for every other
+        method (then nothing reads or stores it). Channels by ``ImageConfig.kind``:
+        ``"seg"`` (Seg+VT+RL) C = 1, the semantic class of the pixel (0 nothing within range,
+        1 floor, 2 wall, 3 obstacle, 4 target); ``"target_mask"`` C = 2, [depth, target mask
+        (0 / 1)]; ``"object_mask"`` C = 2, [depth, instance label (0 floor / nothing, 1-4 the
+        walls, 5 + i box slot i, 128 + j cylinder slot j, 255 the target)]; ``"depth_target"``
+        (the end-to-end baseline) C = 2k, the ``target_mask`` pair of each of the last k frames,
+        oldest first (zeros before the episode's first frame). Depth is uint8-quantised
+        z-depth, ``round(255 d / max_range)`` with ``max_range`` = the camera's 10 m (0.04 m a
+        step; 255 also where nothing is hit).
     """
 
     vis: jax.Array
     local_map: jax.Array | None
     pred: jax.Array | None
+    image: jax.Array | None = None
 
 
 @flax.struct.dataclass

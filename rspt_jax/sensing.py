@@ -25,17 +25,69 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from rspt_jax.observation import Observation, TargetObs, TrackerObs
 from rspt_jax.perception import pipeline as perception
+from rspt_jax.perception import noise
 from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import as_features
 from rspt_jax.sim import groundtruth
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
+from rspt_jax.sim.scenes import NUM_WALLS
 
-__all__ = ["Observation", "SenseState", "Sensor", "TargetObs", "TrackerObs", "estimated_target_world",
-           "gt_detection", "init_memory", "observe", "perceive", "perceive_batch", "reset", "reset_where", "start", "step"]
+__all__ = ["IMAGE_KINDS", "ImageConfig", "Observation", "SEG_CLASSES", "SenseState", "Sensor", "TargetObs",
+           "TrackerObs", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
+           "perceive", "perceive_batch", "policy_image", "reset", "reset_where", "start", "step"]
+
+#: the semantic classes of the ``"seg"`` image, by code (uint8)
+SEG_CLASSES = ("none", "floor", "wall", "obstacle", "target")
+#: the policy image kinds (``TrackerObs.image``; see :class:`ImageConfig`)
+IMAGE_KINDS = ("seg", "target_mask", "object_mask", "depth_target")
+#: the target's instance label in the ``"object_mask"`` image (walls 1-4, boxes 5 + i, cylinders 128 + j)
+TARGET_INSTANCE = 255
+
+
+@dataclasses.dataclass(frozen=True)
+class ImageConfig:
+    """The policy image of the image-based methods (``TrackerObs.image``, uint8 (S, S, C)).
+
+    Built in one place, :func:`policy_image`, from the depth render and its hit ids (the ground
+    truth of the segmentation: the hit geom of every pixel); the layout of each kind's channels is
+    in the ``TrackerObs`` docstring.
+
+    Attributes:
+      kind: one of :data:`IMAGE_KINDS`: ``"seg"`` semantic classes (Seg+VT+RL), ``"target_mask"``
+        depth + target mask, ``"object_mask"`` depth + instance labels of every object,
+        ``"depth_target"`` depth + target mask as ``"target_mask"`` (the end-to-end baseline,
+        with several frames).
+      size: S, the image is the S x S downsampling of the camera image by blocks of
+        (H / S) x (W / S) pixels (the camera's sides must be multiples of S): the highest class /
+        label / mask of the block (so the target wins), the smallest depth (no hit = max range).
+      frames: the last ``frames`` images stacked along the channels, oldest first (zeros before
+        the episode's first frame; kept in ``PerceptionState.frames``); 1 = the current one.
+    """
+
+    kind: str = "seg"
+    size: int = 32
+    frames: int = 1
+
+    def __post_init__(self):
+        if self.kind not in IMAGE_KINDS:
+            raise ValueError(f"ImageConfig.kind must be one of {IMAGE_KINDS}, got {self.kind!r}")
+        if self.size < 1 or self.frames < 1:
+            raise ValueError(f"ImageConfig size and frames must be >= 1, got {self.size}, {self.frames}")
+
+    @property
+    def channels(self) -> int:
+        """C of the stored image (all frames)."""
+        return image_channels(self.kind) * self.frames
+
+
+def image_channels(kind: str) -> int:
+    """Channels of one frame of the policy image of ``kind``."""
+    return 1 if kind == "seg" else 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,12 +101,15 @@ class Sensor:
         with GT") instead of the one localised from the depth image.
       gt_occlusion: with ``gt_target``, the ground truth only while at least one target pixel
         is in the hit-id image (``--gt-occlusion``; see :func:`gt_detection`).
+      image: the policy image the percept carries (``Percept.image``, then ``TrackerObs.image``),
+        or None (default: no image is built, stored or read).
     """
 
     env: TrackingEnv
     perception: perception.PerceptionConfig = perception.PerceptionConfig()
     gt_target: bool = False
     gt_occlusion: bool = False
+    image: ImageConfig | None = None
 
 
 @struct.dataclass
@@ -92,16 +147,77 @@ def gt_detection(env_cfg: EnvConfig, env_state: EnvState, hit_id: jax.Array | No
     return jnp.where(found, rel, 0.0), found
 
 
+def _label_tables(env: TrackingEnv) -> tuple[np.ndarray, np.ndarray]:
+    """(class, instance label) per geom id + 1 (index 0: no hit), uint8 (static numpy)."""
+    idx = env.index
+    n = env.mj_model.ngeom + 1
+    cls, inst = np.zeros(n, np.uint8), np.zeros(n, np.uint8)
+    cls[idx.floor + 1] = SEG_CLASSES.index("floor")
+    for i, g in enumerate(idx.boxes):
+        cls[g + 1] = SEG_CLASSES.index("wall" if i < NUM_WALLS else "obstacle")
+        inst[g + 1] = 1 + i if i < NUM_WALLS else min(1 + NUM_WALLS + (i - NUM_WALLS), 127)
+    for j, g in enumerate(idx.cylinders):
+        cls[g + 1] = SEG_CLASSES.index("obstacle")
+        inst[g + 1] = min(128 + j, TARGET_INSTANCE - 1)
+    cls[idx.target_geom + 1] = SEG_CLASSES.index("target")
+    inst[idx.target_geom + 1] = TARGET_INSTANCE
+    return cls, inst
+
+
+def _blocks(x: jax.Array, size: int, reduce) -> jax.Array:
+    """(H, W) -> (size, size) by ``reduce`` over (H / size) x (W / size) blocks."""
+    h, w = x.shape
+    if h % size or w % size:
+        raise ValueError(f"the policy image size {size} must divide the camera's {h} x {w}")
+    return reduce(x.reshape(size, h // size, size, w // size), axis=(1, 3))
+
+
+def policy_image(sensor: Sensor, depth: jax.Array, hit_id: jax.Array) -> jax.Array:
+    """One frame of the policy image (one env): (S, S, C) uint8 from the (H, W) depth (m, 0 = no
+    hit) and hit ids (-1 = none) of the camera; kinds and channels in :class:`ImageConfig` and the
+    ``TrackerObs`` docstring."""
+    cfg, env = sensor.image, sensor.env
+    cls_table, inst_table = (jnp.asarray(t) for t in _label_tables(env))
+    hit = jnp.clip(hit_id + 1, 0, cls_table.shape[0] - 1)
+    if cfg.kind == "seg":
+        return _blocks(cls_table[hit], cfg.size, jnp.max)[..., None]
+    r = env.cfg.camera.max_range
+    d = jnp.where(depth > 0, jnp.minimum(depth, r), r)
+    d = jnp.round(_blocks(d, cfg.size, jnp.min) * (255.0 / r)).astype(jnp.uint8)
+    if cfg.kind == "object_mask":
+        second = _blocks(inst_table[hit], cfg.size, jnp.max)
+    else:  # target_mask, depth_target
+        second = _blocks((hit_id == env.target_geom_id).astype(jnp.uint8), cfg.size, jnp.max)
+    return jnp.stack([d, second], -1)
+
+
+def _empty_frames(cfg: ImageConfig) -> jax.Array:
+    return jnp.zeros((cfg.size, cfg.size, cfg.channels), jnp.uint8)
+
+
 def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key):
-    """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``."""
+    """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``; with
+    ``sensor.image`` the percept carries the policy image (:func:`policy_image`, depth noise
+    included: the same noisy depth as the perception stage's)."""
     env = sensor.env
     with jax.named_scope("render"):
         depth, hit_id = env.render(env_state)
     with jax.named_scope("perception"):
         detection = gt_detection(env.cfg, env_state, hit_id if sensor.gt_occlusion else None,
                                  env.target_geom_id) if sensor.gt_target else None
-        return perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
-                               env_state.data.qpos[0:3], detection=detection)
+        new, percept = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
+                                       env_state.data.qpos[0:3], detection=detection)
+    if sensor.image is None:
+        return new, percept
+    with jax.named_scope("perception"):
+        # perception.step's depth-noise key (its first split), so both see the same noisy depth
+        noisy = noise.add_depth_noise(jax.random.split(key, 3)[0], depth, sensor.perception.depth_noise)
+        image = policy_image(sensor, noisy, hit_id)
+        if sensor.image.frames > 1:
+            old = p_state.frames if p_state.frames is not None else _empty_frames(sensor.image)
+            image = jnp.concatenate([old[..., image.shape[-1]:], image], -1)
+            new = new.replace(frames=image)
+    return new, percept.replace(image=image)
 
 
 # ----------------------------------------------------------------------------- a batch of envs
@@ -118,8 +234,15 @@ def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_stat
 
 
 def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionState:
-    """(N,) empty perception memories, each at its env's current (spawn) tracker pose."""
-    return jax.vmap(lambda s: perception.init(sensor.perception, s.data.qpos[0:3]))(env_state)
+    """(N,) empty perception memories, each at its env's current (spawn) tracker pose (with empty
+    frames of a several-frame policy image)."""
+    def one(s):
+        p = perception.init(sensor.perception, s.data.qpos[0:3])
+        if sensor.image is not None and sensor.image.frames > 1:
+            p = p.replace(frames=_empty_frames(sensor.image))
+        return p
+
+    return jax.vmap(one)(env_state)
 
 
 def start(sensor: Sensor, env_state: EnvState, key) -> SenseState:
@@ -177,13 +300,15 @@ def observe(predictor, predictor_params, percept: perception.Percept, env_state:
       predictor_params: its parameters.
       percept: (N,) percepts. env_state: (N,) env states (the target's ground truth).
       use_map: the tracker observes the map (else ``TrackerObs.local_map`` is None).
+    ``TrackerObs.image`` is the percept's policy image (None unless the sensor builds one).
     """
     pred = None
     if predictor is not None:
         with jax.named_scope("predict"):
             gmm = predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
             pred = jax.lax.stop_gradient(as_features(gmm))
-    tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if use_map else None, pred=pred)
+    tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if use_map else None, pred=pred,
+                         image=percept.image)
     with jax.named_scope("ground_truth"):
         tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
         rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),

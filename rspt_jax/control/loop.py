@@ -40,7 +40,12 @@ from rspt_jax.predict.trainer import PredictorTrainState
 from rspt_jax.sensing import Observation, estimated_target_world, gt_detection  # noqa: F401  (loop.<name> callers)
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 
-METHODS = ("vist", "vist_rs", "vist_pt", "rspt")
+METHODS = ("vist", "vist_rs", "vist_pt", "rspt", "seg_vt", "e2e", "object_mask", "target_mask")
+#: the image-based methods: the kind of policy image each one sees (``sensing.ImageConfig``)
+IMAGE_METHODS = {"seg_vt": "seg", "e2e": "depth_target", "object_mask": "object_mask",
+                 "target_mask": "target_mask"}
+#: the methods whose tracker does not read Vis_t (image only)
+NO_VIS_METHODS = ("e2e", "object_mask", "target_mask")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +59,13 @@ class TrainConfig:
       tracker_ppo / target_ppo: PPO constants of each agent.
       tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are derived
         from ``method`` in ``__post_init__``, not flags).
-      method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations).
+      method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations), or a comparison method on a
+        policy image (``TrackerObs.image``): "seg_vt" (Seg+VT+RL: semantic segmentation + Vis_t),
+        "e2e" (the end-to-end baseline in the spirit of AD-VAT+ / TS: a CNN-LSTM over the last
+        ``image_frames`` depth + target-mask images, no Vis_t, map or predictor), "object_mask" /
+        "target_mask" (paper Table 3: depth + instance labels of all objects / the target mask, no
+        Vis_t). The derived switches are the properties below (``use_map``, ``use_pred``,
+        ``use_vis``, ``image``).
       gt_target: tracker sees the ground-truth target position ("RSPT with GT").
       gt_occlusion: with ``gt_target``, the true position only while the target is visible (at
         least one of its pixels in the hit-id image); hidden behind an obstacle it is not found,
@@ -66,6 +77,10 @@ class TrainConfig:
       total_env_steps: stop after this many env steps (num_envs x T x updates).
       predictor_batch: windows per predictor update (random subset of the rollout's T x N).
       seed: PRNG seed.
+      image_size: side S of the image methods' policy image (the camera's sides must be multiples of
+        it; default 32: the 64 x 64 depth render in 2 x 2 blocks).
+      image_frames: frames the end-to-end baseline ("e2e") stacks for its LSTM (default 4 = 0.4 s;
+        the other image methods see one frame).
       num_seeds: independent seeds trained side by side in one program (seeds seed,
         seed + 1, ...; see rspt_jax/control/seeds.py); 1 = a plain single-seed run.
     """
@@ -87,12 +102,28 @@ class TrainConfig:
     predictor_batch: int = 4096
     seed: int = 0
     num_seeds: int = 1
+    image_size: int = 32
+    image_frames: int = 4
 
     def __post_init__(self):
         # the tracker's inputs follow the method (a saved or passed tracker_net.use_map is overridden)
-        if (self.tracker_net.use_map, self.tracker_net.use_pred) != (self.use_map, self.use_pred):
-            object.__setattr__(self, "tracker_net", dataclasses.replace(
-                self.tracker_net, use_map=self.use_map, use_pred=self.use_pred))
+        image = self.image
+        derived = dict(use_map=self.use_map, use_pred=self.use_pred, use_vis=self.use_vis,
+                       image_kind=image.kind if image else "", image_frames=image.frames if image else 1)
+        if any(getattr(self.tracker_net, k) != v for k, v in derived.items()):
+            object.__setattr__(self, "tracker_net", dataclasses.replace(self.tracker_net, **derived))
+
+    @property
+    def use_vis(self) -> bool:
+        return self.method not in NO_VIS_METHODS
+
+    @property
+    def image(self) -> sensing.ImageConfig | None:
+        """The policy image of an image method (None for the others)."""
+        if self.method not in IMAGE_METHODS:
+            return None
+        return sensing.ImageConfig(kind=IMAGE_METHODS[self.method], size=self.image_size,
+                                   frames=self.image_frames if self.method == "e2e" else 1)
 
     @property
     def use_map(self) -> bool:
@@ -123,6 +154,10 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
                          "navigate or random_walk")
     if cfg.num_envs < 1 or cfg.rollout_steps < 1:
         raise ValueError("--num-envs and --rollout-steps must be positive")
+    cam = cfg.env.camera
+    if cfg.method in IMAGE_METHODS and (cam.height % cfg.image_size or cam.width % cfg.image_size):
+        raise ValueError(f"--image-size {cfg.image_size} must divide the camera's {cam.height} x {cam.width} "
+                         "(--env.camera.height / --env.camera.width)")
     if cfg.num_seeds < 1:
         raise ValueError(f"--num-seeds must be >= 1, got {cfg.num_seeds}")
     if cfg.gt_occlusion and not cfg.gt_target:
@@ -230,12 +265,12 @@ class System:
     def sensor(self) -> sensing.Sensor:
         """The sensing environment of the run: its env, perception config and ``gt_target``."""
         return sensing.Sensor(env=self.env, perception=self.cfg.perception, gt_target=self.cfg.gt_target,
-                              gt_occlusion=self.cfg.gt_occlusion)
+                              gt_occlusion=self.cfg.gt_occlusion, image=self.cfg.image)
 
 
 def build_system(cfg: TrainConfig) -> System:
     env = TrackingEnv(cfg.env)
-    tnet_cfg = dataclasses.replace(cfg.tracker_net, use_map=cfg.use_map, use_pred=cfg.use_pred)
+    tnet_cfg = cfg.tracker_net  # its input switches are derived from cfg.method (TrainConfig.__post_init__)
     return System(cfg=cfg, env=env, predictor=make_predictor(cfg.predictor),
                   tracker_net=TrackerNet(tnet_cfg), target_net=TargetNet(cfg.target_net))
 

@@ -8,16 +8,25 @@ GMM trajectory prediction; both have their own parameters (the paper: "identical
 architecture as E_map and E_traj, but independent parameters"). The switches of
 :class:`TrackerNetConfig` give the paper's ablations:
 
-=========  =========  =========
-name       use_map    use_pred
-=========  =========  =========
-VisT       False      False
-VisT+RS    True       False
-VisT+PT    False      True
-RSPT       True       True
-=========  =========  =========
+=================  =========  =========  =======  ===============================
+name               use_map    use_pred   use_vis  image_kind (TrackerObs.image)
+=================  =========  =========  =======  ===============================
+VisT               False      False      True     --
+VisT+RS            True       False      True     --
+VisT+PT            False      True       True     --
+RSPT               True       True       True     --
+Seg+VT+RL          False      False      True     seg
+end-to-end (e2e)   False      False      False    depth_target (last k frames)
+Object Mask        False      False      False    object_mask
+Target Mask        False      False      False    target_mask
+=================  =========  =========  =======  ===============================
 
-A switched-off input is never read, so it may be ``None`` in the observation.
+A switched-off input is never read, so it may be ``None`` in the observation. The policy image
+is decoded (:func:`decode_image`) and read by one :class:`rspt_jax.layers.ImageEncoder`: a CNN,
+and for the end-to-end baseline (``image_frames`` = k > 1) an LSTM over the k frames' CNN
+features. That LSTM is the one simplification of a recurrent policy: its memory is the last k
+frames kept by the sensing state (``PerceptionState.frames``), not a hidden state carried across
+steps and through the PPO minibatches, so the PPO loop stays feed-forward.
 
 Target (AD-VAT+ asymmetric dueling): sees ground truth, namely both relative poses and a
 ground-truth local map.
@@ -37,7 +46,7 @@ import jax
 import jax.numpy as jnp
 from tyro.conf import Suppress
 
-from rspt_jax.layers import MapEncoder, SeqEncoder, check_conv_dtype, check_conv_impl, orthogonal
+from rspt_jax.layers import ImageEncoder, MapEncoder, SeqEncoder, check_conv_dtype, check_conv_impl, orthogonal
 from rspt_jax.observation import TargetObs, TrackerObs  # defined there (MJX-free), re-exported here
 from rspt_jax.sim.actions import NUM_ACTIONS
 
@@ -82,6 +91,15 @@ class TrackerNetConfig:
         (parameters and the features after the CNN stay float32).
       conv_impl: how its convolutions are computed: "lax" (default, cuDNN on a GPU) or
         "im2col" (a matmul over the nine taps; the same function, rspt_jax/layers.py).
+      use_vis: feed Vis_t to the MLP (default True; False for the image-only methods; set from
+        ``TrainConfig.method``).
+      image_kind: the policy image read (``TrackerObs.image``; a kind of ``sensing.IMAGE_KINDS``),
+        "" = none (default; set from ``TrainConfig.method``).
+      image_frames: frames stacked in the image (> 1: an LSTM over them; set from the method).
+      image_conv_features: channels of the image CNN's 3x3 stride-2 convolutions (default
+        (16, 32, 32): 32 -> 16 -> 8 -> 4 pixels; our choice).
+      image_features: width of the dense layer after the image CNN (default 128, our choice).
+      image_rnn_features: LSTM size over the frames' features (default 128, our choice).
     """
 
     use_map: Suppress[bool] = True
@@ -94,6 +112,12 @@ class TrackerNetConfig:
     num_actions: Suppress[int] = NUM_ACTIONS
     conv_dtype: str = "float32"
     conv_impl: str = "lax"
+    use_vis: Suppress[bool] = True
+    image_kind: Suppress[str] = ""
+    image_frames: Suppress[int] = 1
+    image_conv_features: Sequence[int] = (16, 32, 32)
+    image_features: int = 128
+    image_rnn_features: int = 128
 
     def __post_init__(self):
         _check_conv(self)
@@ -149,6 +173,27 @@ class _ActorCriticHead(nn.Module):
         return logits, value
 
 
+#: classes of the "seg" image (rspt_jax.sensing.SEG_CLASSES: none, floor, wall, obstacle, target)
+NUM_SEG_CLASSES = 5
+
+
+def decode_image(image: jax.Array, kind: str) -> jax.Array:
+    """The stored uint8 policy image (..., S, S, C) as the float32 channels the encoder reads:
+    ``"seg"``: one-hot of the 5 classes per frame; ``"object_mask"``: [depth / 255, label / 255,
+    object (label > 0)]; ``"target_mask"`` / ``"depth_target"``: [depth / 255, target mask] per frame
+    (depth / 255 is the z-depth over the 10 m range)."""
+    x = image.astype(jnp.float32)
+    if kind == "seg":
+        onehot = jax.nn.one_hot(image.astype(jnp.int32), NUM_SEG_CLASSES, dtype=jnp.float32)
+        return onehot.reshape(image.shape[:-1] + (image.shape[-1] * NUM_SEG_CLASSES,))
+    if kind == "object_mask":
+        return jnp.stack([x[..., 0] / 255.0, x[..., 1] / 255.0, (x[..., 1] > 0).astype(jnp.float32)], -1)
+    if kind in ("target_mask", "depth_target"):
+        is_depth = (jnp.arange(image.shape[-1]) % 2) == 0
+        return jnp.where(is_depth, x / 255.0, x)
+    raise ValueError(f"unknown policy image kind {kind!r}")
+
+
 def _flat(x: jax.Array, n_trailing: int) -> jax.Array:
     """Merge all leading dims of ``x`` (all but the last ``n_trailing``) into one."""
     return x.reshape((-1,) + x.shape[x.ndim - n_trailing:])
@@ -163,9 +208,14 @@ class TrackerNet(nn.Module):
     def __call__(self, obs: TrackerObs) -> tuple[jax.Array, jax.Array]:
         cfg = self.config
         lead = obs.vis.shape[:-1]
-        vis = _flat(obs.vis, 1).astype(jnp.float32)
-        vis = jnp.concatenate([vis[:, :4], vis[:, 4:5] / cfg.c_inv_scale], axis=-1)
-        feats = [vis]
+        feats = []
+        if cfg.use_vis:
+            vis = _flat(obs.vis, 1).astype(jnp.float32)
+            feats.append(jnp.concatenate([vis[:, :4], vis[:, 4:5] / cfg.c_inv_scale], axis=-1))
+        if cfg.image_kind:
+            img = decode_image(_flat(obs.image, 3), cfg.image_kind)
+            feats.append(ImageEncoder(cfg.image_conv_features, cfg.image_features, cfg.image_frames,
+                                      cfg.image_rnn_features, name="image_enc")(img))
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
             feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl,

@@ -58,6 +58,10 @@ class DeployedTracker:
         if cfg.gt_target:
             raise ValueError("this run was trained with gt_target (the ground-truth target pose): it needs the "
                              "true target position, which a robot does not have; deploy a run without gt_target")
+        if getattr(cfg, "image", None) is not None:
+            raise ValueError(f"this run's tracker (--method {cfg.method}) reads a policy image made from the "
+                             "simulator's ground-truth hit ids (segmentation / masks), which act() does not take; "
+                             "evaluate it with eval.py")
         self.cfg = cfg
         self.perception_cfg = deploy_perception(cfg.perception)
         self.use_map, self.use_pred = bool(cfg.use_map), bool(cfg.use_pred)

@@ -54,12 +54,15 @@ class PerceptionState:
       vis: visibility state (positions in the frame of ``pose_est``).
       history: ring buffer of target estimates (world frame of the pose estimates).
       pose_est: (3,) the last tracker pose estimate [x, y, yaw].
+      frames: (S, S, C) uint8 the last frames of the policy image (``rspt_jax.sensing``:
+        only for an image of several frames, else None; perception itself never reads it).
     """
 
     grid: gridmap.GridMapState
     vis: localize.VisState
     history: history.HistoryState
     pose_est: jax.Array
+    frames: jax.Array | None = None
 
 
 @struct.dataclass
@@ -73,6 +76,8 @@ class Percept:
       history_mask: (H,) bool validity of the history rows.
       found: () bool target detected this step.
       pose_est: (3,) float32 the pose estimate used.
+      image: (S, S, C) uint8 the policy image of the image-based methods (filled in by
+        ``rspt_jax.sensing.perceive``; None for every other method; ``TrackerObs.image``).
     """
 
     local_map: jax.Array
@@ -81,6 +86,7 @@ class Percept:
     history_mask: jax.Array
     found: jax.Array
     pose_est: jax.Array
+    image: jax.Array | None = None
 
 
 def init(cfg: PerceptionConfig, pose: jax.Array) -> PerceptionState:
