@@ -67,7 +67,8 @@ def test_small_rspt_run_trains_every_part(tmp_path, capsys):
 
 # ----------------------------------------------------------------------------- method -> inputs
 READS = {"vist": {"vis"}, "vist_rs": {"vis", "local_map"}, "vist_pt": {"vis", "pred"},
-         "rspt": {"vis", "local_map", "pred"}}
+         "rspt": {"vis", "local_map", "pred"}, "seg_vt": {"vis", "image"}, "e2e": {"image"},
+         "object_mask": {"image"}, "target_mask": {"image"}}
 
 
 @pytest.fixture(scope="module")
@@ -78,19 +79,26 @@ def tracker_nets():
 
 
 def test_each_method_reads_exactly_its_inputs(tracker_nets):
-    """Zeroing one input changes the logits only where the method reads it."""
+    """Zeroing one input changes the logits only where the method reads it (the image methods: their
+    policy image, uint8 (2, 32, 32, C) as --small's 32 x 32 camera makes it)."""
     assert set(READS) == set(METHODS)
-    cfg = small_config().predictor
+    base = small_config()
+    cfg = base.predictor
     rng = np.random.default_rng(0)
     obs = TrackerObs(vis=jnp.asarray(rng.normal(size=(2, 5)), jnp.float32),
                      local_map=jnp.asarray(rng.uniform(size=(2, 40, 40, 2)), jnp.float32),
                      pred=jnp.asarray(rng.normal(size=(2, cfg.future_len, 5 * cfg.num_components)), jnp.float32))
     for method, net in tracker_nets.items():
+        image = dataclasses.replace(base, method=method).image
+        shape = (2, 32, 32, image.channels if image else 2)
+        hi = 5 if image and image.kind == "seg" else 256  # seg: class codes 0-4
+        obs = obs.replace(image=jnp.asarray(rng.integers(1, hi, size=shape), jnp.uint8))
         params = net.init(jax.random.key(0, impl="rbg"), obs)
-        logits, _ = net.apply(params, obs)
-        for field in ("vis", "local_map", "pred"):
+        apply = jax.jit(net.apply)  # one compile, five calls: faster than eager on the CPU
+        logits, _ = apply(params, obs)
+        for field in ("vis", "local_map", "pred", "image"):
             zeroed = obs.replace(**{field: jnp.zeros_like(getattr(obs, field))})
-            moved = not np.allclose(net.apply(params, zeroed)[0], logits, atol=1e-7)
+            moved = not np.allclose(apply(params, zeroed)[0], logits, atol=1e-7)
             assert moved == (field in READS[method]), (method, field, moved)
 
 
