@@ -15,7 +15,8 @@ from rspt_jax.control.loop import METHODS, TrainConfig
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 DERIVED = ("--tracker-net.use-map", "--tracker-net.use-pred", "--tracker-net.num-actions",
-           "--target-net.num-actions")
+           "--target-net.num-actions", "--tracker-net.use-vis", "--tracker-net.image-kind",
+           "--tracker-net.image-frames")
 
 
 def help_text(monkeypatch, capsys) -> str:
@@ -80,6 +81,8 @@ def test_values_derived_from_the_method_are_not_flags(monkeypatch, capsys):
     for method in METHODS:
         cfg, _ = cli.parse(["--method", method])
         assert (cfg.tracker_net.use_map, cfg.tracker_net.use_pred) == (cfg.use_map, cfg.use_pred)
+        assert cfg.tracker_net.use_vis == cfg.use_vis
+        assert cfg.tracker_net.image_kind == (cfg.image.kind if cfg.image else "")
         # also when built in code, and after dataclasses.replace of the method
         assert TrainConfig(method=method).tracker_net == cfg.tracker_net
         other = dataclasses.replace(TrainConfig(), method=method)
