@@ -128,8 +128,10 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
     dead = [n for n in asked if not reach[n]]
     if dead:
         flag = "--noise-table" if table else " ".join(f"--{n}-noise" for n in dead)
-        why = controllers.get(m.kind).no_noise_why or \
-            f"{where} sees the ground-truth target and no depth-based map or predictor"
+        image_only = getattr(m.cfg, "image", None) is not None and not m.cfg.use_vis
+        why = controllers.get(m.kind).no_noise_why or (
+            f"{where} reads only its policy image (rendered at the true pose), no pose estimate" if image_only
+            else f"{where} sees the ground-truth target and no depth-based map or predictor")
         other = [b for b in BASELINES if b != m.kind and all(controllers.get(b).reaches(m.cfg)[n] for n in dead)]
         raise UsageError(f"{flag} cannot change {m.label}: {why}; drop {flag} for it"
                          + (f" or evaluate --method {other[0]} / a checkpoint" if not controllers.get(m.kind).trained

@@ -82,3 +82,15 @@ def test_image_size_must_divide_the_camera():
     with pytest.raises(ValueError, match="--image-size 24 must divide"):
         validate(TrainConfig(method="seg_vt", image_size=24))
     validate(TrainConfig(method="rspt", image_size=24))  # not an image method: not read
+
+
+def test_noise_reaches_what_each_method_reads():
+    """Depth noise reaches every image method (seg_vt through its localised Vis_t, the others through
+    the image's depth channel); pose noise only the ones that read Vis_t (the image is rendered at the
+    true pose)."""
+    from rspt_jax.evaluate import controllers
+
+    reach = {m: controllers.get("policy").reaches(TrainConfig(method=m)) for m in IMAGE_METHODS}
+    assert reach == {"seg_vt": {"depth": True, "pose": True}, "e2e": {"depth": True, "pose": False},
+                     "object_mask": {"depth": True, "pose": False}, "target_mask": {"depth": True, "pose": False}}
+    assert controllers.get("policy").reaches(TrainConfig()) == {"depth": True, "pose": True}  # rspt as before
