@@ -109,7 +109,6 @@ RUNS: dict[str, tuple[str, ...]] = {
     "target_mask": ("--method", "target_mask"),
 }
 
-_MISSING_METHOD = "not implemented yet (the experiments issue, item 2)"
 ROWS: tuple[Row, ...] = (
     Row("table1", "VT+Rule", baseline="rule"),
     Row("table1", "VT+Planner", baseline="planner"),

@@ -29,15 +29,15 @@ import numpy as np
 from flax import struct
 
 from rspt_jax.observation import Observation, TargetObs, TrackerObs
-from rspt_jax.perception import pipeline as perception
 from rspt_jax.perception import noise
+from rspt_jax.perception import pipeline as perception
 from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import as_features
 from rspt_jax.sim import groundtruth
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
 from rspt_jax.sim.scenes import NUM_WALLS
 
-__all__ = ["IMAGE_KINDS", "ImageConfig", "Observation", "SEG_CLASSES", "SenseState", "Sensor", "TargetObs",
+__all__ = ["IMAGE_KINDS", "SEG_CLASSES", "ImageConfig", "Observation", "SenseState", "Sensor", "TargetObs",
            "TrackerObs", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
            "perceive", "perceive_batch", "policy_image", "reset", "reset_where", "start", "step"]
 
@@ -155,7 +155,7 @@ def _label_tables(env: TrackingEnv) -> tuple[np.ndarray, np.ndarray]:
     cls[idx.floor + 1] = SEG_CLASSES.index("floor")
     for i, g in enumerate(idx.boxes):
         cls[g + 1] = SEG_CLASSES.index("wall" if i < NUM_WALLS else "obstacle")
-        inst[g + 1] = 1 + i if i < NUM_WALLS else min(1 + NUM_WALLS + (i - NUM_WALLS), 127)
+        inst[g + 1] = min(1 + i, 127)  # walls 1-4, box slot k: 5 + k
     for j, g in enumerate(idx.cylinders):
         cls[g + 1] = SEG_CLASSES.index("obstacle")
         inst[g + 1] = min(128 + j, TARGET_INSTANCE - 1)

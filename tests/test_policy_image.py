@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "sim"))
-import sim_helpers as H  # noqa: E402
+import sim_helpers as H
 
-from rspt_jax import sensing  # noqa: E402
-from rspt_jax.sim.env import make_mujoco_reference  # noqa: E402
+from rspt_jax import sensing
+from rspt_jax.sim.env import make_mujoco_reference
 
 CAM = 16
 CLASS_OF = {"floor": 1, "wall": 2, "box": 3, "cyl": 3, "target_visual": 4}  # by MJCF name prefix
@@ -33,7 +33,7 @@ def scene():
     cyl = (7.0, -2.5, 0.6, 2.0)  # x, y, radius, height
     wall = (6.0, 0.0, 0.0, 0.4, 3.0, 3.0)  # across the line of sight
     # a 20 m x 20 m walled arena: the tracker 6 m from its wall at x = 10 m, looking at it
-    kw = dict(tracker=(4.0, 0.0, 0.0), target=(8.0, 0.0, 0.0), cylinders=[cyl], arena=(20.0, 20.0))
+    kw = {"tracker": (4.0, 0.0, 0.0), "target": (8.0, 0.0, 0.0), "cylinders": [cyl], "arena": (20.0, 20.0)}
     seen = H.layout(boxes=[box], **kw)
     hidden = H.layout(boxes=[box, wall], **kw)
     state = H.reset_batch(j, [seen, hidden])
