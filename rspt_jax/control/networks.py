@@ -71,8 +71,9 @@ def flatten_prediction(logits: jax.Array, mean: jax.Array, std: jax.Array) -> ja
 
 @dataclasses.dataclass(frozen=True)
 class TrackerNetConfig:
-    """Architecture of :class:`TrackerNet`. ``use_map``, ``use_pred`` and ``num_actions`` are not flags of
-    train.py: a TrainConfig derives the first two from its ``method``, the action table fixes the third.
+    """Architecture of :class:`TrackerNet`. ``use_map``, ``use_pred``, ``use_vis``, ``image_kind``,
+    ``image_frames`` and ``num_actions`` are not flags of train.py: a TrainConfig derives all but the
+    last from its ``method``, the action table fixes the last.
 
     Attributes:
       use_map: feed ``E'_map(local_map)`` to the MLP (default True: RSPT; False for VisT and
