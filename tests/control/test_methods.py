@@ -4,7 +4,7 @@ through ``eval.py``'s command line; RSPT's config, network and observation keep 
 
 Sizes as test_rspt.py's ``TINIER`` (a 16 x 16 camera, 4 envs x 8 steps, one PPO epoch) with the
 policy image at 8 x 8, a one-layer image CNN and the Kalman filter (no MDN step: these methods read
-no prediction). About 20 s a method with a warm compilation cache, 60-120 s cold on 2 busy cores.
+no prediction). About 10 s a method with a warm compilation cache, 40-70 s cold on 2 busy cores.
 """
 
 import dataclasses
