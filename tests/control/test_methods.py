@@ -8,9 +8,7 @@ no prediction). About 10 s a method with a warm compilation cache, 40-70 s cold 
 """
 
 import dataclasses
-import importlib.util
 import json
-import os
 
 import jax
 import numpy as np
@@ -18,11 +16,12 @@ import pytest
 
 from rspt_jax import sensing
 from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import policy_export
+from rspt_jax.control.train_cli import main as train_main
 from rspt_jax.control.loop import IMAGE_METHODS, TrainConfig, build_system
 from rspt_jax.control.networks import TrackerNetConfig
 from rspt_jax.evaluate import eval_cli
 
-REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 TINY = ["--small", "--num-envs", "4", "--rollout-steps", "8", "--predictor-batch", "8", "--env.camera.height", "16",
         "--env.camera.width", "16", "--image-size", "8", "--predictor.kind", "kf",
         "--tracker-net.image-conv-features", "8", "--tracker-net.mlp-features", "64",
@@ -30,24 +29,17 @@ TINY = ["--small", "--num-envs", "4", "--rollout-steps", "8", "--predictor-batch
 FAMILY = "garage"
 
 
-def _train_main():
-    spec = importlib.util.spec_from_file_location("train_script_methods", os.path.join(REPO, "train.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod.main
-
-
 @pytest.mark.parametrize("method", sorted(IMAGE_METHODS))
 def test_method_trains_and_its_checkpoint_evaluates(method, tmp_path, capsys):
     # the end-to-end baseline against the adversarial target (as the paper's AD-VAT+ / TS); the others
     # against the scripted one (less to compile: the experiments train every method adversarially)
     target = [] if method == "e2e" else ["--no-adversarial", "--env.target-mode", "navigate"]
-    rc = _train_main()([*TINY, *target, "--method", method, "--max-updates", "2", "--checkpoint-every", "1",
+    rc = train_main([*TINY, *target, "--method", method, "--max-updates", "2", "--checkpoint-every", "1",
                         "--runs-dir", str(tmp_path), "--name", method, "--no-progress"])
     assert rc == 0, capsys.readouterr().err[-3000:]
     run_dir = str(tmp_path / method)
     cfg, first = ckpt.restore(run_dir, step=1)
-    _, params, meta = ckpt.load_policy(run_dir, check=True)
+    _, params, meta = policy_export.load_policy(run_dir, check=True)
     assert cfg.method == method and cfg.adversarial == (method == "e2e") and meta["update"] == 2
     assert cfg.image.kind == IMAGE_METHODS[method] and cfg.tracker_net.image_kind == cfg.image.kind
     assert "image_enc" in params["tracker"]["params"]
