@@ -90,8 +90,9 @@ class TrackerNetConfig:
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7, paper).
       conv_dtype: dtype the map CNN computes in: "float32" (default) or "bfloat16"
         (parameters and the features after the CNN stay float32).
-      conv_impl: how its convolutions are computed: "lax" (default, cuDNN on a GPU) or
-        "im2col" (a matmul over the nine taps; the same function, rspt_jax/layers.py).
+      conv_impl: how its convolutions are computed: "lax" (default, cuDNN on a GPU), "im2col"
+        (a matmul over the nine taps), "s2d" (over 2 x 2 blocks) or "tapsum" (nine summed
+        per-tap matmuls); the same function (rspt_jax/layers.py).
       use_vis: feed Vis_t to the MLP (default True; False for the image-only methods; set from
         ``TrainConfig.method``).
       image_kind: the policy image read (``TrackerObs.image``; a kind of ``sensing.IMAGE_KINDS``),

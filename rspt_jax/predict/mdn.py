@@ -78,8 +78,9 @@ class PredictorConfig:
         learning_rate: Adam step size of the predictor's own optimizer. Default 3e-4 (our
             choice; the paper gives none).
         max_grad_norm: global-norm gradient clip. Default 1.0 (our choice).
-        conv_impl: how E_map's convolutions are computed: "lax" (default, cuDNN on a GPU) or
-            "im2col" (a matmul over the nine taps; the same function, rspt_jax/layers.py).
+        conv_impl: how E_map's convolutions are computed: "lax" (default, cuDNN on a GPU),
+            "im2col", "s2d" or "tapsum" (GEMM formulations of the same function,
+            rspt_jax/layers.py).
     """
 
     kind: str = "mdn"
