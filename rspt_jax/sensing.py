@@ -29,7 +29,6 @@ import numpy as np
 from flax import struct
 
 from rspt_jax.observation import Observation, TargetObs, TrackerObs
-from rspt_jax.perception import noise
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import as_features
@@ -214,9 +213,8 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
                                        env_state.data.qpos[0:3], detection=detection)
     if sensor.image is not None:
         with jax.named_scope("perception"):
-            # perception.step's depth-noise key (its first split), so both see the same noisy depth
-            noisy = noise.add_depth_noise(jax.random.split(key, 3)[0], depth, sensor.perception.depth_noise)
-            image = policy_image(sensor, noisy, hit_id)
+            # the noisy depth perception.step saw (the same draw; XLA computes it once)
+            image = policy_image(sensor, perception.noisy_depth(sensor.perception, key, depth), hit_id)
             if sensor.image.frames > 1:
                 old = p_state.frames if p_state.frames is not None else _empty_frames(sensor.image)
                 image = jnp.concatenate([old[..., image.shape[-1]:], image], -1)

@@ -96,6 +96,12 @@ def init(cfg: PerceptionConfig, pose: jax.Array) -> PerceptionState:
                            pose_est=jnp.asarray(pose, jnp.float32))
 
 
+def noisy_depth(cfg: PerceptionConfig, key: jax.Array, depth: jax.Array) -> jax.Array:
+    """The depth image :func:`step` perceives with ``key``: the depth-noise model applied with
+    ``key``'s first split (other readers of the frame, e.g. the policy image, see the same draw)."""
+    return noise.add_depth_noise(jax.random.split(key, 3)[0], depth, cfg.depth_noise)
+
+
 def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, key: jax.Array,
          depth: jax.Array, hit_id: jax.Array, pose: jax.Array,
          detection: tuple[jax.Array, jax.Array] | None = None,
@@ -116,8 +122,8 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
         e.g. a real tracker's box; default: the detector's box, or with ``detection`` the box
         of the true target pixels.
     """
-    k_depth, k_pose, k_det = jax.random.split(key, 3)
-    depth = noise.add_depth_noise(k_depth, depth, cfg.depth_noise)
+    _, k_pose, k_det = jax.random.split(key, 3)
+    depth = noisy_depth(cfg, key, depth)
     pose_est = noise.noisy_pose(k_pose, pose, cfg.pose_noise)
     if detection is None:
         p01, found, det = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize)
