@@ -359,7 +359,9 @@ def make_train_parts(cfg: TrainConfig) -> dict:
                               mask=1.0 - rec.truncated.astype(jnp.float32))
 
     def predictor_step(pred_state, rec: StepRecord, key):
-        if cfg.predictor.kind == "kf":
+        # nothing to learn for the Kalman filter, nor for a tracker that never reads the prediction
+        # (VisT, VisT+RS, the image methods): their rollouts then need not keep the predictor's maps
+        if cfg.predictor.kind == "kf" or not cfg.use_pred:
             return pred_state, {}
         done = rec.terminated | rec.truncated
         windows = cut_windows(rec.target_world, rec.tracker_pose, rec.local_map, done,

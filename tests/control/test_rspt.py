@@ -156,3 +156,34 @@ def test_gt_target_feeds_the_true_relative_position():
         else:
             assert 1e-4 < err < 0.6, err  # localised from depth: close, not exact
         assert not bool(back.found) and float(back.vis[4]) == 1.0  # one step unseen (C_inv)
+
+
+def _scopes(jaxpr, out=None) -> set:
+    """Every named-scope path of a jaxpr's equations, sub-jaxprs included."""
+    import jax.extend.core as jcore
+
+    out = set() if out is None else out
+    for eqn in jaxpr.eqns:
+        out.add(str(eqn.source_info.name_stack))
+        for v in eqn.params.values():
+            for x in v if isinstance(v, (tuple, list)) else (v,):
+                if isinstance(x, jcore.ClosedJaxpr):
+                    _scopes(x.jaxpr, out)
+                elif isinstance(x, jcore.Jaxpr):
+                    _scopes(x, out)
+    return out
+
+
+@pytest.mark.parametrize("method", ["rspt", "vist_rs"])
+def test_the_predictor_learns_only_where_the_tracker_reads_it(method):
+    """RSPT's update trains its MDN predictor; VisT+RS (the map, no prediction) has the same MDN
+    configured but neither predicts nor updates it, so its rollout keeps no predictor input."""
+    from rspt_jax.control.loop import make_train_parts
+
+    cfg = dataclasses.replace(small_config(), method=method)
+    assert cfg.predictor.kind != "kf"
+    parts = make_train_parts(cfg)
+    runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
+    scopes = " ".join(_scopes(jax.make_jaxpr(parts["update"])(runner).jaxpr))
+    assert ("predictor_update" in scopes) == (method == "rspt")
+    assert ("predict" in scopes.replace("predictor_update", "")) == (method == "rspt")
