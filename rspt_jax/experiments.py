@@ -506,8 +506,8 @@ class CommonArgs:
 
     out: Annotated[str, tyro.conf.arg(metavar="DIR")]
     families: tuple[str, ...] = dataclasses.field(default_factory=_unseen_families)
-    episodes: int = 50
-    episode_length: Annotated[int | None, tyro.conf.arg(metavar="STEPS")] = None
+    episodes: int = Plan.episodes
+    episode_length: Annotated[int | None, tyro.conf.arg(metavar="STEPS")] = Plan.episode_length
     protocol: str = PROTOCOL
 
 
@@ -525,12 +525,12 @@ class PaperArgs(CommonArgs):
       train_extra: further train.py flags for every run (last on the line: everything after it).
     """
 
-    seeds: int = 3
-    num_envs: int = 2048
-    total_env_steps: int = 24_000_000
-    budget: float = 540.0
-    jobs: int = 6
-    tables: tuple[str, ...] = tuple(TABLES)
+    seeds: int = Plan.seeds  # the defaults are Plan's (one place)
+    num_envs: int = Plan.num_envs
+    total_env_steps: int = Plan.total_env_steps
+    budget: float = Plan.budget_s
+    jobs: int = Plan.jobs
+    tables: tuple[str, ...] = Plan.tables
     train_extra: Annotated[tuple[str, ...], tyro.conf.arg(metavar="FLAG ...")] = ()
 
 
