@@ -207,10 +207,11 @@ class SeqEncoder(nn.Module):
 
 
 class ImageEncoder(nn.Module):
-    """The policy image's encoder ``(..., S, S, C) -> (..., features)``: per frame, 3 x 3 stride-2
-    convolutions + ReLU (:class:`StridedConv`, orthogonal init) and dense + ReLU; with ``frames``
-    = k > 1 the channels are k frames of C / k channels (oldest first), each encoded by the same
-    CNN, and an LSTM over the k frame features gives its last hidden state.
+    """The policy image's encoder ``(..., S, S, C) -> (..., features)``: per frame, the policies'
+    map CNN (:class:`MapEncoder` with orthogonal init: 3 x 3 stride-2 convolutions + ReLU, dense +
+    ReLU); with ``frames`` = k > 1 the channels are k frames of C / k channels (oldest first),
+    each encoded by the same CNN, and an LSTM (:class:`SeqEncoder`) over the k frame features
+    gives its last hidden state.
 
     The end-to-end baseline's CNN-LSTM: a short fixed window of frames (kept by the sensing state)
     instead of a hidden state carried across steps, so the PPO loop stays feed-forward.
@@ -234,11 +235,9 @@ class ImageEncoder(nn.Module):
         k = self.frames
         if c % k:
             raise ValueError(f"ImageEncoder: {c} channels are not {k} frames of equal size")
-        x = x.reshape(b, h, w, k, c // k).transpose(0, 3, 1, 2, 4).reshape(b * k, h, w, c // k)
-        for i, f in enumerate(self.conv_features):
-            x = nn.relu(StridedConv(f, orthogonal(math.sqrt(2.0)), name=f"Conv_{i}")(x))
-        x = nn.relu(nn.Dense(self.features, kernel_init=orthogonal(math.sqrt(2.0)))(x.reshape(b, k, -1)))
+        frames = x.reshape(b, h, w, k, c // k).transpose(0, 3, 1, 2, 4)  # (b, k, h, w, c / k)
+        # each frame by the policies' map CNN (MapEncoder), the frames' features by E_traj's LSTM
+        x = MapEncoder(self.conv_features, self.features, orthogonal_init=True, name="cnn")(frames)
         if k == 1:
             return x[:, 0].reshape(lead + (self.features,))
-        out = nn.RNN(nn.OptimizedLSTMCell(self.rnn_features), unroll=k)(x)
-        return out[:, -1].reshape(lead + (self.rnn_features,))
+        return SeqEncoder(self.rnn_features, name="rnn")(x).reshape(lead + (self.rnn_features,))

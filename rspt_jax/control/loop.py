@@ -37,7 +37,7 @@ from rspt_jax.control.networks import TargetNet, TargetNetConfig, TrackerNet, Tr
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import PredictorConfig, cut_windows, init_train_state, make_predictor, make_update
 from rspt_jax.predict.trainer import PredictorTrainState
-from rspt_jax.sensing import Observation, estimated_target_world, gt_detection  # noqa: F401  (loop.<name> callers)
+from rspt_jax.sensing import Observation, estimated_target_world
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
 
 METHODS = ("vist", "vist_rs", "vist_pt", "rspt", "seg_vt", "e2e", "object_mask", "target_mask")
@@ -270,18 +270,12 @@ class System:
 
 def build_system(cfg: TrainConfig) -> System:
     env = TrackingEnv(cfg.env)
-    tnet_cfg = cfg.tracker_net  # its input switches are derived from cfg.method (TrainConfig.__post_init__)
+    # tracker_net's input switches are derived from cfg.method (TrainConfig.__post_init__)
     return System(cfg=cfg, env=env, predictor=make_predictor(cfg.predictor),
-                  tracker_net=TrackerNet(tnet_cfg), target_net=TargetNet(cfg.target_net))
+                  tracker_net=TrackerNet(cfg.tracker_net), target_net=TargetNet(cfg.target_net))
 
 
 # ----------------------------------------------------------------------------- observation
-def perceive(sys: System, p_state: perception.PerceptionState, env_state: EnvState, key):
-    """Renders the camera and runs the perception stage (one env), under the run's config
-    (:func:`rspt_jax.sensing.perceive` of ``sys.sensor``)."""
-    return sensing.perceive(sys.sensor, p_state, env_state, key)
-
-
 def observe(sys: System, predictor_params, percept: perception.Percept, env_state: EnvState) -> Observation:
     """Both agents' observations for a batch (N,) of envs, under the run's method switches
     (:func:`rspt_jax.sensing.observe`)."""

@@ -125,7 +125,7 @@ def test_gt_target_feeds_the_true_relative_position():
     """``--gt-target``: the tracker's Vis_t is the exact relative position of the target (a rotation
     by the tracker's yaw, written out here); without it Vis_t is localised from the depth image
     (close, not exact). Either way a target behind the tracker (outside the fan) is not found."""
-    from rspt_jax.control.loop import perceive
+    from rspt_jax import sensing
     from rspt_jax.perception import pipeline as perception
     from rspt_jax.sim.camera import CameraConfig
 
@@ -146,8 +146,8 @@ def test_gt_target_feeds_the_true_relative_position():
     behind[3:5] = qpos[0:2] - 2.0 * np.array([np.cos(qpos[2]), np.sin(qpos[2])])
     states = {"ahead": state, "behind": state.replace(data=state.data.replace(qpos=jnp.asarray(behind)))}
     for gt, sys in systems.items():
-        run = jax.jit(lambda s, sys=sys: perceive(sys, perception.init(sys.cfg.perception, s.data.qpos[0:3]), s,
-                                                  jax.random.PRNGKey(1))[1])
+        run = jax.jit(lambda s, sys=sys: sensing.perceive(sys.sensor, perception.init(sys.cfg.perception, s.data.qpos[0:3]),
+                                                          s, jax.random.PRNGKey(1))[1])
         ahead, back = run(states["ahead"]), run(states["behind"])
         err = np.abs(np.asarray(ahead.vis[:2]) - true_rel(qpos)).max()
         assert bool(ahead.found)
