@@ -9,6 +9,7 @@ compiling), ``rspt-eval`` evaluates one family from that run's checkpoint with t
 to stdout (``SMOKE_SKIP_TRAIN=1`` skips the two runs).
 """
 
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -49,8 +50,10 @@ print(f"wheel smoke ok: {len(names)} families from {scenes.SCENES_DIR}, protocol
 
 # ----------------------------------------------------------------------------- the installed commands
 BIN = os.path.dirname(sys.executable)
-SCRIPTS = ("rspt-train", "rspt-eval", "rspt-bench", "rspt-prediction", "rspt-viz", "rspt-scene-stats",
-           "rspt-export", "rspt-experiments")
+# every console script the installed package declares (pyproject.toml [project.scripts])
+SCRIPTS = sorted(ep.name for ep in importlib.metadata.entry_points(group="console_scripts")
+                 if ep.value.startswith("rspt_jax."))
+assert {"rspt-train", "rspt-eval"} <= set(SCRIPTS), SCRIPTS
 
 
 def cmd(name: str, *args: str, timeout: float = 900) -> subprocess.CompletedProcess:

@@ -66,13 +66,3 @@ def parse(cls: type[T], argv: Sequence[str] | None, prog: str, description: str 
             sys.stderr.write(err.getvalue())
             raise
         raise UsageError(f"{_one_line(err.getvalue())} (see {prog} --help)") from None
-
-
-def run(main_fn, prog: str, argv: Sequence[str] | None = None) -> int:
-    """Calls ``main_fn(argv)``; a :class:`UsageError` becomes one line ``<prog>: error: ...`` on
-    stderr and exit status 2."""
-    try:
-        return main_fn(argv)
-    except UsageError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2

@@ -12,6 +12,10 @@ from __future__ import annotations
 import flax.struct
 import jax
 
+#: the semantic classes of the policy image's ``"seg"`` kind, by code (uint8; built by
+#: rspt_jax.sensing.policy_image, one-hot decoded by rspt_jax.control.networks.decode_image)
+SEG_CLASSES = ("none", "floor", "wall", "obstacle", "target")
+
 
 @flax.struct.dataclass
 class TrackerObs:

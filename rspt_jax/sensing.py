@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from rspt_jax.observation import Observation, TargetObs, TrackerObs
+from rspt_jax.observation import SEG_CLASSES, Observation, TargetObs, TrackerObs
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import as_features
@@ -40,8 +40,6 @@ __all__ = ["IMAGE_KINDS", "SEG_CLASSES", "ImageConfig", "Observation", "SenseSta
            "TrackerObs", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
            "perceive", "perceive_batch", "policy_image", "reset", "reset_where", "start", "step"]
 
-#: the semantic classes of the ``"seg"`` image, by code (uint8)
-SEG_CLASSES = ("none", "floor", "wall", "obstacle", "target")
 #: the policy image kinds (``TrackerObs.image``; see :class:`ImageConfig`)
 IMAGE_KINDS = ("seg", "target_mask", "object_mask", "depth_target")
 #: the target's instance label in the ``"object_mask"`` image (walls 1-4, boxes 5 + i, cylinders 128 + j)

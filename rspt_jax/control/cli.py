@@ -28,6 +28,8 @@ from typing import Annotated
 
 import tyro
 
+from rspt_jax import cli_style
+from rspt_jax.cli_style import UsageError  # a bad command line (exit 2, one line)
 from rspt_jax.control.loop import TrainConfig, validate
 from rspt_jax.control.ppo import PPOConfig
 from rspt_jax.sim import scenes
@@ -74,8 +76,6 @@ def small_config() -> TrainConfig:
         tracker_ppo=ppo_small, target_ppo=ppo_small)
 
 
-class UsageError(ValueError):
-    """A bad command line (exit 2, one line)."""
 
 
 # Ranges of the float fields of TrainConfig, by field path: (lo, hi, lo_open, hi_open) (None: unbounded).
@@ -219,12 +219,7 @@ def parse(argv: list[str] | None = None, prog: str = "train.py") -> tuple[TrainC
         default_cfg = small_config()
     else:
         default_cfg = TrainConfig()
-    from rspt_jax import cli_style
-
-    try:
-        args = cli_style.parse(Args, argv, prog, __doc__.split("\n\n")[0], default=Args(train=default_cfg))
-    except cli_style.UsageError as e:  # unknown flag, unparsable value: one line
-        raise UsageError(str(e)) from None
+    args = cli_style.parse(Args, argv, prog, __doc__.split("\n\n")[0], default=Args(train=default_cfg))
     return args.train, args.run
 
 

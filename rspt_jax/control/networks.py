@@ -47,7 +47,7 @@ import jax.numpy as jnp
 from tyro.conf import Suppress
 
 from rspt_jax.layers import ImageEncoder, MapEncoder, SeqEncoder, check_conv_dtype, check_conv_impl, orthogonal
-from rspt_jax.observation import TargetObs, TrackerObs  # defined there (MJX-free), re-exported here
+from rspt_jax.observation import SEG_CLASSES, TargetObs, TrackerObs  # defined there (MJX-free), re-exported here
 from rspt_jax.sim.actions import NUM_ACTIONS
 
 
@@ -175,8 +175,8 @@ class _ActorCriticHead(nn.Module):
         return logits, value
 
 
-#: classes of the "seg" image (rspt_jax.sensing.SEG_CLASSES: none, floor, wall, obstacle, target)
-NUM_SEG_CLASSES = 5
+#: classes of the "seg" image (none, floor, wall, obstacle, target)
+NUM_SEG_CLASSES = len(SEG_CLASSES)
 
 
 def decode_image(image: jax.Array, kind: str) -> jax.Array:

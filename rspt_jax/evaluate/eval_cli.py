@@ -245,7 +245,7 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
     name = "eval_noise" if ns.noise_table else "eval" + "".join(
         s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
-    protocol = getattr(ns, "protocol", protocols.DEFAULT)
+    protocol = ns.protocol
     name += "" if protocol == protocols.DEFAULT else "_" + protocol
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
     table: dict = {}

@@ -151,8 +151,6 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     The episode is the evaluation rollout's (:func:`rspt_jax.evaluate.evaluate.evaluate_family`
     with one recorded episode: the sensing environment's step, each frame rendered once), with
     the scripted navigating target, a ``size`` x ``size`` camera and ``steps`` steps at most."""
-    import dataclasses
-
     import imageio.v2 as imageio
 
     from rspt_jax.control.loop import TrainConfig
