@@ -27,6 +27,8 @@ for i in "${!FAMS[@]}"; do
   fi
 done
 wait $train; echo "train rc=$?"; tail -n 3 runs/logs/train.log
+# what has finished comes back even if the call is cut during the trained policy's evaluation
+tar czf "$OUT/results.tgz" --exclude='checkpoints' runs
 for i in "${!FAMS[@]}"; do
   r=0; [ "$i" = 0 ] && r=1
   # shellcheck disable=SC2086

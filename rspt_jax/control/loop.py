@@ -414,17 +414,33 @@ def make_train_parts(cfg: TrainConfig) -> dict:
 
 def shard_runner(runner: RunnerState, mesh) -> RunnerState:
     """Places the env-batched parts of ``runner`` along the mesh's ``"envs"`` axis and
-    replicates the rest (parameters, optimiser states, key)."""
+    replicates the rest (parameters, optimiser states, key). Empty arrays (MJX's unused
+    fields of shape (N, 0, ...)) are replicated: XLA returns them so, and an input placed
+    otherwise would make the second update compile a second program."""
     from jax.sharding import NamedSharding, PartitionSpec as P
 
     batched = NamedSharding(mesh, P("envs"))
     replicated = NamedSharding(mesh, P())
-    put_b = lambda t: jax.tree_util.tree_map(lambda x: jax.device_put(x, batched), t)  # noqa: E731
+    put_b = lambda t: jax.tree_util.tree_map(  # noqa: E731
+        lambda x: jax.device_put(x, replicated if x.size == 0 else batched), t)
     put_r = lambda t: jax.tree_util.tree_map(lambda x: jax.device_put(x, replicated), t)  # noqa: E731
     return runner.replace(env=put_b(runner.env), percept_state=put_b(runner.percept_state),
                           percept=put_b(runner.percept), tracker=put_r(runner.tracker),
                           target=put_r(runner.target), predictor=put_r(runner.predictor),
                           key=put_r(runner.key), update=put_r(runner.update), env_steps=put_r(runner.env_steps))
+
+
+def jit_on_devices(fn, runner: RunnerState, devices=None):
+    """``(runner, jit(fn))`` for the local devices (train.py's and the benchmark's update).
+
+    ``fn(runner) -> (runner, out)`` (the update, or the rollout), jitted with the runner donated;
+    with several devices the runner's env batch is sharded over them (:func:`shard_runner`), and
+    the update hands the runner back at the shardings it took, so one program serves every
+    update (tests/control/test_sharded.py)."""
+    devices = jax.devices() if devices is None else devices
+    if len(devices) > 1:
+        runner = shard_runner(runner, make_mesh(devices))
+    return runner, jax.jit(fn, donate_argnums=0)
 
 
 def make_mesh(devices=None):

@@ -159,7 +159,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     from rspt_jax.control import checkpoint as ckpt
     from rspt_jax.control import guards, seeds
     from rspt_jax.control.config_codec import save_config
-    from rspt_jax.control.loop import make_mesh, shard_runner
+    from rspt_jax.control.loop import jit_on_devices
     from rspt_jax.control.runlog import RunLog
 
     lead = jax.process_index() == 0
@@ -176,9 +176,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
                 return 2
             if resuming:
                 print(f"resumed {run_dir} at update {int(seeds.counter(runner.update))}")
-            if jax.device_count() > 1:
-                runner = shard_runner(runner, make_mesh())
-            step_fn = jax.jit(update, donate_argnums=0)
+            runner, step_fn = jit_on_devices(update, runner)  # sharded over several local devices
 
             start = int(seeds.counter(runner.update))
             end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)

@@ -325,7 +325,7 @@ def apply_overrides(cfg: Any, sets: Sequence[str]) -> Any:
 def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
                      caster: str = CameraConfig().caster) -> dict:
     """Times the acting rollout ("policies") or the whole update ("train") of make_train."""
-    from rspt_jax.control.loop import make_train_parts
+    from rspt_jax.control.loop import jit_on_devices, make_train_parts, validate
 
     cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
                                     camera=CameraConfig(height=size, width=size, caster=caster)),
@@ -333,8 +333,10 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     cfg = apply_overrides(cfg, args.sets)
     parts = _over_seeds(make_train_parts(cfg), cfg.num_seeds)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
-    run = jax.jit(fn, donate_argnums=(0,))
     runner = jax.jit(parts["init"])(seeds.init_keys(cfg))
+    devices = jax.device_count()
+    validate(cfg, devices)
+    runner, run = jit_on_devices(fn, runner)  # as train.py: sharded over several local devices
     work = train_stage_work(stage, cfg, env_step_facts(parts["system"].env, cfg.perception),
                             train_network_flops(parts["system"], seeds.one_seed(runner)))
     t0 = time.perf_counter()
@@ -366,7 +368,7 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
             "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
-            "num_seeds": cfg.num_seeds, "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
+            "num_seeds": cfg.num_seeds, "devices": devices, "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
             **({"profile": profiled} if profiled else {})}
 
 
