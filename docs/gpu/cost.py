@@ -4,6 +4,12 @@ and ``memory_analysis()``), on whatever backend JAX sees (the CPU where no GPU i
 
     PYTHONPATH=.variants/<name> python docs/gpu/cost.py --num-envs 2048 --json out.json
 
+XLA's ``cost_analysis()`` counts every loop body once (a scan of 100 matmuls counts as one), so
+its FLOPs and bytes compare only versions with the same loops; ``traffic`` (where the code has
+``rspt_jax.evaluate.profile.hlo_traffic``) counts each instruction's bytes as often as its loops
+run, by stage, and the collectives of a sharded update (``--devices N``: N forced CPU devices,
+the env batch sharded as train.py does).
+
 Works with any version of the code that has ``rspt_jax.control.loop.make_train_parts``, so a
 snapshot of each commit (docs/gpu/variants.sh --make) can be compared with the same script.
 """
@@ -11,7 +17,12 @@ snapshot of each commit (docs/gpu/variants.sh --make) can be compared with the s
 import argparse
 import json
 import os
+import sys
 import time
+
+if "--devices" in sys.argv:  # forced host devices must be set before JAX starts
+    _n = sys.argv[sys.argv.index("--devices") + 1]
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_n}").strip()
 
 import jax
 
@@ -45,8 +56,15 @@ def train_config(a):
 def main():
     p = config_args(argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), 2048)
     p.add_argument("--num-seeds", type=int, default=1, help="seeds in one program (train.py --num-seeds)")
+    p.add_argument("--hlo", default="", help="also write the optimised HLO text here (gzip if it ends in .gz)")
+    p.add_argument("--devices", type=int, default=1,
+                   help="the env batch sharded over this many (forced CPU) devices, as train.py does")
     a = p.parse_args()
     from rspt_jax.control.loop import make_train_parts
+    try:
+        from rspt_jax.evaluate.profile import hlo_traffic
+    except ImportError:  # a snapshot older than the HLO walk
+        hlo_traffic = None
 
     cfg = train_config(a)
     parts = make_train_parts(cfg)
@@ -55,10 +73,24 @@ def main():
 
         init, _, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"])
         parts = {**parts, "init": lambda k: init(jax.random.split(k, a.num_seeds)), "update": update}
-    runner = jax.eval_shape(parts["init"], jax.random.PRNGKey(0))
     t0 = time.perf_counter()
-    compiled = jax.jit(parts["update"], donate_argnums=0).lower(runner).compile()
+    if a.devices > 1:  # train.py's placement needs real arrays (their shardings)
+        from rspt_jax.control.loop import jit_on_devices
+
+        runner, update = jit_on_devices(parts["update"], jax.jit(parts["init"])(jax.random.PRNGKey(0)))
+    else:
+        runner, update = jax.eval_shape(parts["init"], jax.random.PRNGKey(0)), jax.jit(parts["update"], donate_argnums=0)
+    compiled = update.lower(runner).compile()
     compile_s = time.perf_counter() - t0
+    # MJX's solver loop has no trip count XLA knows: count it at its bound (as docs/gpu/loops.py)
+    from rspt_jax.sim.model import build_model
+
+    trips = cfg.env.solver_iterations or int(build_model()[0].opt.iterations)
+    if a.hlo:
+        import gzip
+
+        with (gzip.open if a.hlo.endswith(".gz") else open)(a.hlo, "wt") as fh:
+            fh.write(compiled.as_text())
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     mem = compiled.memory_analysis()
@@ -68,8 +100,18 @@ def main():
            "transcendentals": cost.get("transcendentals"),
            "temp_bytes": getattr(mem, "temp_size_in_bytes", None),
            "argument_bytes": getattr(mem, "argument_size_in_bytes", None),
-           "output_bytes": getattr(mem, "output_size_in_bytes", None)}
-    print(json.dumps(row))
+           "output_bytes": getattr(mem, "output_size_in_bytes", None), "devices": a.devices,
+           # XLA's counts above take every loop body once; this walk of the optimised HLO counts
+           # each as often as it runs (rspt_jax.evaluate.profile.hlo_traffic)
+           "while_trips": trips,
+           "traffic": hlo_traffic(compiled.as_text(), unknown_trips=trips, top=25) if hlo_traffic else None}
+    print(json.dumps({k: v for k, v in row.items() if k != "traffic"}))
+    t = row["traffic"] or {"bytes": 0.0, "by_stage": {}, "collectives": {}}
+    print(f"loops counted: {t['bytes'] / 1e9:.1f} GB per update; by stage (GB): "
+          + ", ".join(f"{k} {v / 1e9:.1f}" for k, v in sorted(t["by_stage"].items(), key=lambda kv: -kv[1])))
+    if t["collectives"]:
+        print("collectives per update: " + ", ".join(f"{k} {v['calls']:.0f} calls {v['bytes'] / 1e6:.1f} MB"
+                                                     for k, v in t["collectives"].items()))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(row, f, indent=1)

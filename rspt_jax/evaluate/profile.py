@@ -18,6 +18,12 @@ the top kernels, the update's wall time), ``<tag>.md`` (the same as Markdown tab
 not inside a CUDA-graph command buffer is a host round trip (its predicate is copied to the host,
 which then launches the body's kernels), so a program of many short loop bodies is launch-bound
 (``docs/gpu/loops.py`` runs it on the training update).
+
+:func:`hlo_traffic` reads a compiled program's optimised HLO and sums the bytes its
+instructions move per call with every loop counted as often as it runs, by stage, and the
+collectives of a sharded program. XLA's own ``cost_analysis()`` counts a loop body once, so
+its totals understate a training update (rollout, epochs and solver loops) by an order of
+magnitude (``docs/gpu/cost.py`` reports both).
 """
 
 from __future__ import annotations
@@ -233,3 +239,213 @@ def loop_census(jaxpr, while_trips: int = 1, scope: str = "", mult: int = 1,
             for sub in _sub_jaxprs(eqn):
                 loop_census(sub, while_trips, here, mult, rows)
     return dict(rows)
+
+
+# ----------------------------------------------------------------------------- compiled HLO, loops counted
+_COMP = re.compile(r"^(?:ENTRY\s+)?%([\w.\-]+)\s.*\{\s*$")
+_OPLINE = re.compile(r"^\s*(?:ROOT\s+)?%([\w.\-]+)\s*=\s*(.*?)\s([a-z][\w\-]*)\((.*)$")
+_ARRAY = re.compile(r"\b(pred|s4|u4|s8|u8|s16|u16|f16|bf16|s32|u32|f32|s64|u64|f64|c64|c128|f8e4m3fn|f8e5m2)\[([\d,]*)\]")
+_BYTES = {"pred": 1, "s4": 0.5, "u4": 0.5, "s8": 1, "u8": 1, "s16": 2, "u16": 2, "f16": 2, "bf16": 2, "s32": 4,
+          "u32": 4, "f32": 4, "s64": 8, "u64": 8, "f64": 8, "c64": 8, "c128": 16, "f8e4m3fn": 1, "f8e5m2": 1}
+_TRIPS = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
+_OPNAME = re.compile(r'op_name="([^"]*)"')
+#: instructions that move no data of their own
+_FREE = {"parameter", "constant", "tuple", "get-tuple-element", "bitcast", "after-all", "partition-id", "replica-id",
+         "opt-barrier", "add-dependency", "domain", "iota"}
+COLLECTIVES = ("all-reduce", "all-gather", "reduce-scatter", "all-to-all", "collective-permute",
+               "collective-broadcast")
+
+
+def _type_bytes(text: str) -> float:
+    """Bytes of every array in an HLO type (an array or a tuple of them)."""
+    total = 0.0
+    for dtype, dims in _ARRAY.findall(text):
+        n = 1
+        for d in dims.split(","):
+            if d:
+                n *= int(d)
+        total += n * _BYTES[dtype]
+    return total
+
+
+def _hlo_computations(hlo_text: str) -> tuple[dict[str, list[str]], str]:
+    comps, entry, cur = {}, None, None
+    for line in hlo_text.splitlines():
+        m = _COMP.match(line)
+        if m and "=" not in line.split("{")[0].split("(")[0]:
+            cur = m.group(1)
+            comps[cur] = []
+            if line.startswith("ENTRY"):
+                entry = cur
+        elif line.strip() == "}":
+            cur = None
+        elif cur is not None:
+            comps[cur].append(line)
+    return comps, entry
+
+
+def _called(line: str, op: str) -> list[str]:
+    """The computations a ``call`` / ``async-start`` (one) or ``conditional`` (its branches) runs."""
+    if op == "conditional":
+        m = re.search(r"branch_computations=\{([^}]*)\}", line)
+        if m:
+            return re.findall(r"%([\w.\-]+)", m.group(1))
+        return re.findall(r"(?:true|false)_computation=%([\w.\-]+)", line)
+    m = re.search(r"(?:to_apply|calls)=%([\w.\-]+)", line)
+    return [m.group(1)] if m else []
+
+
+#: ops XLA runs in place on their first operand (a fusion counts as one when its root is one)
+_IN_PLACE = ("dynamic-update-slice", "scatter")
+
+
+#: ops that read only part of their first operand (as much as their result)
+_SLICING = ("gather", "dynamic-slice", "slice")
+
+
+def _operands(rest: str) -> list[str]:
+    """The operand names of an instruction, from the text after its op's ``(``."""
+    return re.findall(r"%([\w.\-]+)", rest.split(")", 1)[0])
+
+
+def _fused(line: str) -> str | None:
+    m = re.search(r"calls=%([\w.\-]+)", line)
+    return m.group(1) if m else None
+
+
+class _Traffic:
+    """What :func:`hlo_traffic` sums (per call of one computation)."""
+
+    def __init__(self):
+        self.bytes = 0.0
+        self.by_stage = defaultdict(float)
+        self.collectives = defaultdict(lambda: [0.0, 0.0])  # kind -> [calls, bytes]
+        self.collectives_by_stage = defaultdict(float)
+        self.unknown_loops: list[str] = []
+        self.by_instruction = defaultdict(float)  # (name, op, stage) -> bytes
+
+    def add(self, other: "_Traffic", times: float) -> None:
+        self.bytes += times * other.bytes
+        for k, v in other.by_stage.items():
+            self.by_stage[k] += times * v
+        for k, (c, b) in other.collectives.items():
+            self.collectives[k][0] += times * c
+            self.collectives[k][1] += times * b
+        for k, v in other.collectives_by_stage.items():
+            self.collectives_by_stage[k] += times * v
+        self.unknown_loops += other.unknown_loops
+        for k, v in other.by_instruction.items():
+            self.by_instruction[k] += times * v
+
+
+def hlo_traffic(hlo_text: str, unknown_trips: int = 1, top: int = 0) -> dict:
+    """Bytes moved per call of a compiled program, with every loop counted as often as it runs.
+
+    XLA's ``cost_analysis()`` counts a ``while`` body once, whatever its trip count (a scan of 100
+    matmuls counts as one), so its totals compare only programs with the same loops. This walks
+    the optimised HLO text (``compiled.as_text()``) from the entry computation: each data-moving
+    top-level instruction (a fusion, a copy, a custom call, a collective ...) counts the bytes
+    of its operands plus its result (as XLA counts a fusion), except that an operand only
+    gathered or sliced (also inside a fusion) counts what is read of it, and an in-place update
+    (a dynamic-update-slice or scatter) its update twice and not its buffer; times the product of the trip
+    counts of the loops around it (XLA's ``known_trip_count``; a loop without one counts
+    ``unknown_trips`` times and is listed); of a ``conditional``'s branches the largest counts.
+    Collectives (:data:`COLLECTIVES`) are also counted by the bytes of their result.
+
+    Returns ``{"bytes": per call, "by_stage": {stage: bytes}, "collectives": {kind: {"calls",
+    "bytes"}}, "collectives_by_stage": {stage: bytes}, "unknown_loops": [loop bodies]}``, with
+    ``top`` > 0 also ``"top"``: the ``top`` instructions that move most, as ``{"name", "op",
+    "stage", "bytes", "op_name"}``; stages are :func:`stage_of` the instructions' ``op_name``.
+    """
+    comps, entry = _hlo_computations(hlo_text)
+    shapes: dict[str, float] = {}
+    for lines in comps.values():
+        for line in lines:
+            m = _OPLINE.match(line)
+            if m:
+                shapes[m.group(1)] = _type_bytes(m.group(2))
+    roots = {}  # computation -> the op of its ROOT instruction
+    reads = {}  # fused computation -> {parameter index: bytes read} of the parameters only sliced
+    for cname, lines in comps.items():
+        params, partial, whole = {}, defaultdict(float), set()
+        for line in lines:
+            m = _OPLINE.match(line)
+            if not m:
+                continue
+            if line.lstrip().startswith("ROOT"):
+                roots[cname] = m.group(3)
+            if m.group(3) == "parameter":
+                params[m.group(1)] = int(re.match(r"(\d+)", m.group(4)).group(1))
+                continue
+            args = _operands(m.group(4))
+            for k, a in enumerate(args):
+                if a in params:
+                    if k == 0 and m.group(3) in _SLICING:
+                        partial[a] += _type_bytes(m.group(2))
+                    else:
+                        whole.add(a)
+        reads[cname] = {params[a]: b for a, b in partial.items() if a not in whole}
+    memo: dict[str, _Traffic] = {}
+
+    def walk(name: str) -> _Traffic:
+        if name in memo:
+            return memo[name]
+        t = memo[name] = _Traffic()  # (a cycle, impossible in HLO, would count nothing)
+        for line in comps.get(name, []):
+            m = _OPLINE.match(line)
+            if not m:
+                continue
+            result, op, rest = m.group(2), m.group(3), m.group(4)
+            if op == "while":
+                trips = _TRIPS.search(line)
+                n = int(trips.group(1)) if trips else unknown_trips
+                body = re.search(r"body=%([\w.\-]+)", line).group(1)
+                if not trips:
+                    t.unknown_loops.append(body)
+                t.add(walk(body), n)
+                t.add(walk(re.search(r"condition=%([\w.\-]+)", line).group(1)), n + 1)
+                continue
+            if op in ("call", "conditional"):
+                subs = [walk(c) for c in _called(line, op)]
+                if subs:
+                    t.add(max(subs, key=lambda x: x.bytes), 1)
+                continue
+            if op in _FREE or op.endswith("-done"):
+                continue
+            sizes = [shapes.get(o, 0.0) for o in _operands(rest)]
+            out_bytes = _type_bytes(result)
+            if op in _SLICING and sizes:  # reads the slice, not the whole operand
+                sizes[0] = min(sizes[0], out_bytes)
+            elif op == "fusion":
+                for i, b in reads.get(_fused(line), {}).items():
+                    if i < len(sizes):
+                        sizes[i] = min(sizes[i], b)
+            if op in _IN_PLACE or (op == "fusion" and roots.get(_fused(line)) in _IN_PLACE):
+                # updated in place: the buffer (the operand of the result's size) is neither read
+                # nor written whole; the update is read and written
+                small = [b for b in sizes if b != out_bytes]
+                moved = 2.0 * sum(small) if len(small) < len(sizes) else out_bytes + sum(sizes)
+            else:
+                moved = out_bytes + sum(sizes)
+            opname = _OPNAME.search(line)
+            stage = stage_of(opname.group(1) if opname else None)
+            t.bytes += moved
+            t.by_stage[stage] += moved
+            if top:
+                t.by_instruction[(m.group(1), op, stage)] += moved
+            kind = op[:-len("-start")] if op.endswith("-start") else op
+            if kind in COLLECTIVES:
+                t.collectives[kind][0] += 1
+                t.collectives[kind][1] += _type_bytes(result)
+                t.collectives_by_stage[stage] += _type_bytes(result)
+        return t
+
+    t = walk(entry)
+    out = {"bytes": t.bytes, "by_stage": dict(t.by_stage),
+           "collectives": {k: {"calls": c, "bytes": b} for k, (c, b) in t.collectives.items()},
+           "collectives_by_stage": dict(t.collectives_by_stage), "unknown_loops": t.unknown_loops}
+    if top:
+        names = hlo_op_names(hlo_text)
+        out["top"] = [{"name": n, "op": op, "stage": st, "bytes": b, "op_name": names.get(_norm(n))}
+                      for (n, op, st), b in sorted(t.by_instruction.items(), key=lambda kv: -kv[1])[:top]]
+    return out

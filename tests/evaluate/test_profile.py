@@ -76,3 +76,71 @@ def test_loop_census_counts_body_runs_through_nesting():
     assert rows == {("physics", "scan", "length 5"): 5, ("physics", "scan", "length 3"): 15,
                     ("physics", "while", "2 trips"): 10, ("other", "scan", "length 6"): 24,
                     ("other", "scan", "length 7"): 7}
+
+
+def _xla_bytes(compiled) -> float:
+    cost = compiled.cost_analysis()
+    return (cost[0] if isinstance(cost, (list, tuple)) else cost)["bytes accessed"]
+
+
+def test_hlo_traffic_counts_loops_as_often_as_they_run():
+    """Against XLA's own count of the same work written without a loop: XLA's ``cost_analysis``
+    counts a scan of n matmuls as one (checked here, the reason for the walk), the walk of the
+    scanned program counts n, within the loop's own bookkeeping; stages come from named scopes;
+    of a conditional the larger branch counts."""
+    x = jnp.ones((128, 128))
+
+    def step(c):
+        with jax.named_scope("ppo_tracker"):
+            return jnp.tanh(c @ c)
+
+    def scanned(n):
+        return lambda x: jax.lax.scan(lambda c, _: (step(c), None), x, None, length=n)[0]
+
+    def unrolled(n):
+        def f(x):
+            for _ in range(n):
+                x = step(x)
+            return x
+        return f
+
+    one = jax.jit(unrolled(1)).lower(x).compile()
+    body = _xla_bytes(one)
+    assert profile.hlo_traffic(one.as_text())["bytes"] == body  # loop-free: XLA's count exactly
+    for n in (7, 30):
+        scan = jax.jit(scanned(n)).lower(x).compile()
+        assert _xla_bytes(scan) < 2 * body  # XLA: the body once, whatever n
+        ref = _xla_bytes(jax.jit(unrolled(n)).lower(x).compile())
+        t = profile.hlo_traffic(scan.as_text())
+        assert ref <= t["bytes"] <= 1.1 * ref, (n, t["bytes"], ref)
+        assert t["by_stage"]["ppo_tracker"] >= 0.9 * ref and not t["unknown_loops"]
+    big = jax.jit(lambda p, x: jax.lax.cond(p, lambda y: step(step(step(y))), lambda y: y + 1.0, x))
+    t = profile.hlo_traffic(big.lower(True, x).compile().as_text())
+    assert t["bytes"] >= 3 * body
+
+
+def test_hlo_traffic_lists_while_loops_of_unknown_length():
+    x = jnp.ones((64, 64))
+    f = jax.jit(lambda x: jax.lax.while_loop(lambda c: c.sum() < 1e9, lambda c: jnp.tanh(c @ c) * 2.0 + 1.0, x))
+    text = f.lower(x).compile().as_text()
+    one, five = profile.hlo_traffic(text), profile.hlo_traffic(text, unknown_trips=5)
+    assert len(one["unknown_loops"]) == 1
+    assert 3.0 < five["bytes"] / one["bytes"] <= 5.0  # the body five times, the copies around it once
+
+
+def test_hlo_traffic_counts_an_in_place_update_by_its_slice():
+    """A dynamic-update-slice into a donated 64 MiB buffer moves its 1 MiB slice, not the buffer
+    (XLA updates it in place); the walk counts the slice read and written."""
+    buf, v = jnp.zeros((64, 1024, 256)), jnp.ones((1024, 256))
+    c = jax.jit(lambda b, v, i: b.at[i].set(jnp.tanh(v)), donate_argnums=0).lower(buf, v, jnp.int32(3)).compile()
+    t = profile.hlo_traffic(c.as_text())["bytes"]
+    assert 2 * v.nbytes <= t <= 3 * v.nbytes, t
+
+
+def test_hlo_traffic_counts_a_gather_by_the_rows_it_reads():
+    """A minibatch of 256 rows taken from 65,536 (PPO's gather by index) reads 256 rows."""
+    data, idx = jnp.ones((65536, 64)), jnp.arange(256) * 7
+    c = jax.jit(lambda d, i: jnp.tanh(jnp.take(d, i, axis=0))).lower(data, idx).compile()
+    rows = 256 * 64 * 4
+    t = profile.hlo_traffic(c.as_text())["bytes"]
+    assert 2 * rows <= t <= 3 * rows + idx.nbytes, (t, data.nbytes)
