@@ -15,7 +15,7 @@ import contextlib
 import io
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from typing import TypeVar
 
 T = TypeVar("T")
@@ -25,6 +25,24 @@ _BOX = "╭╮╰╯│─"
 
 class UsageError(ValueError):
     """A bad command line: the command prints ``<prog>: error: <message>`` and exits 2."""
+
+
+def check_choices(flag: str, values: str | Iterable[str], allowed: Iterable[str]) -> None:
+    """Checks a flag's value(s) against the names it takes.
+
+    Args:
+      flag: the flag as the user types it (``"--protocol"``).
+      values: the parsed value, one string or a sequence of them.
+      allowed: the names the flag takes, in the order the message lists them.
+
+    Raises:
+      UsageError: ``<flag>: unknown '<value>' (choose from a, b, ...)`` for the first value not in
+        ``allowed``.
+    """
+    allowed = list(allowed)
+    for v in (values,) if isinstance(values, str) else values:
+        if v not in allowed:
+            raise UsageError(f"{flag}: unknown {v!r} (choose from {', '.join(allowed)})")
 
 
 def _one_line(boxed: str) -> str:

@@ -570,7 +570,7 @@ PROG = "python -m rspt_jax.experiments"
 def parse_args(argv: Sequence[str] | None = None):
     """The command line as a :data:`Command` (:class:`PaperArgs`, :class:`StatusArgs`, :class:`TablesArgs`, :class:`CellArgs`);
     UsageError (one line) for a bad one. ``--train-extra`` takes the rest of the line as it is."""
-    from rspt_jax.cli_style import UsageError, parse
+    from rspt_jax.cli_style import UsageError, check_choices, parse
     from rspt_jax.evaluate import protocols
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -583,11 +583,8 @@ def parse_args(argv: Sequence[str] | None = None):
         if not hasattr(ns, "train_extra"):
             raise UsageError("--train-extra belongs to the paper subcommand")
         ns = dataclasses.replace(ns, train_extra=tuple(extra))
-    if ns.protocol not in protocols.PROTOCOLS:
-        raise UsageError(f"--protocol: unknown {ns.protocol!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
-    bad = [t for t in getattr(ns, "tables", ()) if t not in TABLES]
-    if bad:
-        raise UsageError(f"--tables: unknown {bad[0]!r} (choose from {', '.join(TABLES)})")
+    check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
+    check_choices("--tables", getattr(ns, "tables", ()), TABLES)
     return ns
 
 

@@ -132,6 +132,28 @@ def test_bad_command_lines_give_one_line(name, argv, message, capsys):
     assert "╭" not in captured.err and captured.out == ""
 
 
+def test_check_choices_is_the_one_choice_check(capsys):
+    """One message, written once: ``<flag>: unknown 'x' (choose from ...)``, first bad value, the
+    allowed names in the order given; every command's choice flag goes through it."""
+    cli_style.check_choices("--tables", ("table1",), ("table1", "table2"))
+    cli_style.check_choices("--protocol", "open_v1", ["cluttered_v2", "open_v1"])
+    with pytest.raises(cli_style.UsageError) as e:
+        cli_style.check_choices("--stages", ["physics", "nope", "also"], ["physics", "render"])
+    assert str(e.value) == "--stages: unknown 'nope' (choose from physics, render)"
+    with pytest.raises(cli_style.UsageError, match=r"^--protocol: unknown 'v9' \(choose from a, b\)$"):
+        cli_style.check_choices("--protocol", "v9", iter(["a", "b"]))
+    assert eval_cli.main(["--method", "rule", "--protocol", "v9"]) == 2
+    assert capsys.readouterr().err == "eval.py: error: --protocol: unknown 'v9' (choose from cluttered_v2, open_v1)\n"
+    writers = []
+    for root, _, files in os.walk(os.path.join(REPO, "rspt_jax")):
+        for name in files:
+            if name.endswith(".py"):
+                with open(os.path.join(root, name)) as f:
+                    if "(choose from " in f.read():
+                        writers.append(os.path.relpath(os.path.join(root, name), REPO))
+    assert writers == [os.path.join("rspt_jax", "cli_style.py")], writers
+
+
 def test_viz_commands(monkeypatch, capsys, tmp_path):
     monkeypatch.setenv("COLUMNS", "80")
     for sub in ("scenes", "rollout", "curve"):

@@ -73,7 +73,7 @@ from typing import Annotated, Callable
 import jax
 import tyro
 
-from rspt_jax.cli_style import UsageError, parse
+from rspt_jax.cli_style import UsageError, check_choices, parse
 
 from rspt_jax.control.loop import TrainConfig
 from rspt_jax.evaluate.bench_plot import _plot_title, plot_rows
@@ -146,9 +146,7 @@ def parse_args(argv=None) -> BenchArgs:
     """The command line as :class:`BenchArgs`; UsageError (one line) for anything it cannot run."""
     ns = parse(BenchCLI, argv, PROG, __doc__)
     for name, allowed in _CHOICES.items():
-        bad = [v for v in getattr(ns, name) if v not in allowed]
-        if bad:
-            raise UsageError(f"--{name.replace('_', '-')}: unknown {bad[0]!r} (choose from {', '.join(allowed)})")
+        check_choices(f"--{name.replace('_', '-')}", getattr(ns, name), allowed)
     if ns.plot:
         out_dir = os.path.dirname(os.path.abspath(ns.plot))
         if not os.path.isdir(out_dir):

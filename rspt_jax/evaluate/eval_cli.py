@@ -16,7 +16,7 @@ from typing import Annotated
 
 import tyro
 
-from rspt_jax.cli_style import UsageError, parse
+from rspt_jax.cli_style import UsageError, check_choices, parse
 from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
@@ -88,8 +88,7 @@ class EvalArgs:
 def parse_args(argv: Sequence[str] | None = None, prog: str = "eval.py") -> EvalArgs:
     """The command line as :class:`EvalArgs`; UsageError (one line) for a bad one."""
     ns = parse(EvalArgs, argv, prog, "Headless evaluation on the unseen scene families (AR/EL/SR).")
-    if ns.protocol not in protocols.PROTOCOLS:
-        raise UsageError(f"--protocol: unknown {ns.protocol!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+    check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
     return ns
 
 

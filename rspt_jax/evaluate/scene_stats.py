@@ -289,15 +289,13 @@ PROG = "python -m rspt_jax.evaluate.scene_stats"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from rspt_jax.cli_style import UsageError, parse
+    from rspt_jax.cli_style import UsageError, check_choices, parse
     from rspt_jax.evaluate import evaluate as E
     from rspt_jax.evaluate import protocols
 
     try:
         ns = parse(SceneStatsArgs, argv, PROG, " ".join(__doc__.split("\n\n")[0].split()))
-        bad = [p for p in ns.protocol if p not in protocols.PROTOCOLS]
-        if bad:
-            raise UsageError(f"--protocol: unknown {bad[0]!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+        check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
         if ns.episodes < 1 or ns.layouts < 1:
             raise UsageError("--episodes and --layouts must be >= 1")
     except UsageError as e:
