@@ -142,6 +142,17 @@ class TrainConfig:
         return max(self.total_env_steps // self.steps_per_update, 1)
 
 
+def default_config(camera: int | None = None) -> TrainConfig:
+    """The default :class:`TrainConfig`; with ``camera``, its camera renders ``camera`` x ``camera``
+    pixels (the camera's other fields as they are). The baselines' config of ``eval.py --camera``,
+    ``scene_stats --camera`` and viz's rollout GIF."""
+    cfg = TrainConfig()
+    if camera is None:
+        return cfg
+    cam = dataclasses.replace(cfg.env.camera, height=camera, width=camera)
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
+
+
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     """Raises ValueError with a message that says what to change (before any compile)."""
     if cfg.method not in METHODS:

@@ -223,12 +223,9 @@ def load_methods(ns) -> list[Method]:
     else:
         if ns.sample:
             raise UsageError("--sample applies to trained policies: pass --checkpoint, or drop --sample")
-        cfg = loop.TrainConfig()
-        if ns.camera is not None:
-            if ns.camera < 4:
-                raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
-            cam = dataclasses.replace(cfg.env.camera, height=ns.camera, width=ns.camera)
-            cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
+        if ns.camera is not None and ns.camera < 4:
+            raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
+        cfg = loop.default_config(camera=ns.camera)
         for kind in dict.fromkeys(ns.method):
             m = baseline(kind, cfg)
             _check_noise(m, ns.depth_noise, ns.pose_noise, ns.noise_table, m.label)

@@ -222,11 +222,7 @@ def family_stats(family: str, episodes: int, seed_index: int, protocol: str = "o
 
     proto = protocols.get(protocol)
     path = protocols.family_path(proto, family)
-    cfg = loop.TrainConfig()
-    if camera is not None:
-        cam = dataclasses.replace(cfg.env.camera, height=camera, width=camera)
-        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
-    method = protocols.apply_method(E.baseline("rule", cfg), proto)
+    method = protocols.apply_method(E.baseline("rule", loop.default_config(camera=camera)), proto)
     cov, cov_std = layout_coverage(path, num_layouts, seed_index)
     res = E.evaluate_family(method, path, episodes, seed_index, episode_length=episode_length, record=episodes)
     env = method.cfg.env

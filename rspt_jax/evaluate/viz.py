@@ -153,13 +153,11 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     the scripted navigating target, a ``size`` x ``size`` camera and ``steps`` steps at most."""
     import imageio.v2 as imageio
 
-    from rspt_jax.control.loop import TrainConfig
+    from rspt_jax.control.loop import default_config
     from rspt_jax.evaluate import evaluate as E
     from rspt_jax.perception.camera_model import world_to_ego
 
-    base = TrainConfig()
-    cfg = dataclasses.replace(base, env=dataclasses.replace(
-        base.env, camera=dataclasses.replace(base.env.camera, height=size, width=size)))
+    cfg = default_config(camera=size)
     res = E.evaluate_family(E.baseline(method, cfg), family, 1, seed, episode_length=steps, record=1)
     tr = res.trace
     layout = _first(res.layouts)
