@@ -476,9 +476,6 @@ def render_gifs(res: FamilyResult, out_dir: str, tag: str, fan_radius: float = 7
                 stride: int = 2, fps: float = 5.0) -> list[str]:
     """One GIF per recorded episode: top-down with the target's trail, the depth frame and the
     tracker map (history, localised target, predicted density when there is one)."""
-    import imageio.v2 as imageio
-    import matplotlib.pyplot as plt
-
     from rspt_jax.evaluate import viz
 
     tr = res.trace
@@ -488,9 +485,9 @@ def render_gifs(res: FamilyResult, out_dir: str, tag: str, fan_radius: float = 7
         done = np.asarray(tr.done[:, e])
         end = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
         layout = jax.tree_util.tree_map(lambda x, e=e: x[e], res.layouts)
-        frames = []
-        for t in list(range(0, end, stride)) + ([end - 1] if (end - 1) % stride else []):
-            fig, (a0, ad, a1) = plt.subplots(1, 3, figsize=(9.6, 3.2))
+
+        def draw(axes, t, e=e, layout=layout):
+            a0, ad, a1 = axes
             viz.draw_topdown(a0, layout, tr.tracker_pose[t, e], tr.target_pose[t, e], res.arena, fan_radius,
                              fan_half_deg, trail=tr.target_pose[: t + 1, e, :2])
             a0.set_title(f"{tag}  t={t}", fontsize=8)
@@ -500,11 +497,7 @@ def render_gifs(res: FamilyResult, out_dir: str, tag: str, fan_radius: float = 7
             viz.draw_local_map(a1, tr.local_map[t, e], tr.target_est[t, e] if tr.found[t, e] else None,
                                tr.history[t, e], tr.history_mask[t, e], dens)
             a1.set_title(f"{actions.ACTION_NAMES[int(tr.action[t, e])]}  r={float(tr.reward[t, e]):.2f}", fontsize=8)
-            fig.tight_layout()
-            fig.canvas.draw()
-            frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
-            plt.close(fig)
-        p = os.path.join(out_dir, f"{tag}_ep{e}.gif")
-        imageio.mimsave(p, frames, duration=1.0 / fps, loop=0)
-        paths.append(p)
+
+        times = list(range(0, end, stride)) + ([end - 1] if (end - 1) % stride else [])
+        paths.append(viz.write_gif(os.path.join(out_dir, f"{tag}_ep{e}.gif"), times, draw, 3, (9.6, 3.2), fps))
     return paths

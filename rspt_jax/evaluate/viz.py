@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import sys
+from collections.abc import Sequence
 from typing import Annotated, Literal, Union
 
 import matplotlib
@@ -142,6 +143,28 @@ def scene_gallery(out: str, families=None, seed: int = 0, size: int = 64) -> str
     return out
 
 
+def write_gif(out: str, times, draw, ncols: int, figsize: tuple[float, float], fps: float,
+              width_ratios: Sequence[float] | None = None) -> str:
+    """Writes the GIF ``out``: one frame per step ``t`` of ``times``, a row of ``ncols`` panels
+    (``figsize`` inches, ``width_ratios`` where given) that ``draw(axes, t)`` fills, ``fps``
+    frames a second, looping. The frame loop of :func:`rollout_gif` and of
+    :func:`rspt_jax.evaluate.evaluate.render_gifs`; makes ``out``'s folder. Returns ``out``."""
+    import imageio.v2 as imageio
+
+    frames = []
+    for t in times:
+        fig, axes = plt.subplots(1, ncols, figsize=figsize,
+                                 **({} if width_ratios is None else {"gridspec_kw": {"width_ratios": width_ratios}}))
+        draw(axes, t)
+        fig.tight_layout()
+        fig.canvas.draw()
+        frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+        plt.close(fig)
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    imageio.mimsave(out, frames, duration=1.0 / fps, loop=0)
+    return out
+
+
 def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed: int = 0,
                 size: int = 64, every: int = 2, fps: int = 8, method: str = "rule") -> str:
     """A GIF of one episode driven by a baseline (VT+Rule by default, or VT+Planner): top-down
@@ -151,8 +174,6 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     The episode is the evaluation rollout's (:func:`rspt_jax.evaluate.evaluate.evaluate_family`
     with one recorded episode: the sensing environment's step, each frame rendered once), with
     the scripted navigating target, a ``size`` x ``size`` camera and ``steps`` steps at most."""
-    import imageio.v2 as imageio
-
     from rspt_jax.control.loop import default_config
     from rspt_jax.evaluate import evaluate as E
     from rspt_jax.perception.camera_model import world_to_ego
@@ -162,24 +183,18 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     tr = res.trace
     layout = _first(res.layouts)
     env_cfg = E.eval_config(cfg, family).env
-    frames = []
-    for t in range(int(np.asarray(res.stats.length)[0])):
+
+    def draw(axes, t):
         tp, gp = np.asarray(tr.tracker_pose[t, 0]), np.asarray(tr.target_pose[t, 0])
-        if t % every == 0:
-            fig, axes = plt.subplots(1, 2, figsize=(7.2, 3.6), gridspec_kw={"width_ratios": [1.2, 1]})
-            draw_topdown(axes[0], layout, tp, gp, res.arena, env_cfg.fan_radius, env_cfg.fan_half_angle_deg,
-                         trail=np.asarray(tr.target_pose[: t + 1, 0, :2]))
-            axes[0].set_title(f"{E.family_label(family)}  t={t}", fontsize=9)
-            draw_local_map(axes[1], tr.local_map[t, 0], np.asarray(world_to_ego(tp, gp[:2])), tr.history[t, 0],
-                           tr.history_mask[t, 0])
-            axes[1].set_title("tracker-centric map M0_t", fontsize=9)
-            fig.tight_layout()
-            fig.canvas.draw()
-            frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
-            plt.close(fig)
-    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    imageio.mimsave(out, frames, duration=1.0 / fps, loop=0)
-    return out
+        draw_topdown(axes[0], layout, tp, gp, res.arena, env_cfg.fan_radius, env_cfg.fan_half_angle_deg,
+                     trail=np.asarray(tr.target_pose[: t + 1, 0, :2]))
+        axes[0].set_title(f"{E.family_label(family)}  t={t}", fontsize=9)
+        draw_local_map(axes[1], tr.local_map[t, 0], np.asarray(world_to_ego(tp, gp[:2])), tr.history[t, 0],
+                       tr.history_mask[t, 0])
+        axes[1].set_title("tracker-centric map M0_t", fontsize=9)
+
+    return write_gif(out, range(0, int(np.asarray(res.stats.length)[0]), every), draw, 2, (7.2, 3.6), fps,
+                     width_ratios=[1.2, 1])
 
 
 def _first(layout):

@@ -58,7 +58,7 @@ def _check_stats(stats, n, max_len):
 
 
 # ----------------------------------------------------------------------------- rule baseline
-def test_rule_table_shape_values_and_outputs(tmp_path):
+def test_rule_table_shape_values_and_outputs(tmp_path, monkeypatch):
     table, results = E.evaluate([E.baseline("rule", RULE_CFG)], [FAMILY], episodes=2, seed=0, record=1,
                                 target_mode="policy")
     assert list(table) == ["VT+Rule"] and list(table["VT+Rule"]) == [FAMILY]
@@ -84,8 +84,15 @@ def test_rule_table_shape_values_and_outputs(tmp_path):
 
     import imageio.v2 as imageio
 
+    from rspt_jax.evaluate import viz
+
+    written = []
+    real_gif = viz.write_gif
+    monkeypatch.setattr(viz, "write_gif", lambda out, times, *a, **k: (written.append(list(times)),
+                                                                        real_gif(out, times, *a, **k))[1])
     gif = E.render_gifs(res, str(tmp_path / "gifs"), "rule", stride=40)
     assert len(gif) == 1 and len(imageio.mimread(gif[0])) == 3  # steps 0, 40 and the last, 79
+    assert written == [[0, 40, 79]]  # viz's frame loop writes it
     png = E.plot_sr(table, str(tmp_path / "sr.png"))
     assert os.path.getsize(png) > 0
 

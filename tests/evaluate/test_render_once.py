@@ -52,13 +52,22 @@ def test_rule_results_equal_those_recorded_before():
 
 def test_viz_rollout_is_the_evaluation_rollout(monkeypatch, tmp_path):
     """viz's GIF is drawn from the evaluation rollout of a baseline (the sensing environment's
-    step), not from a loop of its own."""
+    step), not from a loop of its own, and written by the frame loop evaluation's GIFs use
+    (``viz.write_gif``)."""
     import imageio.v2 as imageio
 
     from rspt_jax.evaluate import viz
 
     calls = []
     real = E.evaluate_family
+    real_gif = viz.write_gif
+    gifs = []
+
+    def gif_spy(out, times, draw, ncols, *a, **kw):
+        gifs.append((list(times), ncols))
+        return real_gif(out, times, draw, ncols, *a, **kw)
+
+    monkeypatch.setattr(viz, "write_gif", gif_spy)
 
     def spy(method, family, episodes, seed_index, **kw):
         res = real(method, family, episodes, seed_index, **kw)
@@ -70,3 +79,21 @@ def test_viz_rollout_is_the_evaluation_rollout(monkeypatch, tmp_path):
     (kind, family, episodes, record, length), = calls
     assert (kind, family, episodes, record) == ("planner", "garage", 1, 1) and 1 <= length <= 6
     assert len(imageio.mimread(out)) == (length + 1) // 2
+    assert gifs == [(list(range(0, length, 2)), 2)]
+
+
+def test_write_gif_draws_one_frame_per_step(tmp_path):
+    from rspt_jax.evaluate import viz
+
+    seen = []
+
+    def draw(axes, t):
+        seen.append((len(axes), t))
+        axes[t % 3].plot([0, t], [0, 1])
+
+    out = viz.write_gif(str(tmp_path / "sub" / "g.gif"), [0, 2, 5], draw, 3, (3.0, 1.0), 5.0, width_ratios=[2, 1, 1])
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(out)
+    assert out == str(tmp_path / "sub" / "g.gif") and seen == [(3, 0), (3, 2), (3, 5)] and len(frames) == 3
+    assert frames[0].shape[:2] == (100, 300)  # 3 x 1 inches at matplotlib's 100 dpi
