@@ -154,6 +154,17 @@ def test_check_choices_is_the_one_choice_check(capsys):
     assert writers == [os.path.join("rspt_jax", "cli_style.py")], writers
 
 
+def test_bench_args_is_the_bench_command_line():
+    """The benchmark parses ``BenchArgs`` itself (``sets`` spelled ``--set``): no second dataclass
+    copied into it field by field."""
+    from rspt_jax.evaluate import bench_stages
+
+    ns = cli_style.parse(bench_stages.BenchArgs, ["--set", "env.substeps=2", "seed=3", "--steps", "4"], "bench")
+    assert type(ns) is bench_stages.BenchArgs and ns.sets == ("env.substeps=2", "seed=3") and ns.steps == 4
+    assert bench.parse_args(["--set", "seed=3"]) == bench_stages.BenchArgs(sets=("seed=3",))
+    assert not hasattr(bench, "BenchCLI")
+
+
 def test_viz_commands(monkeypatch, capsys, tmp_path):
     monkeypatch.setenv("COLUMNS", "80")
     for sub in ("scenes", "rollout", "curve"):

@@ -68,10 +68,9 @@ import os
 import platform
 import sys
 import time
-from typing import Annotated, Callable
+from typing import Callable
 
 import jax
-import tyro
 
 from rspt_jax.cli_style import UsageError, check_choices, parse
 
@@ -129,14 +128,6 @@ def _print_row(tag: str, row: dict) -> None:
           f"{row['compile_s']:9.1f} {peak}", flush=True)
 
 
-@dataclasses.dataclass(frozen=True)
-class BenchCLI(BenchArgs):
-    """The benchmark's command line: :class:`~rspt_jax.evaluate.bench_stages.BenchArgs` (its
-    ``Attributes:`` are the flags' help), with ``sets`` spelled ``--set KEY=VALUE ...``."""
-
-    sets: Annotated[tuple[str, ...], tyro.conf.arg(name="set", metavar="KEY=VALUE")] = ()
-
-
 PROG = "python -m rspt_jax.evaluate.bench"
 _CHOICES = {"stages": list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE, BRAX_STAGE],
             "casters": list(CASTERS), "predictor": ["mdn", "kf", "regression"]}
@@ -144,7 +135,7 @@ _CHOICES = {"stages": list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE, BRAX
 
 def parse_args(argv=None) -> BenchArgs:
     """The command line as :class:`BenchArgs`; UsageError (one line) for anything it cannot run."""
-    ns = parse(BenchCLI, argv, PROG, __doc__)
+    ns = parse(BenchArgs, argv, PROG, __doc__)
     for name, allowed in _CHOICES.items():
         check_choices(f"--{name.replace('_', '-')}", getattr(ns, name), allowed)
     if ns.plot:
@@ -163,7 +154,7 @@ def parse_args(argv=None) -> BenchArgs:
         apply_overrides(TrainConfig(), ns.sets)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    return BenchArgs(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(BenchArgs)})
+    return ns
 
 
 def main(argv=None) -> int:

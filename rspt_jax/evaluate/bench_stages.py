@@ -8,11 +8,12 @@ import dataclasses
 import math
 import statistics
 import time
-from typing import Any, Callable, Sequence
+from typing import Annotated, Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import tyro
 
 from rspt_jax import sensing
 from rspt_jax.control import seeds
@@ -173,7 +174,7 @@ class BenchArgs:
     plot: str = ""
     plot_from: str = ""
     profile: str = ""
-    sets: tuple[str, ...] = ()
+    sets: Annotated[tuple[str, ...], tyro.conf.arg(name="set", metavar="KEY=VALUE")] = ()  # --set KEY=VALUE ...
     num_seeds: int = 1
 
 
