@@ -44,6 +44,12 @@ def _command(prog: str) -> str:
     return f"python {prog}" if prog.endswith(".py") else prog
 
 
+def _resume_command(prog: str, run_dir: str) -> str:
+    """The command line that resumes ``run_dir``, as the messages print it (``python train.py
+    --resume runs/<name>``)."""
+    return f"{_command(prog)} --resume {run_dir}"
+
+
 def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
     """Parses, checks and trains (exit status: 0 done, 2 bad command line, 3 out of device memory,
     4 non-finite values, 130 interrupted). ``prog`` names the command in its messages."""
@@ -149,7 +155,7 @@ def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved, prog: s
                 f"saved. Start a new run under another --name with a lower learning rate, e.g. {lower}")
     return (f"{prog}: non-finite values at update {u} ({what}); stopped without saving this state. Resume from "
             f"the last good checkpoint ({run_dir}/checkpoints/{last_saved}) with a lower learning rate: "
-            f"{_command(prog)} --resume {run_dir} {lower}")
+            f"{_resume_command(prog, run_dir)} {lower}")
 
 
 def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
@@ -164,7 +170,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
 
     lead = jax.process_index() == 0
     resuming = run.resume is not None
-    resume_hint = f"{_command(prog)} --resume {run_dir}"
+    resume_hint = _resume_command(prog, run_dir)
     runner = saver = log = bar = done = last_saved = metrics = per_seed = None
     with Interrupts() as stop:
         try:
@@ -279,7 +285,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
 
 
 def _last(run_dir: str, step, prog: str = "train.py") -> str:
-    return f"{run_dir}/checkpoints/{step} (resume with: {_command(prog)} --resume {run_dir})" if step is not None \
+    return f"{run_dir}/checkpoints/{step} (resume with: {_resume_command(prog, run_dir)})" if step is not None \
         else "none (start again)"
 
 
