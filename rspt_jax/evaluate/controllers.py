@@ -33,6 +33,13 @@ InitFn = Callable[[int], Any]
 ActFn = Callable[..., tuple[Any, jax.Array]]
 
 
+def _policy_no_noise_why(cfg: loop.TrainConfig) -> str:
+    """Why a noise switch that does not reach a trained policy of ``cfg`` changes nothing."""
+    if cfg.image is not None and not cfg.use_vis:
+        return "reads only its policy image (rendered at the true pose), no pose estimate"
+    return "sees the ground-truth target and no depth-based map or predictor"
+
+
 @dataclasses.dataclass(frozen=True)
 class Controller:
     """One way of driving the tracker.
@@ -46,7 +53,9 @@ class Controller:
         stochastic controller to sample instead of taking its most likely action.
       reaches: ``reaches(cfg) -> {"depth": bool, "pose": bool}``: which noise switches can
         change what it sees under the config ``cfg``.
-      no_noise_why: the reason given when a noise row is asked of a controller it cannot reach.
+      no_noise_why: ``no_noise_why(cfg) -> str``: the reason given when a noise switch is asked of
+        it that cannot reach it under ``cfg`` (see ``reaches``), said of the method
+        (``eval.py`` prints ``<run dir or label> <reason>``); default: a trained policy's reasons.
     """
 
     kind: str
@@ -55,7 +64,7 @@ class Controller:
     needs_bbox: bool
     build: Callable[[loop.System, bool], tuple[InitFn, ActFn]]
     reaches: Callable[[loop.TrainConfig], dict]
-    no_noise_why: str = ""
+    no_noise_why: Callable[[loop.TrainConfig], str] = _policy_no_noise_why
 
 
 CONTROLLERS: dict[str, Controller] = {}
@@ -142,6 +151,6 @@ def _planner(sys: loop.System, sample: bool):
 register(Controller("policy", "policy", trained=True, needs_bbox=False, build=_policy, reaches=_policy_reaches))
 register(Controller("rule", "VT+Rule", trained=False, needs_bbox=True, build=_rule,
                     reaches=lambda cfg: {"depth": False, "pose": False},
-                    no_noise_why="VT+Rule steers on the bbox of the target mask only"))
+                    no_noise_why=lambda cfg: "steers on the bbox of the target mask only"))
 register(Controller("planner", "VT+Planner", trained=False, needs_bbox=False, build=_planner,
                     reaches=lambda cfg: {"depth": True, "pose": True}))

@@ -143,15 +143,11 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
     asked = [n for n, on in (("depth", depth or table), ("pose", pose or table)) if on]
     dead = [n for n in asked if not reach[n]]
     if dead:
+        ctrl = controllers.get(m.kind)
         flag = "--noise-table" if table else " ".join(f"--{n}-noise" for n in dead)
-        image_only = getattr(m.cfg, "image", None) is not None and not m.cfg.use_vis
-        why = controllers.get(m.kind).no_noise_why or (
-            f"{where} reads only its policy image (rendered at the true pose), no pose estimate" if image_only
-            else f"{where} sees the ground-truth target and no depth-based map or predictor")
         other = [b for b in BASELINES if b != m.kind and all(controllers.get(b).reaches(m.cfg)[n] for n in dead)]
-        raise UsageError(f"{flag} cannot change {m.label}: {why}; drop {flag} for it"
-                         + (f" or evaluate --method {other[0]} / a checkpoint" if not controllers.get(m.kind).trained
-                            and other else ""))
+        raise UsageError(f"{flag} cannot change {m.label}: {where} {ctrl.no_noise_why(m.cfg)}; drop {flag} for it"
+                         + (f" or evaluate --method {other[0]} / a checkpoint" if not ctrl.trained and other else ""))
 
 
 def _expand_seeds(paths: list[str]) -> list[str]:

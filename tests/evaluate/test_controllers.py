@@ -54,3 +54,47 @@ def test_a_toy_controller_registered_in_a_test_runs_through_evaluate():
     finally:
         C.CONTROLLERS.pop("toy")
     assert "toy" not in C.CONTROLLERS and jax is not None
+
+
+def test_no_noise_why_is_a_function_of_the_config():
+    """Why a noise switch cannot reach a method comes from its controller, for its config: eval.py's
+    message has no per-method case of its own (a toy controller's reason reaches it unchanged)."""
+    import dataclasses
+
+    from rspt_jax.cli_style import UsageError
+    from rspt_jax.control import loop
+    from rspt_jax.evaluate import eval_cli as EC
+
+    cfg = loop.TrainConfig()
+    policy = C.get("policy").no_noise_why
+    assert policy(dataclasses.replace(cfg, method="e2e")) == (
+        "reads only its policy image (rendered at the true pose), no pose estimate")
+    assert policy(dataclasses.replace(cfg, method="vist", gt_target=True)) == (
+        "sees the ground-truth target and no depth-based map or predictor")
+    assert policy(dataclasses.replace(cfg, method="seg_vt")) == policy(cfg)  # reads Vis_t: not image-only
+
+    def message(m, where, **flags):
+        with pytest.raises(UsageError) as e:
+            EC._check_noise(m, flags.get("depth", False), flags.get("pose", False), flags.get("table", False), where)
+        return str(e.value)
+
+    assert message(E.baseline("rule", cfg), "VT+Rule", depth=True) == (
+        "--depth-noise cannot change VT+Rule: VT+Rule steers on the bbox of the target mask only; drop "
+        "--depth-noise for it or evaluate --method planner / a checkpoint")
+    e2e = E.Method("policy", "e2e_run", dataclasses.replace(cfg, method="e2e"), tracker_params={})
+    assert message(e2e, "runs/e2e", table=True) == (
+        "--noise-table cannot change e2e_run: runs/e2e reads only its policy image (rendered at the true pose), "
+        "no pose estimate; drop --noise-table for it")
+    gt = E.Method("policy", "gt", dataclasses.replace(cfg, method="vist", gt_target=True), tracker_params={})
+    assert message(gt, "runs/gt", depth=True) == (
+        "--depth-noise cannot change gt: runs/gt sees the ground-truth target and no depth-based map or predictor; "
+        "drop --depth-noise for it")
+
+    toy = C.register(C.Controller("toy", "Toy", trained=False, needs_bbox=False, build=None,
+                                  reaches=lambda c: {"depth": False, "pose": c.gt_target},
+                                  no_noise_why=lambda c: f"reads camera {c.env.camera.width} px only"))
+    try:
+        assert message(E.Method("toy", "Toy", cfg), "Toy", depth=True).startswith(
+            f"--depth-noise cannot change Toy: Toy reads camera {cfg.env.camera.width} px only; drop --depth-noise")
+    finally:
+        C.CONTROLLERS.pop("toy")
