@@ -123,13 +123,18 @@ class SenseState:
         :func:`step` does not read it (callers that keep only ``env`` and ``percept_state``
         may pass None).
       frame: ``(depth (N, H, W), hit_id (N, H, W))``, the noise-free frame ``percept`` was
-        perceived from, with ``keep_frame=True`` (evaluation's detector and traces); else None.
+        perceived from, with ``keep_frame=True`` (evaluation's traces); else None.
+      detection: (N,) ``localize.Detection``, the detector's box of ``frame`` with the key the
+        perception stage gave it (the box the percept was localised from, see
+        ``perception.step``'s ``keep_detection``), with ``keep_frame=True`` (evaluation's
+        VT+Rule and traces); else None.
     """
 
     env: EnvState
     percept_state: perception.PerceptionState
     percept: Any
     frame: Any = None
+    detection: Any = None
 
 
 # ----------------------------------------------------------------------------- one env
@@ -198,17 +203,19 @@ def _empty_frames(cfg: ImageConfig) -> jax.Array:
 def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
              with_frame: bool = False):
     """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``, with
-    ``with_frame`` also the rendered ``(depth, hit_id)``; with ``sensor.image`` the percept
-    carries the policy image (:func:`policy_image`, depth noise included: the same noisy depth
-    as the perception stage's)."""
+    ``with_frame`` ``(p_state, percept, (depth, hit_id), detection)``: the rendered frame and the
+    detector's box of it (``perception.step``'s ``keep_detection``); with ``sensor.image`` the
+    percept carries the policy image (:func:`policy_image`, depth noise included: the same noisy
+    depth as the perception stage's)."""
     env = sensor.env
     with jax.named_scope("render"):
         depth, hit_id = env.render(env_state)
     with jax.named_scope("perception"):
         detection = gt_detection(env.cfg, env_state, hit_id if sensor.gt_occlusion else None,
                                  env.target_geom_id) if sensor.gt_target else None
-        new, percept = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key, depth, hit_id,
-                                       env_state.data.qpos[0:3], detection=detection)
+        new, percept, *frame_det = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key,
+                                                   depth, hit_id, env_state.data.qpos[0:3], detection=detection,
+                                                   keep_detection=with_frame)
     if sensor.image is not None:
         with jax.named_scope("perception"):
             # the noisy depth perception.step saw (the same draw; XLA computes it once)
@@ -218,7 +225,7 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
                 image = jnp.concatenate([old[..., image.shape[-1]:], image], -1)
                 new = new.replace(frames=image)
         percept = percept.replace(image=image)
-    return (new, percept, (depth, hit_id)) if with_frame else (new, percept)
+    return (new, percept, (depth, hit_id), *frame_det) if with_frame else (new, percept)
 
 
 # ----------------------------------------------------------------------------- a batch of envs
@@ -236,8 +243,9 @@ def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_stat
 
 
 def _state(env_state, perceived) -> SenseState:
-    p_state, percept, *frame = perceived
-    return SenseState(env=env_state, percept_state=p_state, percept=percept, frame=frame[0] if frame else None)
+    p_state, percept, *kept = perceived
+    frame, detection = kept if kept else (None, None)
+    return SenseState(env=env_state, percept_state=p_state, percept=percept, frame=frame, detection=detection)
 
 
 def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionState:
@@ -255,7 +263,7 @@ def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionSta
 def start(sensor: Sensor, env_state: EnvState, key, keep_frame: bool = False) -> SenseState:
     """The sensing state of given (N,) env states at their episode start: empty perception
     memory at the spawn pose, then the first frame perceived (keys from ``key``; with
-    ``keep_frame`` the frame is kept in the state)."""
+    ``keep_frame`` the frame and its detection are kept in the state)."""
     return _state(env_state, perceive_batch(sensor, init_memory(sensor, env_state), env_state, key, keep_frame))
 
 
@@ -278,7 +286,8 @@ def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: 
       auto_reset: replace finished episodes by fresh ones (new layout, empty perception
         memory) before rendering. False (static): every env keeps stepping its episode
         (evaluation, which records each env's first episode only).
-      keep_frame: keep the rendered frame in the next state's ``frame`` (static).
+      keep_frame: keep the rendered frame and its detection in the next state's ``frame`` and
+        ``detection`` (static).
 
     Returns:
       ``next``: :class:`SenseState` after the step (with the new frame perceived).

@@ -203,3 +203,90 @@ def test_gt_occlusion_withholds_a_hidden_target():
         _, percept = jax.jit(lambda p, s, k, sensor=sensor: sensing.perceive_batch(sensor, p, s, k))(
             p, state, jax.random.PRNGKey(0))
         assert [bool(f) for f in np.asarray(percept.found)[:2]] == expect, occ
+
+
+
+def _old_detections(sensor: sensing.Sensor, frame, key, noisy: bool = False):
+    """Evaluation's detections before the sensing step kept them: the box source run a second time
+    on the kept frame, with sensing's key convention re-derived (env ``i``: ``split(key, N)[i]``,
+    then the perception stage's detector key ``split(k, 3)[2]``). ``noisy``: on the depth the
+    perception stage saw instead (its depth noise), as its localisation did."""
+    from rspt_jax.perception import localize
+
+    depth, hit_id = frame
+    cfg = sensor.perception.localize.detector
+
+    def one(k, d, h):
+        if noisy:
+            d = perception.noisy_depth(sensor.perception, k, d)
+        return localize.mask_bbox_source(jax.random.split(k, 3)[2], d, h, sensor.env.target_geom_id, cfg)
+
+    return jax.vmap(one)(jax.random.split(key, depth.shape[0]), depth, hit_id)
+
+
+def _detection_sensors():
+    from rspt_jax.evaluate import protocols
+    from rspt_jax.perception import localize, noise
+
+    base = _sensor()
+    assert not base.perception.depth_noise.enabled
+    dimp = protocols.CLUTTERED_DETECTOR  # min_visible_fraction > 0: the detector reads depth
+    jitter = localize.DetectorConfig(noise_enabled=True)
+    # a threshold the strong depth noise below moves frames across (a fraction about 1 unoccluded)
+    strict = localize.DetectorConfig(min_visible_fraction=1.0)
+    assert localize.source_reads_depth(dimp) and localize.source_reads_depth(strict)
+    assert not localize.source_reads_depth(jitter)
+
+    def sensor(detector, depth_noise=noise.DepthNoiseConfig(), **kw):
+        return sensing.Sensor(env=base.env, perception=perception.PerceptionConfig(
+            localize=localize.LocalizeConfig(detector=detector), depth_noise=depth_noise), **kw)
+
+    return {
+        "dimp": sensor(dimp),
+        "jitter_depth_noise": sensor(jitter, noise.DepthNoiseConfig(enabled=True)),
+        "strict_depth_noise": sensor(strict, noise.DepthNoiseConfig(enabled=True, disparity_sigma=20.0)),
+        "gt_occlusion": sensor(dimp, gt_target=True, gt_occlusion=True),
+    }
+
+
+# the detection the localisation used (dimp; jitter_depth_noise: depth noise cannot change its box) and
+# the detector run on the noise-free frame (strict_depth_noise: the localisation's box, from the noisy
+# depth, differs; gt_occlusion: the pipeline localises nothing)
+@pytest.mark.parametrize("name", ["dimp", "jitter_depth_noise", "strict_depth_noise", "gt_occlusion"])
+def test_kept_detection_is_the_frames_detection_bit_for_bit(name):
+    """``keep_frame`` keeps, beside the frame, the detector's box of it (``SenseState.detection``):
+    the same arrays evaluation computed by running the box source again on the frame, under the
+    noise switches and with the ground-truth target."""
+    sensor = _detection_sensors()[name]
+    env_keys, k_p, keys, actions = _inputs()
+
+    def run(env_keys, k_p, keys, actions):
+        state = sensing.start(sensor, jax.vmap(sensor.env.reset)(env_keys), k_p, keep_frame=True)
+
+        def body(state, xs):
+            key, action = xs
+            nxt, _ = sensing.step(sensor, state, action, key, keep_frame=True)
+            return nxt, (nxt.detection, _old_detections(sensor, nxt.frame, key),
+                         _old_detections(sensor, nxt.frame, key, noisy=True).found, nxt.percept.found)
+
+        _, steps = jax.lax.scan(body, state, (keys, actions))
+        return (state.detection, _old_detections(sensor, state.frame, k_p)), steps
+
+    (det0, old0), (dets, olds, noisy_found, found) = jax.jit(run)(env_keys, k_p, keys, actions)
+    _assert_same(det0, old0)
+    _assert_same(dets, olds)
+    kept, noisy_found, found = (np.asarray(x) for x in (dets.found, noisy_found, found))
+    assert kept.any(), "the target is never detected: the comparison shows nothing"
+    if name == "strict_depth_noise":
+        assert (noisy_found != kept).any(), "the depth noise never changes the detection: nothing is shown"
+    if name != "gt_occlusion":  # the percept is localised from the detector's box on its (noisy) depth
+        assert not (found & ~noisy_found).any()
+
+
+def test_without_keep_frame_nothing_is_kept():
+    sensor = _sensor()
+    env_keys, k_p, keys, actions = _inputs()
+    state = jax.eval_shape(lambda: sensing.reset(sensor, env_keys, k_p))
+    assert state.frame is None and state.detection is None
+    nxt, _ = jax.eval_shape(lambda s: sensing.step(sensor, s, actions[0], keys[0]), state)
+    assert nxt.frame is None and nxt.detection is None

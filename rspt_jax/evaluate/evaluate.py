@@ -21,8 +21,8 @@ What drives the tracker (:class:`Method`):
   with the run's own config where only ``env.family`` and ``env.target_mode="navigate"`` are
   replaced (plus the noise switches); greedy ``argmax`` of the logits, or sampled with ``sample=True``.
 * ``rule`` -- VT+Rule (:mod:`rspt_jax.evaluate.rule`) on the detection bbox of each frame
-  (the bbox the perception pipeline localises from: ``localize.mask_bbox_source`` with the
-  pipeline's own detector key, so detector noise is shared).
+  (the bbox the perception pipeline localises from, kept by the sensing step:
+  ``SenseState.detection``, so detector noise is shared).
 * ``planner`` -- VT+Planner (:mod:`rspt_jax.evaluate.planner`) on the perception map and the
   localised target of the same pipeline.
 
@@ -49,7 +49,6 @@ from rspt_jax import sensing
 from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
-from rspt_jax.perception import localize
 from rspt_jax.predict import density_on_grid
 from rspt_jax.sim import actions, scenes
 
@@ -242,17 +241,6 @@ class RolloutOut:
     trace: Any
 
 
-def _detections(sys: loop.System, frame, key):
-    """(N,) detections of the frames ``frame = (depth, hit_id)`` just perceived with ``key``: the
-    detector's box with the key ``perception.step`` gives it (env ``i``: ``split(key, N)[i]``, as
-    in ``sensing.perceive_batch``), so VT+Rule sees the box the pipeline localised from."""
-    depth, hit_id = frame
-    keys = jax.random.split(key, depth.shape[0])
-    cfg = sys.cfg.perception.localize.detector
-    return jax.vmap(lambda k, d, h: localize.mask_bbox_source(jax.random.split(k, 3)[2], d, h,
-                                                              sys.env.target_geom_id, cfg))(keys, depth, hit_id)
-
-
 def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, sample: bool = False,
                  target_action: int = actions.STOP):
     """``rollout(params, env_state0 (N,), key) -> RolloutOut`` (pure; jit it).
@@ -269,11 +257,6 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
 
     sensor = sys.sensor
 
-    def detect(state, key):
-        """The (N,) detections of the frame ``state`` keeps (rendered once, by the sensing step
-        that perceived it with ``key``), for VT+Rule and the trace; None without."""
-        return _detections(sys, state.frame, key) if need_det else None
-
     def density(params, percept):
         if not use_pred:
             return jnp.zeros((record,) + percept.local_map.shape[1:3], jnp.float32)
@@ -285,13 +268,14 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
     def rollout(params, env_state0, key) -> RolloutOut:
         n = env_state0.t.shape[0]
         k_p0, k_run = jax.random.split(key)
+        # with need_det the state keeps each frame and its detection (rendered and detected once,
+        # by the sensing step), for VT+Rule and the trace; else both are None
         state0 = sensing.start(sensor, env_state0, k_p0, keep_frame=need_det)
-        det0 = detect(state0, k_p0)
         ctrl0 = ctrl_init(n)
 
         def step(carry, key):
-            state, det, ctrl, acc = carry
-            es, percept = state.env, state.percept
+            state, ctrl, acc = carry
+            es, percept, det = state.env, state.percept, state.detection
             k_act, k_p = jax.random.split(key)
             depth, hit_id = state.frame if need_det else (None, None)
             ctrl, a0 = act(params, ctrl, percept, det, es, k_act)
@@ -310,9 +294,9 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
                     bbox=det.bbox[R], det_found=det.found[R], action=a0[R], reward=r0[R], done=stepped.done[R],
                     density=density(params, percept),
                     depth=depth[R], hit_id=hit_id[R])
-            return (state, detect(state, k_p), ctrl, acc), rec
+            return (state, ctrl, acc), rec
 
-        carry0 = (state0, det0, ctrl0, M.accumulator_init(n))
+        carry0 = (state0, ctrl0, M.accumulator_init(n))
         (final, *_, acc), trace = jax.lax.scan(step, carry0, jax.random.split(k_run, num_steps))
         return RolloutOut(acc=acc, final=final.env, trace=trace)
 

@@ -227,6 +227,13 @@ def mask_bbox_source(key: jax.Array, depth: jax.Array, hit_id: jax.Array,
     return jitter_detection(key, det, hit_id.shape, cfg)
 
 
+def source_reads_depth(cfg: DetectorConfig) -> bool:
+    """Whether :func:`mask_bbox_source`'s detection depends on the depth image (static): only
+    through ``min_visible_fraction``; else the box, found flag and noise come from the hit ids
+    and the key alone (so depth noise cannot change it)."""
+    return cfg.min_visible_fraction > 0
+
+
 def _patch_window(size: int, centre, center_fraction: float):
     """Start (a function of the patch's half extent) and static length of the image window
     along one axis that holds every pixel whose centre lies within ``half`` of ``centre``.

@@ -105,8 +105,9 @@ def noisy_depth(cfg: PerceptionConfig, key: jax.Array, depth: jax.Array) -> jax.
 def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, key: jax.Array,
          depth: jax.Array, hit_id: jax.Array, pose: jax.Array,
          detection: tuple[jax.Array, jax.Array] | None = None,
-         target_box: tuple[jax.Array, jax.Array] | None = None) -> tuple[PerceptionState, Percept]:
-    """Fuses one frame (one env).
+         target_box: tuple[jax.Array, jax.Array] | None = None, keep_detection: bool = False):
+    """Fuses one frame (one env): ``(state, percept)``, with ``keep_detection`` ``(state, percept,
+    frame_detection)``.
 
     Args:
       cfg: configuration (static).
@@ -121,8 +122,15 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
       target_box: optional (bbox (4,), found ()) kept out of the map (``map_excludes_target``),
         e.g. a real tracker's box; default: the detector's box, or with ``detection`` the box
         of the true target pixels.
+      keep_detection: also return ``frame_detection`` (static), the detector's
+        :class:`~rspt_jax.perception.localize.Detection` of the noise-free frame (``depth`` as
+        given) with this step's detector key: evaluation's VT+Rule and traces read it. It is the
+        detection the localisation used, unless ``detection`` replaces the localisation or depth
+        noise reaches the detector (``localize.source_reads_depth``); then the detector runs on
+        the noise-free frame too. False: nothing of it is traced.
     """
     _, k_pose, k_det = jax.random.split(key, 3)
+    frame_depth = depth
     depth = noisy_depth(cfg, key, depth)
     pose_est = noise.noisy_pose(k_pose, pose, cfg.pose_noise)
     if detection is None:
@@ -143,5 +151,12 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
     local = gridmap.local_map(grid, pose_est, cfg.gridmap)
     hist_xy, hist_mask = history.history_readout(hist, pose_est)
     new = PerceptionState(grid=grid, vis=vis, history=hist, pose_est=pose_est)
-    return new, Percept(local_map=local, vis=localize.vis_vector(vis), history=hist_xy,
-                        history_mask=hist_mask, found=found, pose_est=pose_est)
+    percept = Percept(local_map=local, vis=localize.vis_vector(vis), history=hist_xy,
+                      history_mask=hist_mask, found=found, pose_est=pose_est)
+    if not keep_detection:
+        return new, percept
+    if detection is None and not (cfg.depth_noise.enabled and localize.source_reads_depth(cfg.localize.detector)):
+        frame_det = det  # the detector saw what the noise-free frame shows
+    else:
+        frame_det = localize.mask_bbox_source(k_det, frame_depth, hit_id, target_geom_id, cfg.localize.detector)
+    return new, percept, frame_det

@@ -1,5 +1,6 @@
-"""Evaluation renders each frame once: the sensing step keeps the frame it perceived
-(``keep_frame``) and VT+Rule's detection and the trace read it, instead of rendering again.
+"""Evaluation renders and detects each frame once: the sensing step keeps the frame it perceived
+and the detector's box of it (``keep_frame``), and VT+Rule and the trace read them, instead of
+rendering again or running the detector a second time.
 
 The recorded results below were taken before the second render was removed (commit 07c9596,
 2-core CPU): the rule's episodes under the DiMP-like detector of ``cluttered_v2`` (its key
@@ -20,9 +21,14 @@ CFG = E.tiny_config(camera=32, episode_length=40)
 
 
 def _renders_traced(monkeypatch, kind: str, record: int) -> int:
+    return _traced(monkeypatch, TrackingEnv, "render", kind, record)
+
+
+def _traced(monkeypatch, owner, name: str, kind: str, record: int) -> int:
+    """How often ``owner.name`` is traced while tracing the evaluation rollout of ``kind``."""
     calls = []
-    real = TrackingEnv.render
-    monkeypatch.setattr(TrackingEnv, "render", lambda self, s: (calls.append(1), real(self, s))[1])
+    real = getattr(owner, name)
+    monkeypatch.setattr(owner, name, lambda *a: (calls.append(1), real(*a))[1])
     sys = loop.build_system(E.eval_config(CFG, "garage"))
     rollout = E.make_rollout(sys, kind, 5, record=record)
     env0 = jax.eval_shape(jax.vmap(sys.env.reset), jax.random.split(jax.random.PRNGKey(0), 2))
@@ -36,6 +42,15 @@ def test_each_step_renders_once(monkeypatch):
     # traced once for the first frame (sensing.start) and once in the scan's step body
     assert _renders_traced(monkeypatch, "rule", record=1) == 2
     assert _renders_traced(monkeypatch, "rule", record=0) == 2
+
+
+def test_each_frame_is_detected_once(monkeypatch):
+    # the box source (its mask box) runs in the perception stage only: the first frame and the step
+    # body; VT+Rule and the trace read the detection the sensing state keeps
+    from rspt_jax.perception import localize
+
+    assert _traced(monkeypatch, localize, "mask_bbox", "rule", record=1) == 2
+    assert _traced(monkeypatch, localize, "mask_bbox", "rule", record=0) == 2
 
 
 def test_rule_results_equal_those_recorded_before():
