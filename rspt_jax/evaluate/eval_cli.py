@@ -16,7 +16,7 @@ from typing import Annotated
 
 import tyro
 
-from rspt_jax.cli_style import UsageError, parse
+from rspt_jax.cli_style import UsageError, check_choices, parse
 from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
@@ -88,8 +88,7 @@ class EvalArgs:
 def parse_args(argv: Sequence[str] | None = None, prog: str = "eval.py") -> EvalArgs:
     """The command line as :class:`EvalArgs`; UsageError (one line) for a bad one."""
     ns = parse(EvalArgs, argv, prog, "Headless evaluation on the unseen scene families (AR/EL/SR).")
-    if ns.protocol not in protocols.PROTOCOLS:
-        raise UsageError(f"--protocol: unknown {ns.protocol!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+    check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
     return ns
 
 
@@ -144,15 +143,11 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
     asked = [n for n, on in (("depth", depth or table), ("pose", pose or table)) if on]
     dead = [n for n in asked if not reach[n]]
     if dead:
+        ctrl = controllers.get(m.kind)
         flag = "--noise-table" if table else " ".join(f"--{n}-noise" for n in dead)
-        image_only = getattr(m.cfg, "image", None) is not None and not m.cfg.use_vis
-        why = controllers.get(m.kind).no_noise_why or (
-            f"{where} reads only its policy image (rendered at the true pose), no pose estimate" if image_only
-            else f"{where} sees the ground-truth target and no depth-based map or predictor")
         other = [b for b in BASELINES if b != m.kind and all(controllers.get(b).reaches(m.cfg)[n] for n in dead)]
-        raise UsageError(f"{flag} cannot change {m.label}: {why}; drop {flag} for it"
-                         + (f" or evaluate --method {other[0]} / a checkpoint" if not controllers.get(m.kind).trained
-                            and other else ""))
+        raise UsageError(f"{flag} cannot change {m.label}: {where} {ctrl.no_noise_why(m.cfg)}; drop {flag} for it"
+                         + (f" or evaluate --method {other[0]} / a checkpoint" if not ctrl.trained and other else ""))
 
 
 def _expand_seeds(paths: list[str]) -> list[str]:
@@ -224,12 +219,9 @@ def load_methods(ns) -> list[Method]:
     else:
         if ns.sample:
             raise UsageError("--sample applies to trained policies: pass --checkpoint, or drop --sample")
-        cfg = loop.TrainConfig()
-        if ns.camera is not None:
-            if ns.camera < 4:
-                raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
-            cam = dataclasses.replace(cfg.env.camera, height=ns.camera, width=ns.camera)
-            cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
+        if ns.camera is not None and ns.camera < 4:
+            raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
+        cfg = loop.default_config(camera=ns.camera)
         for kind in dict.fromkeys(ns.method):
             m = baseline(kind, cfg)
             _check_noise(m, ns.depth_noise, ns.pose_noise, ns.noise_table, m.label)

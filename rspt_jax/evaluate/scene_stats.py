@@ -222,11 +222,7 @@ def family_stats(family: str, episodes: int, seed_index: int, protocol: str = "o
 
     proto = protocols.get(protocol)
     path = protocols.family_path(proto, family)
-    cfg = loop.TrainConfig()
-    if camera is not None:
-        cam = dataclasses.replace(cfg.env.camera, height=camera, width=camera)
-        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
-    method = protocols.apply_method(E.baseline("rule", cfg), proto)
+    method = protocols.apply_method(E.baseline("rule", loop.default_config(camera=camera)), proto)
     cov, cov_std = layout_coverage(path, num_layouts, seed_index)
     res = E.evaluate_family(method, path, episodes, seed_index, episode_length=episode_length, record=episodes)
     env = method.cfg.env
@@ -289,15 +285,13 @@ PROG = "python -m rspt_jax.evaluate.scene_stats"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from rspt_jax.cli_style import UsageError, parse
+    from rspt_jax.cli_style import UsageError, check_choices, parse
     from rspt_jax.evaluate import evaluate as E
     from rspt_jax.evaluate import protocols
 
     try:
         ns = parse(SceneStatsArgs, argv, PROG, " ".join(__doc__.split("\n\n")[0].split()))
-        bad = [p for p in ns.protocol if p not in protocols.PROTOCOLS]
-        if bad:
-            raise UsageError(f"--protocol: unknown {bad[0]!r} (choose from {', '.join(sorted(protocols.PROTOCOLS))})")
+        check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
         if ns.episodes < 1 or ns.layouts < 1:
             raise UsageError("--episodes and --layouts must be >= 1")
     except UsageError as e:
