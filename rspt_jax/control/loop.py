@@ -35,7 +35,7 @@ from rspt_jax import sensing
 from rspt_jax.control import ppo
 from rspt_jax.control.networks import TargetNet, TargetNetConfig, TrackerNet, TrackerNetConfig, TrackerObs
 from rspt_jax.perception import pipeline as perception
-from rspt_jax.predict import PredictorConfig, cut_windows, init_train_state, make_predictor, make_update
+from rspt_jax.predict import PredictorConfig, init_train_state, make_predictor, make_update, sample_windows
 from rspt_jax.predict.trainer import PredictorTrainState
 from rspt_jax.sensing import Observation, estimated_target_world
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv
@@ -153,6 +153,13 @@ def default_config(camera: int | None = None) -> TrainConfig:
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
 
 
+def learn_shards(cfg: TrainConfig, num_devices: int | None = None) -> int:
+    """Blocks of envs PPO shuffles apart (``ppo.ppo_update``'s ``shards``): one per device
+    (``num_devices``, default JAX's device count) when the env batch splits evenly, else 1."""
+    d = jax.device_count() if num_devices is None else num_devices
+    return d if d > 1 and cfg.num_seeds == 1 and cfg.num_envs % d == 0 else 1
+
+
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     """Raises ValueError with a message that says what to change (before any compile)."""
     if cfg.method not in METHODS:
@@ -179,10 +186,17 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     if cfg.num_envs % num_devices:
         raise ValueError(f"--num-envs {cfg.num_envs} is not divisible by the {num_devices} devices: "
                          f"use a multiple of {num_devices}")
+    blocks = learn_shards(cfg, num_devices)
     for name, p in (("tracker", cfg.tracker_ppo), ("target", cfg.target_ppo)):
         if cfg.steps_per_update % p.num_minibatches:
             raise ValueError(f"num_envs x rollout_steps = {cfg.steps_per_update} is not divisible by "
                              f"--{name}-ppo.num-minibatches {p.num_minibatches}")
+        if (cfg.steps_per_update // blocks) % p.num_minibatches:
+            raise ValueError(f"the {blocks} devices' share of num_envs x rollout_steps, {cfg.steps_per_update // blocks}, "
+                             f"is not divisible by --{name}-ppo.num-minibatches {p.num_minibatches}")
+    if cfg.predictor_batch % blocks:
+        raise ValueError(f"--predictor-batch {cfg.predictor_batch} does not split over the {blocks} devices: "
+                         f"use a multiple of {blocks}")
     if cfg.predictor_batch > cfg.steps_per_update:
         raise ValueError(f"--predictor-batch {cfg.predictor_batch} exceeds the {cfg.steps_per_update} "
                          "windows of one rollout: lower it")
@@ -312,10 +326,17 @@ def make_train(cfg: TrainConfig):
 
 def make_train_parts(cfg: TrainConfig) -> dict:
     """The pieces of :func:`make_train`, plus ``rollout(runner) -> (runner, StepRecord)``
-    (acting only: the benchmark's "policies" stage)."""
+    (acting only: the benchmark's "policies" stage).
+
+    PPO shuffles the rollout in as many blocks of envs as JAX has devices (``ppo_update``'s
+    ``shards``; one device: one block, the plain shuffle). Sharded over several devices
+    (:func:`jit_on_devices`), each device then learns from its own envs' transitions and only
+    the gradients are summed across devices: no device gathers the others' rollout, nor runs the
+    whole batch's learning again."""
     sys = build_system(cfg)
     sensor = sys.sensor
     n = cfg.num_envs
+    shards = learn_shards(cfg)
 
     def init(key) -> RunnerState:
         k_env, k_p, k_tr, k_tg, k_pred, k_run = jax.random.split(key, 6)
@@ -369,11 +390,10 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         if cfg.predictor.kind == "kf" or not cfg.use_pred:
             return pred_state, {}
         done = rec.terminated | rec.truncated
-        windows = cut_windows(rec.target_world, rec.tracker_pose, rec.local_map, done,
-                              cfg.predictor.history_len, cfg.predictor.future_len,
-                              history_world=rec.est_world, history_valid=rec.found)
-        idx = jax.random.choice(key, windows.future_mask.shape[0], (cfg.predictor_batch,), replace=False)
-        batch = jax.tree_util.tree_map(lambda x: x[idx], windows)
+        # with several devices each block of envs gives its share of the windows (as PPO's minibatches)
+        batch = sample_windows(key, cfg.predictor_batch, rec.target_world, rec.tracker_pose, rec.local_map, done,
+                               cfg.predictor.history_len, cfg.predictor.future_len, history_world=rec.est_world,
+                               history_valid=rec.found, shards=shards)
         with jax.named_scope("predictor_update"):
             return predictor_update(pred_state, batch)
 
@@ -388,14 +408,14 @@ def make_train_parts(cfg: TrainConfig) -> dict:
         tr_batch = agent_batch(rec, lv0, 0, tracker_batch_obs(cfg, rec), cfg.tracker_ppo)
         with jax.named_scope("ppo_tracker"):
             tracker, tr_metrics = ppo.ppo_update(runner.tracker, tr_batch, k_tr, sys.tracker_net.apply,
-                                                 cfg.tracker_ppo)
+                                                 cfg.tracker_ppo, shards=shards)
         metrics = {f"tracker/{k}": v for k, v in tr_metrics.items()}
         target = runner.target
         if cfg.adversarial:
             tg_batch = agent_batch(rec, lv1, 1, rec.obs.target, cfg.target_ppo)
             with jax.named_scope("ppo_target"):
                 target, tg_metrics = ppo.ppo_update(runner.target, tg_batch, k_tg, sys.target_net.apply,
-                                                    cfg.target_ppo)
+                                                    cfg.target_ppo, shards=shards)
             metrics.update({f"target/{k}": v for k, v in tg_metrics.items()})
         predictor, p_metrics = predictor_step(runner.predictor, rec, k_pred)
         metrics.update({f"predictor/{k}": v for k, v in p_metrics.items()})

@@ -249,13 +249,26 @@ def create_train_state(apply_fn: ApplyFn, params: Any, cfg: PPOConfig) -> TrainS
     return TrainState.create(apply_fn=apply_fn, params=params, tx=make_optimizer(cfg))
 
 
+def shard_major(x: jax.Array, shards: int) -> jax.Array:
+    """(T, N, ...) -> (S, T * N / S, ...): shard s holds envs [s N/S, (s+1) N/S) of every step,
+    each row at ``t * N / S + j`` for env ``s N/S + j`` (a local reshape where N is sharded)."""
+    t, n = x.shape[:2]
+    x = jnp.swapaxes(x.reshape((t, shards, n // shards) + x.shape[2:]), 0, 1)
+    return x.reshape((shards, t * (n // shards)) + x.shape[3:])
+
+
 def ppo_update(train_state: TrainState, batch: Transition, key: jax.Array,
                apply_fn: ApplyFn, cfg: PPOConfig,
-               axis_name: str | None = None) -> tuple[TrainState, dict[str, jax.Array]]:
+               axis_name: str | None = None, shards: int = 1) -> tuple[TrainState, dict[str, jax.Array]]:
     """``num_epochs`` x ``num_minibatches`` PPO gradient steps on ``batch``.
 
     Each epoch shuffles the flattened batch (all leading dims of ``batch.action`` merged)
-    and splits it into ``num_minibatches`` equal minibatches.
+    and splits it into ``num_minibatches`` equal minibatches. With ``shards`` S > 1 the
+    (T, N) batch is S blocks of N / S envs (:func:`shard_major`): each epoch shuffles every
+    block on its own (keys ``split(epoch_key, S)``) and a minibatch takes its 1 / S share
+    from each block. Where the env axis is sharded over S devices (train.py on several GPUs)
+    each device then gathers and differentiates its own rows only, and XLA sums the gradient
+    across devices; with one block per device nothing of the rollout moves between them.
 
     Args:
       train_state: the agent's ``TrainState``.
@@ -267,23 +280,37 @@ def ppo_update(train_state: TrainState, batch: Transition, key: jax.Array,
       axis_name: when given (inside ``shard_map``/``pmap``/``vmap`` with that axis),
         gradients and metrics are averaged with ``lax.pmean`` over it, and each member
         shuffles its local batch with its own key.
+      shards: S, blocks of envs shuffled apart (static; N and T * N / S / ``num_minibatches``
+        must divide; 1: the whole batch shuffled as one).
 
     Returns:
       The updated train state and the metrics of :func:`ppo_loss` plus ``grad_norm``
       (after averaging, before clipping), averaged over all gradient steps.
     """
     n_lead = batch.action.ndim
-    flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[n_lead:]), batch)
-    n = flat.action.shape[0]
+    if shards > 1:
+        if n_lead != 2 or batch.action.shape[1] % shards:
+            raise ValueError(f"shards={shards} needs a (T, N) batch with N divisible by it, got {batch.action.shape}")
+        flat = jax.tree_util.tree_map(lambda x: shard_major(x, shards), batch)
+        n = flat.action.shape[1]  # per block
+    else:
+        flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[n_lead:]), batch)
+        n = flat.action.shape[0]
     if n % cfg.num_minibatches:
-        raise ValueError(f"{n} transitions do not split into {cfg.num_minibatches} minibatches")
+        raise ValueError(f"{n} transitions do not split into {cfg.num_minibatches} minibatches"
+                         + (f" in each of {shards} blocks" if shards > 1 else ""))
     mb_size = n // cfg.num_minibatches
     if axis_name is not None:
         key = jax.random.fold_in(key, jax.lax.axis_index(axis_name))
 
+    def take(x, idx):
+        if shards > 1:  # (S, n, ...) by (S, mb / S): each block its own rows
+            return jax.vmap(lambda xs, i: jnp.take(xs, i, axis=0))(x, idx)
+        return jnp.take(x, idx, axis=0)
+
     def grad_step(state: TrainState, idx: jax.Array):
         # the minibatch is gathered here, by index: no permuted copy of the whole batch per epoch
-        mb = jax.tree_util.tree_map(lambda x: jnp.take(x, idx, axis=0), flat)
+        mb = jax.tree_util.tree_map(lambda x: take(x, idx), flat)
         (_, metrics), grads = jax.value_and_grad(
             lambda p: ppo_loss(apply_fn, p, mb, cfg), has_aux=True)(state.params)
         if axis_name is not None:
@@ -293,6 +320,10 @@ def ppo_update(train_state: TrainState, batch: Transition, key: jax.Array,
         return state.apply_gradients(grads=grads), metrics
 
     def epoch(state: TrainState, epoch_key: jax.Array):
+        if shards > 1:
+            perms = jax.vmap(lambda k: jax.random.permutation(k, n))(jax.random.split(epoch_key, shards))
+            idx = jnp.swapaxes(perms.reshape(shards, cfg.num_minibatches, mb_size), 0, 1)
+            return jax.lax.scan(grad_step, state, idx)
         perm = jax.random.permutation(epoch_key, n)
         return jax.lax.scan(grad_step, state, perm.reshape(cfg.num_minibatches, mb_size))
 

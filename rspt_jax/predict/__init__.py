@@ -19,7 +19,7 @@ from rspt_jax.predict.mdn import MDNRNN, Predictor, PredictorConfig, make_mdn_pr
 from rspt_jax.predict.regression import RegressionRNN, make_regression_predictor
 from rspt_jax.predict.trainer import (PredictionBatch, PredictorTrainState, cut_windows,
                                       init_train_state, make_optimizer, make_update, metrics_of,
-                                      to_tracker_frame)
+                                      sample_windows, to_tracker_frame)
 
 
 def make_predictor(cfg: PredictorConfig) -> Predictor:
@@ -35,5 +35,5 @@ __all__ = [
     "init_train_state", "kf_filter", "kf_forecast", "kf_predict", "log_prob",
     "make_kf_predictor", "make_mdn_predictor", "make_optimizer", "make_predictor",
     "make_regression_predictor", "make_update", "mean_trajectory", "metrics_of", "mode",
-    "nll", "sample", "to_tracker_frame",
+    "nll", "sample", "sample_windows", "to_tracker_frame",
 ]

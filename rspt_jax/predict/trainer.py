@@ -185,3 +185,27 @@ def cut_windows(target_world: jax.Array, tracker_pose: jax.Array, maps: jax.Arra
     return PredictionBatch(map=maps.reshape((t_len * n_env,) + maps.shape[2:]),
                            history=flat(hist), history_mask=flat(hmask),
                            future=flat(fut), future_mask=flat(fmask))
+
+
+def sample_windows(key: jax.Array, size: int, target_world: jax.Array, tracker_pose: jax.Array,
+                   maps: jax.Array, done: jax.Array, history_len: int, future_len: int,
+                   history_world: jax.Array | None = None, history_valid: jax.Array | None = None,
+                   shards: int = 1) -> PredictionBatch:
+    """``size`` distinct windows of :func:`cut_windows` (same arguments, (T, N, ...)), drawn
+    with ``key``. With ``shards`` S > 1 the N envs are S blocks of N / S and each block gives
+    ``size / S`` of its own windows (keys ``split(key, S)``; block s fills rows
+    [s size / S, (s+1) size / S)): where the env axis is sharded over S devices, no device
+    reads another's rollout (``ppo.ppo_update``'s ``shards`` likewise)."""
+    def one(tw, tp, m, d, hw, hv, k, n):
+        w = cut_windows(tw, tp, m, d, history_len, future_len, history_world=hw, history_valid=hv)
+        idx = jax.random.choice(k, w.future_mask.shape[0], (n,), replace=False)
+        return jax.tree_util.tree_map(lambda x: x[idx], w)
+
+    hw = target_world if history_world is None else history_world
+    hv = jnp.ones(done.shape, bool) if history_valid is None else history_valid
+    args = (target_world, tracker_pose, maps, done, hw, hv)
+    if shards == 1:
+        return one(*args, key, size)
+    blocks = [jnp.swapaxes(x.reshape((x.shape[0], shards, -1) + x.shape[2:]), 0, 1) for x in args]
+    out = jax.vmap(lambda *a: one(*a, size // shards))(*blocks, jax.random.split(key, shards))
+    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), out)

@@ -85,3 +85,34 @@ def test_to_tracker_frame_round_trip():
     np.testing.assert_allclose(back, pts, atol=1e-5)
     np.testing.assert_allclose(np.linalg.norm(rel, axis=-1), np.linalg.norm(pts - pose[:, :2], axis=-1),
                                rtol=1e-5)
+
+
+def test_sample_windows_draws_each_block_from_its_own_envs():
+    """shards=1 is cut_windows + one draw without replacement; shards=2 fills each half of the
+    batch with distinct windows of its own half of the envs (the map of window (t, n) holds
+    1000 n + t, so a window tells where it was cut)."""
+    from rspt_jax.predict.trainer import cut_windows, sample_windows
+
+    t, n, size = 6, 8, 12
+    rng = np.random.default_rng(0)
+    tw = jnp.asarray(rng.normal(size=(t, n, 2)), jnp.float32)
+    tp = jnp.asarray(rng.normal(size=(t, n, 3)), jnp.float32)
+    code = 1000.0 * np.arange(n)[None, :] + np.arange(t)[:, None]
+    maps = jnp.asarray(np.broadcast_to(code[:, :, None, None, None], (t, n, 2, 2, 1)), jnp.float32)
+    done = jnp.asarray(rng.uniform(size=(t, n)) < 0.2)
+    key = jax.random.PRNGKey(4)
+    one = sample_windows(key, size, tw, tp, maps, done, 3, 2)
+    all_w = cut_windows(tw, tp, maps, done, 3, 2)
+    idx = jax.random.choice(key, t * n, (size,), replace=False)
+    for a, b in zip(jax.tree_util.tree_leaves(one), jax.tree_util.tree_leaves(all_w)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b)[np.asarray(idx)])
+    two = sample_windows(key, size, tw, tp, maps, done, 3, 2, shards=2)
+    cut = np.asarray(two.map[:, 0, 0, 0])
+    env, step = cut // 1000, cut % 1000
+    assert np.all(env[: size // 2] < n // 2) and np.all(env[size // 2:] >= n // 2)
+    assert len(set(cut[: size // 2])) == size // 2 and len(set(cut[size // 2:])) == size // 2
+    # each window is the one cut_windows makes at its (t, n)
+    for i in range(size):
+        j = int(step[i]) * n + int(env[i])
+        for a, b in zip(jax.tree_util.tree_leaves(two), jax.tree_util.tree_leaves(all_w)):
+            np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b)[j])
