@@ -27,17 +27,22 @@ def _reference_update(state, batch, key, apply_fn, cfg):
     return jax.lax.scan(epoch, state, jax.random.split(key, cfg.num_epochs))[0]
 
 
+def _random_batch(rng, t, n, a, obs):
+    """A (t, n) Transition of random values with observations ``obs``."""
+    return ppo.Transition(obs=obs, action=jnp.asarray(rng.integers(0, a, (t, n)), jnp.int32),
+                          log_prob=jnp.asarray(rng.normal(size=(t, n)) - 1.5, jnp.float32),
+                          value=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
+                          advantage=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
+                          returns=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
+                          mask=jnp.asarray(rng.uniform(size=(t, n)) > 0.1, jnp.float32))
+
+
 def test_index_gathered_minibatches_equal_a_permuted_copy():
     t, n, d, a = 8, 6, 3, 4
     rng = np.random.default_rng(0)
     obs = {"x": jnp.asarray(rng.normal(size=(t, n, d)), jnp.float32),
            "img": jnp.asarray(rng.integers(0, 2, (t, n, 5, 5, 1)), jnp.uint8)}
-    batch = ppo.Transition(obs=obs, action=jnp.asarray(rng.integers(0, a, (t, n)), jnp.int32),
-                           log_prob=jnp.asarray(rng.normal(size=(t, n)) - 1.5, jnp.float32),
-                           value=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
-                           advantage=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
-                           returns=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
-                           mask=jnp.asarray(rng.uniform(size=(t, n)) > 0.1, jnp.float32))
+    batch = _random_batch(rng, t, n, a, obs)
 
     def apply_fn(params, o):
         h = jnp.concatenate([o["x"], o["img"].astype(jnp.float32).reshape(o["x"].shape[:-1] + (-1,))], -1)
@@ -87,13 +92,7 @@ def test_blocks_shuffled_apart_equal_their_written_out_minibatches():
     each (what train.py runs with the env axis over 2 devices) equals the hand-built minibatches."""
     t, n, d, a = 6, 8, 3, 4
     rng = np.random.default_rng(1)
-    batch = ppo.Transition(obs={"x": jnp.asarray(rng.normal(size=(t, n, d)), jnp.float32)},
-                           action=jnp.asarray(rng.integers(0, a, (t, n)), jnp.int32),
-                           log_prob=jnp.asarray(rng.normal(size=(t, n)) - 1.5, jnp.float32),
-                           value=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
-                           advantage=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
-                           returns=jnp.asarray(rng.normal(size=(t, n)), jnp.float32),
-                           mask=jnp.asarray(rng.uniform(size=(t, n)) > 0.1, jnp.float32))
+    batch = _random_batch(rng, t, n, a, {"x": jnp.asarray(rng.normal(size=(t, n, d)), jnp.float32)})
 
     def apply_fn(params, o):
         return o["x"] @ params["w"], (o["x"] @ params["v"])[..., 0]

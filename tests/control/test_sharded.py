@@ -13,19 +13,25 @@ import os
 import subprocess
 import sys
 
-SCRIPT = r'''
+# both scripts: the PRNG and conftest's compilation cache. rbg compiles ~3x faster on CPU than
+# threefry; sharding does not change its bits here (checked: this test passes with it).
+# PRNG=threefry2x32 runs the same check with the default PRNG.
+PREAMBLE = r'''
 import os, sys, time
 import jax
-# rbg compiles ~3x faster on CPU than threefry; sharding does not change its bits here (checked:
-# this test passes with it). PRNG=threefry2x32 runs the same check with the default PRNG.
-impl = os.environ.get("PRNG", "rbg")
-jax.config.update("jax_default_prng_impl", impl)
+jax.config.update("jax_default_prng_impl", os.environ.get("PRNG", "rbg"))
 cache = os.environ.get("RSPT_JAX_CACHE")
 if cache:
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 import numpy as np
+def plain(tree):  # every leaf as a numpy array (keys as their data)
+    return [np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
+            for x in jax.tree_util.tree_leaves(tree)]
+'''
+
+SCRIPT = PREAMBLE + r'''
 from rspt_jax.control.loop import TrainConfig, make_train, jit_on_devices
 from rspt_jax.control.ppo import PPOConfig
 from rspt_jax.sim.env import EnvConfig
@@ -74,9 +80,6 @@ assert changed > 1e-5, "training did not change the parameters"
 # the sharded run's checkpoint, as train.py writes it, for RESUME_SCRIPT (one device), with every
 # array of the saved state beside it
 from rspt_jax.control.checkpoint import Checkpointer
-def plain(tree):
-    return [np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
-            for x in jax.tree_util.tree_leaves(tree)]
 run_dir = sys.argv[1]
 w = Checkpointer(run_dir, cfg)
 assert w.save(kept[0]) == 2
@@ -85,16 +88,7 @@ np.savez(os.path.join(run_dir, "saved_state.npz"), *plain(kept[0]))
 print("OK", worst, changed)
 '''
 
-RESUME_SCRIPT = r'''
-import os, sys
-import jax
-jax.config.update("jax_default_prng_impl", os.environ.get("PRNG", "rbg"))
-cache = os.environ.get("RSPT_JAX_CACHE")
-if cache:
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-import numpy as np
+RESUME_SCRIPT = PREAMBLE + r'''
 from rspt_jax.control import checkpoint, seeds
 assert jax.device_count() == 1, jax.devices()
 run_dir = sys.argv[1]
@@ -106,9 +100,6 @@ for x in jax.tree_util.tree_leaves(runner):
 # the restored state is the saved one, bit for bit; on one device the update is the unsharded
 # program, which the first script showed to match the sharded run
 ref = np.load(os.path.join(run_dir, "saved_state.npz"))
-def plain(tree):
-    return [np.asarray(jax.random.key_data(x) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key) else x)
-            for x in jax.tree_util.tree_leaves(tree)]
 leaves = plain(runner)
 assert len(leaves) == len(ref.files) > 0
 for i, x in enumerate(leaves):
