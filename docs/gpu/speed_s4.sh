@@ -12,10 +12,13 @@
 # PART n5 (2026-12-15, third stop): n without the profiles; the policies' convs as im2col (v16) and s2d (v19)
 # PART cb: the update's device loops (docs/gpu/loops.py): XLA command buffers (CUDA graphs) for while
 #         loops (v17), MJX's solver at 1 iteration x 4 line-search steps (v21), both (v22); cb0: none (v18)
-# PART p: the experiments issue's protocol calibration (VT+Rule / VT+Planner, 50 episodes, both protocols)
+# PART p: the experiments issue's protocol calibration (VT+Rule / VT+Planner, 50 episodes, both protocols);
+#         done on the CPU on 2026-12-15 (docs/protocol/, machine-independent figures): only if a GPU call has time left
 # PART x: Brax's own PPO on the Brax view of the env beside our train stage, 2048 envs (issue #13)
 # PART s: --num-seeds 1 against 3 at 2048 envs (one program for three seeds), same card
-# Order for the next session (2026-12-15 lessons: a call was taken back after ~9 minutes and
+# Order after 2026-12-15 (night): d with REPRO=docs/runs/gpu_rspt, cb, n5, s, x, h on an H100, then
+# docs/gpu/methods_bench.sh; docs/gpu/multigpu.sh (PART=a, b) whenever a 2-GPU kind is lent.
+# Older order (2026-12-15 lessons: a call was taken back after ~9 minutes and
 # returned nothing, so keep calls under ~5 minutes and chain them while the machine is warm,
 # idle release is 30 s): n, d (the default config = HEAD's exact changes), s, c, then a/b/b2.
 # PART a: the map-CNN micro-benchmark, then versions v0-v4 of the update at 8192 envs (v1 profiled)
