@@ -231,11 +231,10 @@ def _detection_sensors():
     base = _sensor()
     assert not base.perception.depth_noise.enabled
     dimp = protocols.CLUTTERED_DETECTOR  # min_visible_fraction > 0: the detector reads depth
-    jitter = localize.DetectorConfig(noise_enabled=True)
     # a threshold the strong depth noise below moves frames across (a fraction about 1 unoccluded)
     strict = localize.DetectorConfig(min_visible_fraction=1.0)
     assert localize.source_reads_depth(dimp) and localize.source_reads_depth(strict)
-    assert not localize.source_reads_depth(jitter)
+    assert not localize.source_reads_depth(localize.DetectorConfig(noise_enabled=True))
 
     def sensor(detector, depth_noise=noise.DepthNoiseConfig(), **kw):
         return sensing.Sensor(env=base.env, perception=perception.PerceptionConfig(
@@ -243,16 +242,16 @@ def _detection_sensors():
 
     return {
         "dimp": sensor(dimp),
-        "jitter_depth_noise": sensor(jitter, noise.DepthNoiseConfig(enabled=True)),
         "strict_depth_noise": sensor(strict, noise.DepthNoiseConfig(enabled=True, disparity_sigma=20.0)),
         "gt_occlusion": sensor(dimp, gt_target=True, gt_occlusion=True),
     }
 
 
-# the detection the localisation used (dimp; jitter_depth_noise: depth noise cannot change its box) and
-# the detector run on the noise-free frame (strict_depth_noise: the localisation's box, from the noisy
-# depth, differs; gt_occlusion: the pipeline localises nothing)
-@pytest.mark.parametrize("name", ["dimp", "jitter_depth_noise", "strict_depth_noise", "gt_occlusion"])
+# the detection the localisation used (dimp) and the detector run on the noise-free frame
+# (strict_depth_noise: the localisation's box, from the noisy depth, differs; gt_occlusion: the
+# pipeline localises nothing). A jittering detector that does not read depth gives the same box from
+# noisy and clean depth, so such a case could not tell the two paths apart; it is not run.
+@pytest.mark.parametrize("name", ["dimp", "strict_depth_noise", "gt_occlusion"])
 def test_kept_detection_is_the_frames_detection_bit_for_bit(name):
     """``keep_frame`` keeps, beside the frame, the detector's box of it (``SenseState.detection``):
     the same arrays evaluation computed by running the box source again on the frame, under the

@@ -20,8 +20,10 @@ import os
 import sys
 import time
 
-if "--devices" in sys.argv:  # forced host devices must be set before JAX starts
-    _n = sys.argv[sys.argv.index("--devices") + 1]
+_dev = [i for i, a in enumerate(sys.argv) if a == "--devices" or a.startswith("--devices=")]
+if _dev:  # forced host devices must be set before JAX starts
+    _a = sys.argv[_dev[0]]
+    _n = _a.split("=", 1)[1] if "=" in _a else sys.argv[_dev[0] + 1]
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={_n}").strip()
 
 import jax
@@ -75,8 +77,9 @@ def main():
         parts = {**parts, "init": lambda k: init(jax.random.split(k, a.num_seeds)), "update": update}
     t0 = time.perf_counter()
     if a.devices > 1:  # train.py's placement needs real arrays (their shardings)
-        from rspt_jax.control.loop import jit_on_devices
+        from rspt_jax.control.loop import jit_on_devices, learn_shards
 
+        parts = make_train_parts(cfg, learn_shards(cfg, a.devices))  # one learning block per device, as train.py
         runner, update = jit_on_devices(parts["update"], jax.jit(parts["init"])(jax.random.PRNGKey(0)))
     else:
         runner, update = jax.eval_shape(parts["init"], jax.random.PRNGKey(0)), jax.jit(parts["update"], donate_argnums=0)

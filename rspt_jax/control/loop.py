@@ -153,10 +153,11 @@ def default_config(camera: int | None = None) -> TrainConfig:
     return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
 
 
-def learn_shards(cfg: TrainConfig, num_devices: int | None = None) -> int:
-    """Blocks of envs PPO shuffles apart (``ppo.ppo_update``'s ``shards``): one per device
-    (``num_devices``, default JAX's device count) when the env batch splits evenly, else 1."""
-    d = jax.device_count() if num_devices is None else num_devices
+def learn_shards(cfg: TrainConfig, num_devices: int) -> int:
+    """The ``shards`` of :func:`make_train_parts` for a run over ``num_devices`` devices: one
+    block of envs per device when the env batch is sharded over them (one seed, N divisible by
+    the count), else 1."""
+    d = num_devices
     return d if d > 1 and cfg.num_seeds == 1 and cfg.num_envs % d == 0 else 1
 
 
@@ -194,7 +195,7 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
         if (cfg.steps_per_update // blocks) % p.num_minibatches:
             raise ValueError(f"the {blocks} devices' share of num_envs x rollout_steps, {cfg.steps_per_update // blocks}, "
                              f"is not divisible by --{name}-ppo.num-minibatches {p.num_minibatches}")
-    if cfg.predictor_batch % blocks:
+    if cfg.predictor.kind != "kf" and cfg.use_pred and cfg.predictor_batch % blocks:
         raise ValueError(f"--predictor-batch {cfg.predictor_batch} does not split over the {blocks} devices: "
                          f"use a multiple of {blocks}")
     if cfg.predictor_batch > cfg.steps_per_update:
@@ -315,28 +316,29 @@ def tracker_batch_obs(cfg: TrainConfig, rec: StepRecord) -> TrackerObs:
 
 
 # ----------------------------------------------------------------------------- init / update
-def make_train(cfg: TrainConfig):
+def make_train(cfg: TrainConfig, shards: int = 1):
     """Returns ``(system, init(key) -> RunnerState, update(runner) -> (runner, metrics))``.
 
-    ``update`` is pure; jit it (``jax.jit(update, donate_argnums=0)``).
+    ``update`` is pure; jit it (``jax.jit(update, donate_argnums=0)``). ``shards``: see
+    :func:`make_train_parts`.
     """
-    parts = make_train_parts(cfg)
+    parts = make_train_parts(cfg, shards)
     return parts["system"], parts["init"], parts["update"]
 
 
-def make_train_parts(cfg: TrainConfig) -> dict:
+def make_train_parts(cfg: TrainConfig, shards: int = 1) -> dict:
     """The pieces of :func:`make_train`, plus ``rollout(runner) -> (runner, StepRecord)``
     (acting only: the benchmark's "policies" stage).
 
-    PPO shuffles the rollout in as many blocks of envs as JAX has devices (``ppo_update``'s
-    ``shards``; one device: one block, the plain shuffle). Sharded over several devices
-    (:func:`jit_on_devices`), each device then learns from its own envs' transitions and only
-    the gradients are summed across devices: no device gathers the others' rollout, nor runs the
-    whole batch's learning again."""
+    ``shards``: blocks of envs that learning draws apart (``ppo.ppo_update``'s ``shards``, and
+    the predictor's windows, ``predict.sample_windows``); 1 (default) is the plain shuffle of the
+    whole rollout. With the env batch sharded over D devices (:func:`jit_on_devices`), D blocks
+    (:func:`learn_shards`, what train.py passes) let each device learn from its own envs'
+    transitions, only the gradients summed across devices: no device gathers the others' rollout,
+    nor runs the whole batch's learning again."""
     sys = build_system(cfg)
     sensor = sys.sensor
     n = cfg.num_envs
-    shards = learn_shards(cfg)
 
     def init(key) -> RunnerState:
         k_env, k_p, k_tr, k_tg, k_pred, k_run = jax.random.split(key, 6)
@@ -462,16 +464,24 @@ def shard_runner(runner: RunnerState, mesh) -> RunnerState:
 
 
 def jit_on_devices(fn, runner: RunnerState, devices=None):
-    """``(runner, jit(fn))`` for the local devices (train.py's and the benchmark's update).
+    """``(runner, jit(fn))`` for the devices (default ``jax.devices()``, every host's; train.py's
+    and the benchmark's update).
 
     ``fn(runner) -> (runner, out)`` (the update, or the rollout), jitted with the runner donated;
     with several devices the runner's env batch is sharded over them (:func:`shard_runner`), and
     the update hands the runner back at the shardings it took, so one program serves every
     update (tests/control/test_sharded.py)."""
     devices = jax.devices() if devices is None else devices
-    if len(devices) > 1:
-        runner = shard_runner(runner, make_mesh(devices))
-    return runner, jax.jit(fn, donate_argnums=0)
+    if len(devices) == 1:
+        return runner, jax.jit(fn, donate_argnums=0)
+    runner = shard_runner(runner, make_mesh(devices))
+    shardings = jax.tree_util.tree_map(lambda x: x.sharding, runner)
+
+    def kept(r):  # the runner comes back at the shardings it went in with (a compiled call needs that)
+        new, out = fn(r)
+        return jax.lax.with_sharding_constraint(new, shardings), out
+
+    return runner, jax.jit(kept, donate_argnums=0)
 
 
 def make_mesh(devices=None):

@@ -49,10 +49,11 @@ def init_keys(cfg: TrainConfig) -> jax.Array:
     return jnp.stack([jax.random.PRNGKey(s) for s in seed_values(cfg)])
 
 
-def make_seeded_train(cfg: TrainConfig):
+def make_seeded_train(cfg: TrainConfig, shards: int = 1):
     """``make_train`` over ``cfg.num_seeds`` seeds: ``(system, init(keys), update(runner))``.
 
-    One seed: ``make_train(cfg)`` itself. Several: ``update`` is the single-seed update
+    One seed: ``make_train(cfg, shards)`` itself (``shards``: blocks of envs learning draws
+    apart, ``loop.make_train_parts``). Several: ``update`` is the single-seed update
     vmapped over the leading seed axis; ``init`` (call it with :func:`init_keys`) runs the
     single-seed init once per seed with ``lax.map`` and stacks the states: it runs once, and a
     vmapped one batches the QR decompositions of the networks' orthogonal initialisers, which
@@ -61,7 +62,7 @@ def make_seeded_train(cfg: TrainConfig):
     the single-seed one (all seeds share the static config, only keys differ).
     """
     if cfg.num_seeds == 1:
-        return make_train(cfg)
+        return make_train(cfg, shards)  # (several seeds run on one device: no blocks)
     system, init, update = make_train(seed_config(cfg, 0))
     return (system, *over_seeds(init, update))
 

@@ -165,7 +165,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     from rspt_jax.control import checkpoint as ckpt
     from rspt_jax.control import guards, seeds
     from rspt_jax.control.config_codec import save_config
-    from rspt_jax.control.loop import jit_on_devices
+    from rspt_jax.control.loop import jit_on_devices, learn_shards
     from rspt_jax.control.runlog import RunLog
 
     lead = jax.process_index() == 0
@@ -174,7 +174,8 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     runner = saver = log = bar = done = last_saved = metrics = per_seed = None
     with Interrupts() as stop:
         try:
-            _, init, update = seeds.make_seeded_train(cfg)
+            # one block of envs per device where the env batch is sharded (loop.make_train_parts)
+            _, init, update = seeds.make_seeded_train(cfg, learn_shards(cfg, jax.device_count()))
             try:
                 runner = initial_state(cfg, run_dir, resuming, init)
             except ckpt.CheckpointError as e:

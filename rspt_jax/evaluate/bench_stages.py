@@ -326,18 +326,19 @@ def apply_overrides(cfg: Any, sets: Sequence[str]) -> Any:
 def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
                      caster: str = CameraConfig().caster) -> dict:
     """Times the acting rollout ("policies") or the whole update ("train") of make_train."""
-    from rspt_jax.control.loop import jit_on_devices, make_train_parts, validate
+    from rspt_jax.control.loop import jit_on_devices, learn_shards, make_train_parts, validate
 
     cfg = TrainConfig(env=EnvConfig(family=args.family, target_mode="policy",
                                     camera=CameraConfig(height=size, width=size, caster=caster)),
                       num_envs=num_envs, rollout_steps=args.steps, seed=args.seed, num_seeds=args.num_seeds)
     cfg = apply_overrides(cfg, args.sets)
-    parts = _over_seeds(make_train_parts(cfg), cfg.num_seeds)
+    devices = jax.device_count()
+    if devices > 1:  # as train.py: the env batch sharded over every device, one learning block each
+        validate(cfg, devices)
+    parts = _over_seeds(make_train_parts(cfg, learn_shards(cfg, devices)), cfg.num_seeds)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
     runner = jax.jit(parts["init"])(seeds.init_keys(cfg))
-    devices = jax.device_count()
-    validate(cfg, devices)
-    runner, run = jit_on_devices(fn, runner)  # as train.py: sharded over several local devices
+    runner, run = jit_on_devices(fn, runner)
     work = train_stage_work(stage, cfg, env_step_facts(parts["system"].env, cfg.perception),
                             train_network_flops(parts["system"], seeds.one_seed(runner)))
     t0 = time.perf_counter()

@@ -244,14 +244,17 @@ def loop_census(jaxpr, while_trips: int = 1, scope: str = "", mult: int = 1,
 # ----------------------------------------------------------------------------- compiled HLO, loops counted
 _COMP = re.compile(r"^(?:ENTRY\s+)?%([\w.\-]+)\s.*\{\s*$")
 _OPLINE = re.compile(r"^\s*(?:ROOT\s+)?%([\w.\-]+)\s*=\s*(.*?)\s([a-z][\w\-]*)\((.*)$")
-_ARRAY = re.compile(r"\b(pred|s4|u4|s8|u8|s16|u16|f16|bf16|s32|u32|f32|s64|u64|f64|c64|c128|f8e4m3fn|f8e5m2)\[([\d,]*)\]")
-_BYTES = {"pred": 1, "s4": 0.5, "u4": 0.5, "s8": 1, "u8": 1, "s16": 2, "u16": 2, "f16": 2, "bf16": 2, "s32": 4,
-          "u32": 4, "f32": 4, "s64": 8, "u64": 8, "f64": 8, "c64": 8, "c128": 16, "f8e4m3fn": 1, "f8e5m2": 1}
+_BYTES = {"pred": 1, "s2": 0.25, "u2": 0.25, "s4": 0.5, "u4": 0.5, "s8": 1, "u8": 1, "s16": 2, "u16": 2, "f16": 2,
+          "bf16": 2, "s32": 4, "u32": 4, "f32": 4, "s64": 8, "u64": 8, "f64": 8, "c64": 8, "c128": 16,
+          "f8e4m3fn": 1, "f8e5m2": 1, "f8e4m3fnuz": 1, "f8e5m2fnuz": 1, "f8e4m3b11fnuz": 1, "f8e4m3": 1,
+          "f8e3m4": 1, "f4e2m1fn": 0.5, "f8e8m0fnu": 1}
+# an array type, e.g. f32[64,<=8]{1,0}: dtype, dims (a bounded dim counts at its bound)
+_ARRAY = re.compile(r"\b(" + "|".join(sorted(_BYTES, key=len, reverse=True)) + r")\[([\d,<=]*)\]")
 _TRIPS = re.compile(r'"known_trip_count":\{"n":"(\d+)"\}')
 _OPNAME = re.compile(r'op_name="([^"]*)"')
 #: instructions that move no data of their own
 _FREE = {"parameter", "constant", "tuple", "get-tuple-element", "bitcast", "after-all", "partition-id", "replica-id",
-         "opt-barrier", "add-dependency", "domain", "iota"}
+         "opt-barrier", "add-dependency", "domain"}
 COLLECTIVES = ("all-reduce", "all-gather", "reduce-scatter", "all-to-all", "collective-permute",
                "collective-broadcast")
 
@@ -263,7 +266,7 @@ def _type_bytes(text: str) -> float:
         n = 1
         for d in dims.split(","):
             if d:
-                n *= int(d)
+                n *= int(d.lstrip("<="))
         total += n * _BYTES[dtype]
     return total
 
@@ -304,8 +307,49 @@ _SLICING = ("gather", "dynamic-slice", "slice")
 
 
 def _operands(rest: str) -> list[str]:
-    """The operand names of an instruction, from the text after its op's ``(``."""
-    return re.findall(r"%([\w.\-]+)", rest.split(")", 1)[0])
+    """The operand names of an instruction, from the text after its op's ``(`` up to the
+    matching ``)`` (operand types may hold parentheses and braces of their own)."""
+    depth = 0
+    for i, c in enumerate(rest):
+        if c in "({[":
+            depth += 1
+        elif c in ")}]":
+            if depth == 0 and c == ")":
+                return re.findall(r"%([\w.\-]+)", rest[:i])
+            depth -= 1
+    return re.findall(r"%([\w.\-]+)", rest)
+
+
+def _in_place(op: str, line: str, name: str, shapes: dict, roots: dict, params_of: dict):
+    """``(buffer operand index, update bytes)`` of an instruction XLA runs in place (a
+    dynamic-update-slice or scatter, or a fusion whose root is one and whose buffer is one of
+    the fusion's parameters), else None."""
+    update_at = {"dynamic-update-slice": 1, "scatter": 2}
+    if op in update_at:
+        ops = _operands(line.split(op + "(", 1)[1])
+        return (0, shapes.get(ops[update_at[op]], 0.0)) if len(ops) > update_at[op] else None
+    if op != "fusion":
+        return None
+    called = _fused(line)
+    root = roots.get(called)
+    if root is None or root[0] not in update_at or len(root[1]) <= update_at[root[0]]:
+        return None
+    buffer = params_of.get(called, {}).get(root[1][0])
+    if buffer is None:  # the buffer is made inside the fusion (e.g. zeros): not in place
+        return None
+    return buffer, shapes.get(root[1][update_at[root[0]]], 0.0)
+
+
+def _collective(op: str, result: str, line: str, roots: dict) -> tuple[str, float]:
+    """``(kind, bytes it delivers)`` of a collective (kind "" for other ops): a ``*-start``
+    counts its result (the last array of its tuple), an ``async-start`` the collective it wraps."""
+    if op == "async-start":
+        root = roots.get(_fused(line))
+        return (root[0], root[2]) if root else ("", 0.0)
+    if op.endswith("-start"):
+        arrays = _ARRAY.findall(result)
+        return op[:-len("-start")], (_type_bytes("{}[{}]".format(*arrays[-1])) if arrays else 0.0)
+    return op, _type_bytes(result)
 
 
 def _fused(line: str) -> str | None:
@@ -364,16 +408,18 @@ def hlo_traffic(hlo_text: str, unknown_trips: int = 1, top: int = 0) -> dict:
             m = _OPLINE.match(line)
             if m:
                 shapes[m.group(1)] = _type_bytes(m.group(2))
-    roots = {}  # computation -> the op of its ROOT instruction
+    roots = {}  # computation -> (op, operand names, result bytes) of its ROOT instruction
+    params_of = {}  # computation -> {parameter name: index}
     reads = {}  # fused computation -> {parameter index: bytes read} of the parameters only sliced
     for cname, lines in comps.items():
         params, partial, whole = {}, defaultdict(float), set()
+        params_of[cname] = params
         for line in lines:
             m = _OPLINE.match(line)
             if not m:
                 continue
             if line.lstrip().startswith("ROOT"):
-                roots[cname] = m.group(3)
+                roots[cname] = (m.group(3), _operands(m.group(4)), _type_bytes(m.group(2)))
             if m.group(3) == "parameter":
                 params[m.group(1)] = int(re.match(r"(\d+)", m.group(4)).group(1))
                 continue
@@ -420,11 +466,12 @@ def hlo_traffic(hlo_text: str, unknown_trips: int = 1, top: int = 0) -> dict:
                 for i, b in reads.get(_fused(line), {}).items():
                     if i < len(sizes):
                         sizes[i] = min(sizes[i], b)
-            if op in _IN_PLACE or (op == "fusion" and roots.get(_fused(line)) in _IN_PLACE):
-                # updated in place: the buffer (the operand of the result's size) is neither read
-                # nor written whole; the update is read and written
-                small = [b for b in sizes if b != out_bytes]
-                moved = 2.0 * sum(small) if len(small) < len(sizes) else out_bytes + sum(sizes)
+            place = _in_place(op, line, m.group(1), shapes, roots, params_of)
+            if place is not None:
+                # updated in place: the buffer is neither read nor written whole, the update is
+                # written (and the other operands read)
+                buffer, update = place
+                moved = sum(b for i, b in enumerate(sizes) if i != buffer) + update
             else:
                 moved = out_bytes + sum(sizes)
             opname = _OPNAME.search(line)
@@ -433,13 +480,15 @@ def hlo_traffic(hlo_text: str, unknown_trips: int = 1, top: int = 0) -> dict:
             t.by_stage[stage] += moved
             if top:
                 t.by_instruction[(m.group(1), op, stage)] += moved
-            kind = op[:-len("-start")] if op.endswith("-start") else op
+            kind, moved_c = _collective(op, result, line, roots)
             if kind in COLLECTIVES:
                 t.collectives[kind][0] += 1
-                t.collectives[kind][1] += _type_bytes(result)
-                t.collectives_by_stage[stage] += _type_bytes(result)
+                t.collectives[kind][1] += moved_c
+                t.collectives_by_stage[stage] += moved_c
         return t
 
+    if entry is None:
+        raise ValueError("no ENTRY computation in the HLO text (pass compiled.as_text())")
     t = walk(entry)
     out = {"bytes": t.bytes, "by_stage": dict(t.by_stage),
            "collectives": {k: {"calls": c, "bytes": b} for k, (c, b) in t.collectives.items()},

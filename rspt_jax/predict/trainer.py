@@ -201,6 +201,8 @@ def sample_windows(key: jax.Array, size: int, target_world: jax.Array, tracker_p
         idx = jax.random.choice(k, w.future_mask.shape[0], (n,), replace=False)
         return jax.tree_util.tree_map(lambda x: x[idx], w)
 
+    if size % shards or done.shape[1] % shards:
+        raise ValueError(f"sample_windows: {size} windows and {done.shape[1]} envs must both split into {shards} blocks")
     hw = target_world if history_world is None else history_world
     hv = jnp.ones(done.shape, bool) if history_valid is None else history_valid
     args = (target_world, tracker_pose, maps, done, hw, hv)

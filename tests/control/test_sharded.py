@@ -1,12 +1,13 @@
 """The env batch sharded over 2 (forced host) devices trains like 1 device, within float tolerance.
 
 Runs in a subprocess: the device count is fixed when JAX starts
-(``XLA_FLAGS=--xla_force_host_platform_device_count=2``). Same key, 2 updates unsharded and
-sharded (``jit_on_devices``, train.py's placement); parameters, env state and metrics must agree,
-and the sharded update compiles once.
-The sharded run's checkpoint (``Checkpointer``, as train.py saves it) then resumes in a second
-process with one device, and its next update reaches the unsharded run's (issue: a checkpoint
-written on several GPUs resumes on one GPU or the CPU).
+(``XLA_FLAGS=--xla_force_host_platform_device_count=2``). Same key and the same two learning
+blocks of envs (``make_train(cfg, shards=2)``, what train.py builds for 2 devices), 2 updates on
+one device and sharded over both (``jit_on_devices``, train.py's placement): parameters, env
+state and metrics must agree, and the sharded update compiles once. The sharded run's
+checkpoint (``Checkpointer``, as train.py saves it) then restores in a second process with one
+device, bit for bit and on that device (a checkpoint written on several GPUs resumes on one GPU
+or the CPU; there train.py builds one block, the plain shuffle).
 """
 
 import os
@@ -42,7 +43,7 @@ p = PPOConfig(num_epochs=1, num_minibatches=2)
 cfg = TrainConfig(env=EnvConfig(target_mode="navigate", camera=CameraConfig(height=16, width=16)),
                   method="vist", adversarial=False, predictor=PredictorConfig(kind="kf"),
                   num_envs=4, rollout_steps=4, predictor_batch=4, tracker_ppo=p, target_ppo=p)
-_, init, update = make_train(cfg)
+_, init, update = make_train(cfg, shards=2)
 init = jax.jit(init)
 step = jax.jit(update)
 def run(r, n=2, keep=None, step=step):
@@ -97,8 +98,7 @@ assert int(seeds.counter(runner.update)) == 2
 for x in jax.tree_util.tree_leaves(runner):
     if isinstance(x, jax.Array):
         assert len(x.sharding.device_set) == 1, x.sharding
-# the restored state is the saved one, bit for bit; on one device the update is the unsharded
-# program, which the first script showed to match the sharded run
+# the restored state is the saved one, bit for bit, on the one device
 ref = np.load(os.path.join(run_dir, "saved_state.npz"))
 leaves = plain(runner)
 assert len(leaves) == len(ref.files) > 0

@@ -5,6 +5,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rspt_jax.predict import cut_windows, to_tracker_frame
 
@@ -116,3 +117,5 @@ def test_sample_windows_draws_each_block_from_its_own_envs():
         j = int(step[i]) * n + int(env[i])
         for a, b in zip(jax.tree_util.tree_leaves(two), jax.tree_util.tree_leaves(all_w)):
             np.testing.assert_array_equal(np.asarray(a)[i], np.asarray(b)[j])
+    with pytest.raises(ValueError, match="split into 2 blocks"):
+        sample_windows(key, size + 1, tw, tp, maps, done, 3, 2, shards=2)
