@@ -201,9 +201,9 @@ def _empty_frames(cfg: ImageConfig) -> jax.Array:
 
 
 def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
-             with_frame: bool = False):
+             keep_frame: bool = False):
     """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``, with
-    ``with_frame`` ``(p_state, percept, (depth, hit_id), detection)``: the rendered frame and the
+    ``keep_frame`` ``(p_state, percept, (depth, hit_id), detection)``: the rendered frame and the
     detector's box of it (``perception.step``'s ``keep_detection``); with ``sensor.image`` the
     percept carries the policy image (:func:`policy_image`, depth noise included: the same noisy
     depth as the perception stage's)."""
@@ -215,17 +215,17 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
                                  env.target_geom_id) if sensor.gt_target else None
         new, percept, *frame_det = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key,
                                                    depth, hit_id, env_state.data.qpos[0:3], detection=detection,
-                                                   keep_detection=with_frame)
+                                                   keep_detection=keep_frame)
     if sensor.image is not None:
         with jax.named_scope("perception"):
             # the noisy depth perception.step saw (the same draw; XLA computes it once)
             image = policy_image(sensor, perception.noisy_depth(sensor.perception, key, depth), hit_id)
             if sensor.image.frames > 1:
-                old = p_state.frames if p_state.frames is not None else _empty_frames(sensor.image)
-                image = jnp.concatenate([old[..., image.shape[-1]:], image], -1)
+                # init_memory gives a several-frame image's state its (empty) frames
+                image = jnp.concatenate([p_state.frames[..., image.shape[-1]:], image], -1)
                 new = new.replace(frames=image)
         percept = percept.replace(image=image)
-    return (new, percept, (depth, hit_id), *frame_det) if with_frame else (new, percept)
+    return (new, percept, (depth, hit_id), *frame_det) if keep_frame else (new, percept)
 
 
 # ----------------------------------------------------------------------------- a batch of envs
@@ -236,10 +236,10 @@ def reset_where(done: jax.Array, fresh, old):
 
 
 def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
-                   with_frame: bool = False):
+                   keep_frame: bool = False):
     """:func:`perceive` of N envs, env ``i`` with the ``i``-th key of ``split(key, N)``."""
     keys = jax.random.split(key, env_state.t.shape[0])
-    return jax.vmap(lambda p, s, k: perceive(sensor, p, s, k, with_frame))(p_state, env_state, keys)
+    return jax.vmap(lambda p, s, k: perceive(sensor, p, s, k, keep_frame))(p_state, env_state, keys)
 
 
 def _state(env_state, perceived) -> SenseState:

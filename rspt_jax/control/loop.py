@@ -157,8 +157,7 @@ def learn_shards(cfg: TrainConfig, num_devices: int) -> int:
     """The ``shards`` of :func:`make_train_parts` for a run over ``num_devices`` devices: one
     block of envs per device when the env batch is sharded over them (one seed, N divisible by
     the count), else 1."""
-    d = num_devices
-    return d if d > 1 and cfg.num_seeds == 1 and cfg.num_envs % d == 0 else 1
+    return num_devices if num_devices > 1 and cfg.num_seeds == 1 and cfg.num_envs % num_devices == 0 else 1
 
 
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
@@ -188,13 +187,12 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
         raise ValueError(f"--num-envs {cfg.num_envs} is not divisible by the {num_devices} devices: "
                          f"use a multiple of {num_devices}")
     blocks = learn_shards(cfg, num_devices)
+    share = cfg.steps_per_update // blocks  # what each learning block shuffles (ppo.ppo_update's shards)
+    what = (f"num_envs x rollout_steps = {share}" if blocks == 1 else
+            f"the {blocks} devices' share of num_envs x rollout_steps, {share},")
     for name, p in (("tracker", cfg.tracker_ppo), ("target", cfg.target_ppo)):
-        if cfg.steps_per_update % p.num_minibatches:
-            raise ValueError(f"num_envs x rollout_steps = {cfg.steps_per_update} is not divisible by "
-                             f"--{name}-ppo.num-minibatches {p.num_minibatches}")
-        if (cfg.steps_per_update // blocks) % p.num_minibatches:
-            raise ValueError(f"the {blocks} devices' share of num_envs x rollout_steps, {cfg.steps_per_update // blocks}, "
-                             f"is not divisible by --{name}-ppo.num-minibatches {p.num_minibatches}")
+        if share % p.num_minibatches:
+            raise ValueError(f"{what} is not divisible by --{name}-ppo.num-minibatches {p.num_minibatches}")
     if cfg.predictor.kind != "kf" and cfg.use_pred and cfg.predictor_batch % blocks:
         raise ValueError(f"--predictor-batch {cfg.predictor_batch} does not split over the {blocks} devices: "
                          f"use a multiple of {blocks}")

@@ -288,7 +288,7 @@ def _hlo_computations(hlo_text: str) -> tuple[dict[str, list[str]], str]:
 
 
 def _called(line: str, op: str) -> list[str]:
-    """The computations a ``call`` / ``async-start`` (one) or ``conditional`` (its branches) runs."""
+    """The computations a ``call`` (one) or ``conditional`` (its branches) runs."""
     if op == "conditional":
         m = re.search(r"branch_computations=\{([^}]*)\}", line)
         if m:

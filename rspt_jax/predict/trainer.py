@@ -203,11 +203,10 @@ def sample_windows(key: jax.Array, size: int, target_world: jax.Array, tracker_p
 
     if size % shards or done.shape[1] % shards:
         raise ValueError(f"sample_windows: {size} windows and {done.shape[1]} envs must both split into {shards} blocks")
-    hw = target_world if history_world is None else history_world
-    hv = jnp.ones(done.shape, bool) if history_valid is None else history_valid
-    args = (target_world, tracker_pose, maps, done, hw, hv)
+    args = (target_world, tracker_pose, maps, done, history_world, history_valid)  # None: cut_windows' defaults
     if shards == 1:
         return one(*args, key, size)
-    blocks = [jnp.swapaxes(x.reshape((x.shape[0], shards, -1) + x.shape[2:]), 0, 1) for x in args]
+    blocks = [None if x is None else jnp.swapaxes(x.reshape((x.shape[0], shards, -1) + x.shape[2:]), 0, 1)
+              for x in args]
     out = jax.vmap(lambda *a: one(*a, size // shards))(*blocks, jax.random.split(key, shards))
     return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), out)
