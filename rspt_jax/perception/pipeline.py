@@ -150,7 +150,7 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
     hist = history.push_history(state.history, p01, found, pose_est)
     local = gridmap.local_map(grid, pose_est, cfg.gridmap)
     hist_xy, hist_mask = history.history_readout(hist, pose_est)
-    new = PerceptionState(grid=grid, vis=vis, history=hist, pose_est=pose_est)
+    new = state.replace(grid=grid, vis=vis, history=hist, pose_est=pose_est)  # other fields (frames) kept
     percept = Percept(local_map=local, vis=localize.vis_vector(vis), history=hist_xy,
                       history_mask=hist_mask, found=found, pose_est=pose_est)
     if not keep_detection:
