@@ -29,6 +29,7 @@ import numpy as np
 from flax import struct
 
 from rspt_jax.observation import SEG_CLASSES, Observation, TargetObs, TrackerObs
+from rspt_jax.perception import gridmap
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import as_features
@@ -230,9 +231,11 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
 
 # ----------------------------------------------------------------------------- a batch of envs
 def reset_where(done: jax.Array, fresh, old):
-    """Per env, ``fresh`` where ``done`` else ``old``: leaves (N, ...), ``done`` (N,) bool."""
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
-                                  fresh, old)
+    """Per env, ``fresh`` where ``done`` else ``old``: leaves (N, ...), ``done`` (N,) bool. A
+    leaf that ``fresh`` shares with ``old`` (the same array, e.g. a grid cleared lazily) is
+    passed on without a select."""
+    return jax.tree_util.tree_map(
+        lambda a, b: b if a is b else jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), fresh, old)
 
 
 def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
@@ -248,16 +251,20 @@ def _state(env_state, perceived) -> SenseState:
     return SenseState(env=env_state, percept_state=p_state, percept=percept, frame=frame, detection=detection)
 
 
-def init_memory(sensor: Sensor, env_state: EnvState) -> perception.PerceptionState:
+def init_memory(sensor: Sensor, env_state: EnvState, reuse: perception.PerceptionState | None = None
+                ) -> perception.PerceptionState:
     """(N,) empty perception memories, each at its env's current (spawn) tracker pose (with empty
-    frames of a several-frame policy image)."""
+    frames of a several-frame policy image). With ``reuse``, the (N,) memories they replace, the
+    grids are ``reuse``'s arrays in a new episode (``gridmap.reset_map``: read exactly as empty
+    grids, cleared lazily), so that :func:`reset_where` makes no pass over them."""
     def one(s):
         p = perception.init(sensor.perception, s.data.qpos[0:3])
         if sensor.image is not None and sensor.image.frames > 1:
             p = p.replace(frames=_empty_frames(sensor.image))
         return p
 
-    return jax.vmap(one)(env_state)
+    fresh = jax.vmap(one)(env_state)
+    return fresh if reuse is None else fresh.replace(grid=gridmap.reset_map(reuse.grid))
 
 
 def start(sensor: Sensor, env_state: EnvState, key, keep_frame: bool = False) -> SenseState:
@@ -302,7 +309,7 @@ def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: 
     if auto_reset:
         with jax.named_scope("reset"):
             env_state = jax.vmap(env.auto_reset)(stepped)
-            p_state = reset_where(stepped.done, init_memory(sensor, env_state), p_state)
+            p_state = reset_where(stepped.done, init_memory(sensor, env_state, reuse=p_state), p_state)
     return _state(env_state, perceive_batch(sensor, p_state, env_state, key, keep_frame)), stepped
 
 

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from rspt_jax import sensing
+from rspt_jax.perception import gridmap
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig, TrackingEnv
@@ -94,7 +95,20 @@ def _inputs():
     return jax.random.split(k_env, N), k_p, jax.random.split(k_steps, STEPS), actions
 
 
+def _as_read(tree):
+    """Grid maps as they read (``gridmap.observed`` and the log-odds of the observed cells), so that
+    a lazily cleared grid (``gridmap.reset_map``) and a zero-filled one compare equal."""
+    def canon(g):
+        obs = gridmap.observed(g)
+        return g.replace(logodds=jnp.where(obs, g.logodds, 0.0), stamp=jnp.where(obs, 0, -1),
+                         epoch=jnp.zeros_like(g.epoch))
+
+    return jax.tree_util.tree_map(lambda x: canon(x) if isinstance(x, gridmap.GridMapState) else x, tree,
+                                  is_leaf=lambda x: isinstance(x, gridmap.GridMapState))
+
+
 def _assert_same(a, b):
+    a, b = _as_read(a), _as_read(b)
     la, ta = jax.tree_util.tree_flatten_with_path(a)
     lb, tb = jax.tree_util.tree_flatten(b)
     assert ta == tb

@@ -49,7 +49,7 @@ def main():
                       "temp_bytes": c.memory_analysis().temp_size_in_bytes}
         print(f"{name:16s} {rows[name]['bytes_accessed'] / 1e9:8.3f} GB  {rows[name]['flops'] / 1e9:8.3f} GFLOP",
               flush=True)
-    grid = n * 160 * 160 * 5  # logodds float32 + n_obs uint8 per cell
+    grid = n * 160 * 160 * 8  # logodds float32 + stamp int32 per cell
     out = {"backend": jax.default_backend(), "num_envs": n, "depth": a.depth, "programs": rows,
            "grid_bytes_one_pass": grid,
            "reset_extra_bytes": rows["reset+perceive"]["bytes_accessed"] - rows["perceive"]["bytes_accessed"]}

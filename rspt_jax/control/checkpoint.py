@@ -286,6 +286,7 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
             raise CheckpointError(
                 f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "
                 "changed array shapes (--num-envs, --num-seeds, camera, network sizes, method), resume with the saved config; "
+                "if an older rspt_jax wrote it (its state's layout differs), resume with that version; "
                 f"if the files are damaged, delete that directory to fall back to an earlier one (saved: {steps}) "
                 "or start a new run without --resume") from e
     finally:

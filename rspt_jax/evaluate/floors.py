@@ -77,9 +77,9 @@ def gridmap_bytes_per_step(height: int, width: int, gcfg, channels: int = 2) -> 
       masked);
     - readout: ``local_cells^2 * readout_subsamples^2`` cells gathered, and
       ``local_cells^2 * channels`` float32 written.
-    The implementation also zero-fills two count grids and makes a dense pass over the
-    whole world grid (``world_cells^2`` cells); a sparse update would not, so that is left
-    out of the floor.
+    The implementation also zero-fills one evidence window and passes over the whole window
+    (``gridmap.window_cells``, the cells ``max_range`` spans around the pose) to gather it and
+    write it back; a sparse update would not, so that is left out of the floor.
     """
     free_samples = int(math.ceil(gcfg.max_range / gcfg.free_step_m))
     image = height * width * IMAGE_PIXEL_BYTES

@@ -413,6 +413,7 @@ def hlo_traffic(hlo_text: str, unknown_trips: int = 1, top: int = 0) -> dict:
     reads = {}  # fused computation -> {parameter index: bytes read} of the parameters only sliced
     for cname, lines in comps.items():
         params, partial, whole = {}, defaultdict(float), set()
+        alias = {}  # a bitcast of a parameter (the same bytes) -> the parameter
         params_of[cname] = params
         for line in lines:
             m = _OPLINE.match(line)
@@ -420,10 +421,14 @@ def hlo_traffic(hlo_text: str, unknown_trips: int = 1, top: int = 0) -> dict:
                 continue
             if line.lstrip().startswith("ROOT"):
                 roots[cname] = (m.group(3), _operands(m.group(4)), _type_bytes(m.group(2)))
+                whole.update(alias.get(a, a) for a in roots[cname][1][:1] if m.group(3) == "bitcast")
             if m.group(3) == "parameter":
                 params[m.group(1)] = int(re.match(r"(\d+)", m.group(4)).group(1))
                 continue
-            args = _operands(m.group(4))
+            args = [alias.get(a, a) for a in _operands(m.group(4))]
+            if m.group(3) == "bitcast" and args and args[0] in params:
+                alias[m.group(1)] = args[0]
+                continue
             for k, a in enumerate(args):
                 if a in params:
                     if k == 0 and m.group(3) in _SLICING:

@@ -33,9 +33,17 @@ Update (one frame, :func:`update_map`):
   hit points, else ``+l_miss`` if a free sample fell in it (a hit wins over free space, so
   a ray never clears the cell it ends in), else nothing (with ``min_hits = 1`` one scatter
   decides all of it: each point and sample writes a code by maximum, hit > held > free;
-  :func:`frame_evidence_max`); log-odds are clamped to
-  ``[l_min, l_max]``; ``n_obs`` counts the frames that touched the cell (uint8, saturating
-  at 255: only ``n_obs > 0`` is read). Unseen cells keep the prior 0 and ``n_obs = 0``.
+  :func:`frame_evidence_max`); log-odds are clamped to ``[l_min, l_max]``. Unseen cells
+  keep the prior 0.
+* Only the cells a frame can reach are visited: every hit and free sample lies within
+  ``max_range`` of the camera, so the update works on the square window of
+  :func:`window_cells` cells per side around the pose's cell (clamped inside the grid),
+  gathered from the grid and written back; the rest of the grid is not read.
+* Episodes and lazy clearing: a cell is observed in the map's current episode ``epoch`` if
+  its ``stamp`` says it got evidence in that episode; its log-odds count only then (a cell
+  stamped in an earlier episode reads as the prior, unobserved, and starts from 0 when it
+  next gets evidence). :func:`reset_map` starts a new episode by moving ``epoch`` on, with
+  no pass over the grid; every reading is that of :func:`init_map`'s empty grid.
 
 Readout (:func:`local_map`): ``local_cells x local_cells`` cells of ``local_cell_m``
 covering ego x, y in ``[-half, half)`` with ``half = local_cells local_cell_m / 2``; index
@@ -114,22 +122,55 @@ class GridMapState:
     """World-frame occupancy evidence of one env.
 
     Attributes:
-        logodds: (world_cells, world_cells) float32 occupancy log-odds, prior 0, indexed
-            [a, b] with a along world x, b along world y.
-        n_obs: (world_cells, world_cells) uint8 number of frames that gave the cell evidence,
-            saturating at 255 (a quarter of an int32's bytes in every step's dense pass and in
-            checkpoints; the readout needs only ``n_obs > 0``)
-            (0 = never observed; distinguishes "observed, balanced evidence" from unknown).
+        logodds: (world_cells, world_cells) float32 occupancy log-odds accumulated in the
+            cell's ``stamp`` episode (prior 0), indexed [a, b] with a along world x, b along
+            world y. Meaningful only where ``stamp == epoch``.
+        stamp: (world_cells, world_cells) int32 the episode in which the cell last got
+            evidence (-1: never); the cell is observed iff ``stamp == epoch``.
+        epoch: () int32 the map's current episode (0 after :func:`init_map`, +1 per
+            :func:`reset_map`).
     """
 
     logodds: jax.Array
-    n_obs: jax.Array
+    stamp: jax.Array
+    epoch: jax.Array
 
 
 def init_map(cfg: GridMapConfig) -> GridMapState:
-    """An empty map (every cell at the prior, unobserved); also the reset."""
+    """An empty map (every cell at the prior, unobserved)."""
     n = cfg.world_cells
-    return GridMapState(logodds=jnp.zeros((n, n), jnp.float32), n_obs=jnp.zeros((n, n), jnp.uint8))
+    return GridMapState(logodds=jnp.zeros((n, n), jnp.float32), stamp=jnp.full((n, n), -1, jnp.int32),
+                        epoch=jnp.zeros((), jnp.int32))
+
+
+def reset_map(state: GridMapState) -> GridMapState:
+    """The map of a new episode, read exactly as :func:`init_map`'s: every cell unobserved at
+    the prior. It keeps ``state``'s arrays and moves ``epoch`` on (no pass over the grid; the
+    cells are cleared lazily, as the update reaches them)."""
+    return state.replace(epoch=state.epoch + 1)
+
+
+def observed(state: GridMapState) -> jax.Array:
+    """(..., world_cells, world_cells) bool: the cells with evidence in the current episode (of
+    one map, or of a batch of maps)."""
+    return state.stamp == state.epoch[..., None, None]
+
+
+def window_cells(cfg: GridMapConfig) -> tuple[int, int]:
+    """``(size, half)``: the update's window, ``size`` cells per side (at most the grid's),
+    centred on the pose's cell with ``half`` cells either side: one more than the cells
+    ``max_range`` spans, so that float rounding never puts a point outside."""
+    half = int(math.ceil(cfg.max_range / cfg.world_cell_m)) + 1
+    return min(cfg.world_cells, 2 * half + 1), half
+
+
+def _cell_ab(p_world: jax.Array, cfg: GridMapConfig) -> tuple[jax.Array, jax.Array]:
+    """Integer world-cell coordinates (a along x, b along y) of world xy points (..., 2)."""
+    x0 = cfg.world_origin[0] - 0.5 * cfg.world_cells * cfg.world_cell_m
+    y0 = cfg.world_origin[1] - 0.5 * cfg.world_cells * cfg.world_cell_m
+    a = jnp.floor((p_world[..., 0] - x0) / cfg.world_cell_m).astype(jnp.int32)
+    b = jnp.floor((p_world[..., 1] - y0) / cfg.world_cell_m).astype(jnp.int32)
+    return a, b
 
 
 def world_cell_index(p_world: jax.Array, cfg: GridMapConfig) -> tuple[jax.Array, jax.Array]:
@@ -138,10 +179,7 @@ def world_cell_index(p_world: jax.Array, cfg: GridMapConfig) -> tuple[jax.Array,
     Outside points get index ``world_cells ** 2`` (one past the end, for ``mode="drop"``).
     """
     n = cfg.world_cells
-    x0 = cfg.world_origin[0] - 0.5 * n * cfg.world_cell_m
-    y0 = cfg.world_origin[1] - 0.5 * n * cfg.world_cell_m
-    a = jnp.floor((p_world[..., 0] - x0) / cfg.world_cell_m).astype(jnp.int32)
-    b = jnp.floor((p_world[..., 1] - y0) / cfg.world_cell_m).astype(jnp.int32)
+    a, b = _cell_ab(p_world, cfg)
     inside = (a >= 0) & (a < n) & (b >= 0) & (b < n)
     return jnp.where(inside, a * n + b, n * n), inside
 
@@ -201,7 +239,19 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
         exclude: optional (H, W) bool, pixels that give no hit (a moving object's).
     """
     h, w = depth.shape
-    size = cfg.world_cells * cfg.world_cells
+    n = cfg.world_cells
+    win, half = window_cells(cfg)
+    size = win * win
+    a_pose, b_pose = _cell_ab(pose[:2], cfg)
+    a0 = jnp.clip(a_pose - half, 0, n - win)  # the window's first cell (inside the grid)
+    b0 = jnp.clip(b_pose - half, 0, n - win)
+
+    def window_index(p_world):  # flat window index; size: outside the window (the window lies in the grid)
+        a, b = _cell_ab(p_world, cfg)
+        la, lb = a - a0, b - b0
+        inside = (la >= 0) & (la < win) & (lb >= 0) & (lb < win)
+        return jnp.where(inside, la * win + lb, size)
+
     rays = pixel_rays(k, h, w)
     xn, yn = rays[..., 0], rays[..., 1]
     horiz = jnp.sqrt(1.0 + xn * xn)
@@ -209,7 +259,7 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     valid = depth > 0
     hdist = depth * horiz
     in_band = valid & (pts[..., 2] >= cfg.z_min) & (pts[..., 2] <= cfg.z_max) & (hdist <= cfg.max_range)
-    hit_idx, _ = world_cell_index(ego_to_world(pose, pts[..., :2]), cfg)
+    hit_idx = window_index(ego_to_world(pose, pts[..., :2]))
 
     slope = -yn / horiz
     exit_up = (cfg.z_max - cfg.mount_height) / jnp.where(slope > 0, slope, 1.0)
@@ -226,16 +276,21 @@ def update_map(state: GridMapState, depth: jax.Array, pose: jax.Array, k: jax.Ar
     xn_col = xn[0]
     dir_col = jnp.stack([jnp.ones_like(xn_col), -xn_col], -1) / horiz[0][:, None]
     samples = s[None, :, None] * dir_col[:, None, :]
-    free_idx, _ = world_cell_index(ego_to_world(pose, samples), cfg)
+    free_idx = window_index(ego_to_world(pose, samples))
     evidence = frame_evidence_max if cfg.min_hits == 1 else frame_evidence_counts
     hit, seen_free = evidence(hit_idx, in_band, exclude, free_idx, s[None, :] < free_len[:, None], size,
                               cfg.min_hits)
-    delta = jnp.where(hit, cfg.l_hit, jnp.where(seen_free, cfg.l_miss, 0.0)).astype(jnp.float32)
-    touched = (hit | seen_free).astype(jnp.uint8)
-    shape = state.logodds.shape
-    logodds = jnp.clip(state.logodds + delta.reshape(shape), cfg.l_min, cfg.l_max)
-    n_obs = state.n_obs + jnp.where(state.n_obs < 255, touched.reshape(shape), 0).astype(jnp.uint8)
-    return GridMapState(logodds=logodds, n_obs=n_obs)
+    hit, seen_free = hit.reshape(win, win), seen_free.reshape(win, win)
+    delta = jnp.where(hit, cfg.l_hit, cfg.l_miss).astype(jnp.float32)
+    touched = hit | seen_free
+    start = (a0, b0)
+    lo = jax.lax.dynamic_slice(state.logodds, start, (win, win))
+    stamp = jax.lax.dynamic_slice(state.stamp, start, (win, win))
+    before = jnp.where(stamp == state.epoch, lo, 0.0)  # evidence of an earlier episode reads as the prior
+    lo = jnp.where(touched, jnp.clip(before + delta, cfg.l_min, cfg.l_max), lo)
+    stamp = jnp.where(touched, state.epoch, stamp)
+    return state.replace(logodds=jax.lax.dynamic_update_slice(state.logodds, lo, start),
+                         stamp=jax.lax.dynamic_update_slice(state.stamp, stamp, start))
 
 
 def local_cell_centres(cfg: GridMapConfig) -> jax.Array:
@@ -258,7 +313,7 @@ def local_map(state: GridMapState, pose: jax.Array, cfg: GridMapConfig) -> jax.A
     idx, inside = world_cell_index(ego_to_world(pose, jnp.stack([ex, ey], -1)), cfg)
     safe = jnp.where(inside, idx, 0)
     lo = state.logodds.ravel()[safe]
-    obs = inside & (state.n_obs.ravel()[safe] > 0)
+    obs = inside & (state.stamp.ravel()[safe] == state.epoch)
     lo = jnp.where(obs, lo, -jnp.inf).reshape(n, m, n, m)
     obs = obs.reshape(n, m, n, m)
     cell_lo = jnp.max(lo, axis=(1, 3))

@@ -144,3 +144,18 @@ def test_hlo_traffic_counts_a_gather_by_the_rows_it_reads():
     rows = 256 * 64 * 4
     t = profile.hlo_traffic(c.as_text())["bytes"]
     assert 2 * rows <= t <= 3 * rows + idx.nbytes, (t, data.nbytes)
+
+
+def test_hlo_traffic_sees_a_gather_through_a_bitcast():
+    """The grid map's readout: (N, 160, 160) grids flattened to (N, 25,600) (a bitcast inside the
+    fusion) and 6,400 cells gathered per grid read those cells, not the grids; the flattened grid
+    used whole (a sum) still counts whole."""
+    n = 8
+    grid, idx = jnp.ones((n, 160, 160)), (jnp.arange(6400) * 3)[None].repeat(n, 0)
+    gather = lambda g, i: jnp.tanh(jnp.take_along_axis(g.reshape(n, -1), i, 1))  # noqa: E731
+    c = jax.jit(gather).lower(grid, idx).compile()
+    cells = n * 6400 * 4
+    t = profile.hlo_traffic(c.as_text())["bytes"]
+    assert t <= 3 * cells < grid.nbytes, (t, grid.nbytes)  # indices, cells read, result
+    whole = jax.jit(lambda g, i: gather(g, i) + g.reshape(n, -1).sum(1, keepdims=True)).lower(grid, idx).compile()
+    assert profile.hlo_traffic(whole.as_text())["bytes"] >= grid.nbytes

@@ -132,7 +132,7 @@ def test_batched_envs_are_independent_and_out_of_grid_is_unobserved():
     # the small world grid covers +-8 m: readout cells beyond it are unobserved
     assert maps[:, cell(8.0):, :, 1].sum() == 0
     reset = gm.init_map(small)
-    assert float(jnp.abs(reset.logodds).sum()) == 0.0 and int(reset.n_obs.sum()) == 0
+    assert float(jnp.abs(reset.logodds).sum()) == 0.0 and not bool(gm.observed(reset).any())
 
 
 def test_floor_only_scene_is_free_not_occupied():
@@ -167,7 +167,7 @@ def test_excluded_target_pixels_leave_no_occupied_cells():
     a = lambda x: int((x + CFG.world_cells * CFG.world_cell_m / 2) // CFG.world_cell_m)  # noqa: E731
     b0 = a(0.0)
     for x in (1.8, 2.1, 2.4, 2.7):
-        assert int(state.n_obs[a(x), b0]) == 0, x
+        assert not bool(gm.observed(state)[a(x), b0]), x
 
 
 def test_a_padded_target_box_does_not_erase_the_wall_behind():
@@ -209,17 +209,19 @@ def test_one_scatter_evidence_equals_the_counts():
         assert 0 < int(ref[0].sum()) < size and int(ref[1].sum()) > 0
 
 
-def test_observation_count_saturates_and_never_wraps_to_unobserved():
-    """n_obs is a uint8 count: a cell touched more than 255 times stays at 255 (observed); the
-    readout is the same as with a count of 1."""
+def test_a_reset_map_reads_as_an_empty_one_and_relearns_from_the_prior():
+    """``reset_map`` keeps the arrays and moves the episode on: nothing reads as observed, the
+    readout is the empty grid's, and the next frame gives exactly the map a fresh grid gets
+    from it (old evidence counts as the prior), after one reset or after 300."""
     depth, _ = scene.render((0.0, 0.0, 0.0), walls=WALL)
-    fresh = _update(gm.init_map(CFG), jnp.asarray(depth), jnp.zeros(3), K, CFG)
-    assert fresh.n_obs.dtype == jnp.uint8
-    touched = np.asarray(fresh.n_obs) > 0
-    old = fresh.replace(n_obs=jnp.where(fresh.n_obs > 0, jnp.uint8(254), fresh.n_obs))
-    once = _update(old, jnp.asarray(depth), jnp.zeros(3), K, CFG)
-    twice = _update(once, jnp.asarray(depth), jnp.zeros(3), K, CFG)
-    np.testing.assert_array_equal(np.asarray(once.n_obs)[touched], 255)
-    np.testing.assert_array_equal(np.asarray(twice.n_obs)[touched], 255)
-    np.testing.assert_array_equal(np.asarray(_read(twice, jnp.zeros(3), CFG))[..., 1],
-                                  np.asarray(_read(fresh, jnp.zeros(3), CFG))[..., 1])
+    d, p = jnp.asarray(depth), jnp.zeros(3)
+    fresh = _update(gm.init_map(CFG), d, p, K, CFG)
+    seen = _update(_update(fresh, d, p, K, CFG), d, p, K, CFG)  # evidence of three frames
+    assert int(gm.observed(seen).sum()) > 100
+    np.testing.assert_array_equal(np.asarray(_read(gm.reset_map(seen), p, CFG)),
+                                  np.asarray(_read(gm.init_map(CFG), p, CFG)))
+    for resets in (1, 300):
+        again = seen.replace(epoch=seen.epoch + resets - 1)
+        again = _update(gm.reset_map(again), d, p, K, CFG)
+        np.testing.assert_array_equal(np.asarray(gm.observed(again)), np.asarray(gm.observed(fresh)))
+        np.testing.assert_array_equal(np.asarray(_read(again, p, CFG)), np.asarray(_read(fresh, p, CFG)))
