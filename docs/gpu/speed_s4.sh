@@ -15,6 +15,7 @@
 # PART p: the experiments issue's protocol calibration (VT+Rule / VT+Planner, 50 episodes, both protocols);
 #         done on the CPU on 2026-12-15 (docs/protocol/, machine-independent figures): only if a GPU call has time left
 # PART x: Brax's own PPO on the Brax view of the env beside our train stage, 2048 envs (issue #13)
+# PART g (2026-12-15, fifth stop): the grid map's window + lazy reset (v23) against its parent (v24), 8192 and 2048 envs
 # PART s: --num-seeds 1 against 3 at 2048 envs (one program for three seeds), same card
 # Order after 2026-12-15 (night): d with REPRO=docs/runs/gpu_rspt, cb, n5, s, x, h on an H100, then
 # docs/gpu/methods_bench.sh; docs/gpu/multigpu.sh (PART=a, b) whenever a 2-GPU kind is lent.
@@ -36,6 +37,8 @@ case "${1:-}" in
   n5) timeout 100 python docs/gpu/encoder_bench.py --learning-batch 16384 --repeats 5 --json "$OUT/encoder.json" 2>&1 | grep -v warp | grep -v '^|'
      NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol v19_s2dpol ;;
   cb) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v17_cbwhile v21_fastsolver v22_fastcb ;;
+  g) NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v24_gridbase v23_gridwin
+     NUM_ENVS=2048 LIMIT=80 bash docs/gpu/variants.sh $spec v24_gridbase v23_gridwin ;;
   cb0) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v18_cboff ;;
   p) mkdir -p "$OUT/protocol"
      for pr in cluttered_v2 open_v1; do timeout 280 python -m rspt_jax.evaluate.scene_stats --protocol $pr --episodes 50 \
@@ -53,5 +56,5 @@ case "${1:-}" in
   c) LIMIT=200 bash docs/gpu/startup.sh
      NUM_ENVS=2048 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v7_mapmax v8_im2col ;;
   d) TRAIN="${TRAIN:---num-envs 2048 --total-env-steps 24000000}" bash docs/gpu/train_eval.sh ;;
-  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|n5|cb|cb0|s|x|p|a|b|b2|c|d" >&2; exit 2 ;;
+  *) echo "usage: bash docs/gpu/speed_s4.sh h|n|n5|cb|cb0|g|s|x|p|a|b|b2|c|d" >&2; exit 2 ;;
 esac
