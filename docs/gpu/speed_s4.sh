@@ -37,8 +37,8 @@ case "${1:-}" in
   n5) timeout 100 python docs/gpu/encoder_bench.py --learning-batch 16384 --repeats 5 --json "$OUT/encoder.json" 2>&1 | grep -v warp | grep -v '^|'
      NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v16_im2colpol v19_s2dpol ;;
   cb) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v13_head v17_cbwhile v21_fastsolver v22_fastcb ;;
-  g) NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v24_gridbase v23_gridwin
-     NUM_ENVS=2048 LIMIT=80 bash docs/gpu/variants.sh $spec v24_gridbase v23_gridwin ;;
+  g) for n in 8192 2048; do mkdir -p "$OUT/e$n"
+       OUT="$OUT/e$n" NUM_ENVS=$n LIMIT=100 bash docs/gpu/variants.sh $spec v24_gridbase v23_gridwin; done ;;
   cb0) NUM_ENVS=8192 LIMIT=90 bash docs/gpu/variants.sh $spec v18_cboff ;;
   p) mkdir -p "$OUT/protocol"
      for pr in cluttered_v2 open_v1; do timeout 280 python -m rspt_jax.evaluate.scene_stats --protocol $pr --episodes 50 \
