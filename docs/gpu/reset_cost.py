@@ -4,9 +4,11 @@ cost a dense pass of its own, or does XLA fuse it into the map update that reads
 
     python docs/gpu/reset_cost.py --num-envs 512 --json docs/bench/<date>_cpu_reset_cost.json
 
-Compiles four programs of N envs (not run): ``perceive`` (perceive_batch of the old memories),
-``reset+perceive`` (the same after ``reset_where(done, init_memory(...), old)``), ``step``
-(sensing.step with auto-reset) and ``step_noreset`` (auto_reset=False).
+Compiles five programs of N envs (not run): ``perceive`` (perceive_batch of the old memories),
+``reset+perceive`` (the same after ``reset_where(done, init_memory(...), old)``: zero-filled
+grids), ``lazyreset+perceive`` (after ``init_memory(..., reuse=old)``: the grids cleared lazily,
+as ``sensing.step`` does since d2a28be), ``step`` (sensing.step with auto-reset) and
+``step_noreset`` (auto_reset=False).
 """
 
 import argparse
@@ -37,6 +39,9 @@ def main():
         "perceive": lambda s, d, k: sensing.perceive_batch(sensor, s.percept_state, s.env, k),
         "reset+perceive": lambda s, d, k: sensing.perceive_batch(
             sensor, sensing.reset_where(d, sensing.init_memory(sensor, s.env), s.percept_state), s.env, k),
+        "lazyreset+perceive": lambda s, d, k: sensing.perceive_batch(
+            sensor, sensing.reset_where(d, sensing.init_memory(sensor, s.env, reuse=s.percept_state),
+                                        s.percept_state), s.env, k),
         "step": lambda s, d, k: sensing.step(sensor, s, act, k),
         "step_noreset": lambda s, d, k: sensing.step(sensor, s, act, k, auto_reset=False),
     }
@@ -52,8 +57,10 @@ def main():
     grid = n * 160 * 160 * 8  # logodds float32 + stamp int32 per cell
     out = {"backend": jax.default_backend(), "num_envs": n, "depth": a.depth, "programs": rows,
            "grid_bytes_one_pass": grid,
-           "reset_extra_bytes": rows["reset+perceive"]["bytes_accessed"] - rows["perceive"]["bytes_accessed"]}
-    print(f"one read of every grid: {grid / 1e9:.3f} GB; the reset adds {out['reset_extra_bytes'] / 1e9:.3f} GB")
+           "reset_extra_bytes": rows["reset+perceive"]["bytes_accessed"] - rows["perceive"]["bytes_accessed"],
+           "lazy_reset_extra_bytes": rows["lazyreset+perceive"]["bytes_accessed"] - rows["perceive"]["bytes_accessed"]}
+    print(f"one read of every grid: {grid / 1e9:.3f} GB; the reset adds {out['reset_extra_bytes'] / 1e9:.3f} GB "
+          f"(zero-filled), {out['lazy_reset_extra_bytes'] / 1e9:.3f} GB (lazy)")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=1)

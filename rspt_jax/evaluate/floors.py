@@ -25,8 +25,8 @@ import numpy as np
 RAY_OPS_PER_TEST = 8
 
 # Bytes of one world-grid cell of the occupancy map (perception/gridmap.py): float32
-# log-odds + uint8 observation count.
-GRID_CELL_BYTES = 5
+# log-odds + int32 episode stamp.
+GRID_CELL_BYTES = 8
 # Bytes of one readout pixel channel written to the tracker-centric map (float32).
 MAP_CHANNEL_BYTES = 4
 # Bytes per pixel of the rendered images perception must read at least once: float32

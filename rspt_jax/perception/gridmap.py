@@ -116,6 +116,17 @@ class GridMapConfig:
     local_cell_m: float = 0.5
     readout_subsamples: int = 2
 
+    def __post_init__(self):
+        # what the update assumes (a frame's evidence lies in its window; untouched cells keep
+        # the prior inside the clamp): anything else is refused here, before a compile
+        bad = [f"{k}={getattr(self, k)} (must be > 0)" for k in
+               ("world_cells", "world_cell_m", "max_range", "free_step_m", "local_cells", "local_cell_m",
+                "readout_subsamples", "min_hits") if not getattr(self, k) > 0]
+        if not self.l_min <= 0.0 <= self.l_max:
+            bad.append(f"l_min={self.l_min}, l_max={self.l_max} (need l_min <= 0 <= l_max: the prior 0 lies in the clamp)")
+        if bad:
+            raise ValueError("GridMapConfig: " + "; ".join(bad))
+
 
 @struct.dataclass
 class GridMapState:

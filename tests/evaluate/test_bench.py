@@ -110,10 +110,10 @@ def test_ray_work_from_model_index():
 def test_gridmap_bytes_by_hand():
     g = GridMapConfig(max_range=1.0, free_step_m=0.25, local_cells=2, readout_subsamples=2)
     image = 2 * 3 * 8                 # depth f32 + id i32 per pixel
-    hits = 2 * 3 * 10                 # one cell (f32 log-odds + u8 count) read + written per pixel
-    free = 3 * 4 * 10                 # 3 columns x ceil(1 / 0.25) samples
-    readout = 4 * 4 * 5 + 4 * 2 * 4   # 2x2 cells x 2x2 subsamples gathered, 2 f32 channels written
-    assert BF.gridmap_bytes_per_step(2, 3, g, channels=2) == image + hits + free + readout == 340
+    hits = 2 * 3 * 16                 # one cell (f32 log-odds + i32 stamp) read + written per pixel
+    free = 3 * 4 * 16                 # 3 columns x ceil(1 / 0.25) samples
+    readout = 4 * 4 * 8 + 4 * 2 * 4   # 2x2 cells x 2x2 subsamples gathered, 2 f32 channels written
+    assert BF.gridmap_bytes_per_step(2, 3, g, channels=2) == image + hits + free + readout == 496
 
 
 def test_physics_bytes():

@@ -225,3 +225,15 @@ def test_a_reset_map_reads_as_an_empty_one_and_relearns_from_the_prior():
         again = _update(gm.reset_map(again), d, p, K, CFG)
         np.testing.assert_array_equal(np.asarray(gm.observed(again)), np.asarray(gm.observed(fresh)))
         np.testing.assert_array_equal(np.asarray(_read(again, p, CFG)), np.asarray(_read(fresh, p, CFG)))
+
+
+def test_config_refuses_what_the_update_cannot_honour():
+    """Configs under which a frame's evidence could leave the window or untouched cells would
+    leave the prior (the windowed update would then differ from the dense rule) are refused."""
+    import pytest
+
+    for kw, msg in [(dict(min_hits=0), "min_hits=0"), (dict(l_min=0.2), "l_min <= 0 <= l_max"),
+                    (dict(l_max=-0.1), "l_min <= 0 <= l_max"), (dict(world_cell_m=0.0), "world_cell_m=0.0"),
+                    (dict(max_range=float("nan")), "max_range=nan"), (dict(free_step_m=-1.0), "free_step_m")]:
+        with pytest.raises(ValueError, match=msg):
+            gm.GridMapConfig(**kw)

@@ -132,3 +132,34 @@ def test_window_holds_every_cell_a_frame_reaches():
                              jnp.array([3.3, -2.1, 0.7]), K, cfg, None)
     np.testing.assert_array_equal(np.asarray(gm.observed(state)), np.asarray(nobs) > 0)
     np.testing.assert_array_equal(np.asarray(state.logodds), np.asarray(lo))
+
+
+def test_reset_where_with_lazily_cleared_grids_reads_as_zero_filled_ones():
+    """sensing.reset_where over a batch where only some envs finished: lazily cleared grids
+    (``init_memory(..., reuse=)``'s route: the same arrays, epoch moved on) read, env by env, as
+    the zero-filled ones of a dense reset, and the unfinished envs keep their maps."""
+    from rspt_jax import sensing
+
+    cfg = gm.GridMapConfig(world_cells=96)
+    rng = np.random.default_rng(5)
+    E = 6
+    depths = jnp.asarray(rng.uniform(0.3, 12.0, (2, E, 64, 64)).astype(np.float32))
+    poses = jnp.asarray(np.concatenate([rng.uniform(-8, 8, (2, E, 2)), rng.uniform(-3, 3, (2, E, 1))], -1),
+                        jnp.float32)
+    done = jnp.asarray([True, False, True, False, False, True])
+    upd = jax.vmap(lambda g, d, p: gm.update_map(g, d, p, K, cfg))
+    read = jax.vmap(lambda g, p: gm.local_map(g, p, cfg))
+
+    @jax.jit
+    def both(depths, poses):
+        maps = upd(jax.vmap(lambda _: gm.init_map(cfg))(jnp.arange(E)), depths[0], poses[0])
+        lazy = sensing.reset_where(done, gm.reset_map(maps), maps)
+        dense = sensing.reset_where(done, jax.vmap(lambda _: gm.init_map(cfg))(jnp.arange(E)), maps)
+        return [(read(g, poses[1]), read(upd(g, depths[1], poses[1]), poses[1]), gm.observed(g)) for g in (lazy, dense)]
+
+    (lazy_now, lazy_next, lazy_obs), (dense_now, dense_next, dense_obs) = both(depths, poses)
+    np.testing.assert_array_equal(np.asarray(lazy_obs), np.asarray(dense_obs))
+    np.testing.assert_array_equal(np.asarray(lazy_now), np.asarray(dense_now))
+    np.testing.assert_array_equal(np.asarray(lazy_next), np.asarray(dense_next))
+    obs = np.asarray(lazy_obs).sum((1, 2))
+    assert (obs[np.asarray(done)] == 0).all() and (obs[~np.asarray(done)] > 100).all()
