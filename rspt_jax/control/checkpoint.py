@@ -151,6 +151,34 @@ def _from_saveable(restored: dict, abstract):
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(abstract), leaves)
 
 
+_GRID_STAMP, _GRID_EPOCH, _GRID_NOBS = "grid_stamp", "grid_epoch", "grid_n_obs"
+
+
+def _legacy_grid_saveable(saveable: dict) -> dict | None:
+    """The saveable layout of a checkpoint written before the grid map's episode stamps: each
+    grid held ``n_obs`` (uint8 frames counted per cell) where it now holds ``stamp`` and
+    ``epoch``; None if the state has no grid."""
+    stamps = [k for k in saveable if k.endswith(_GRID_STAMP)]
+    if not stamps:
+        return None
+    out = {k: v for k, v in saveable.items() if not k.endswith((_GRID_STAMP, _GRID_EPOCH))}
+    for k in stamps:
+        x = saveable[k]
+        out[k[: -len(_GRID_STAMP)] + _GRID_NOBS] = jax.ShapeDtypeStruct(x.shape, np.uint8, sharding=x.sharding)
+    return out
+
+
+def _grid_from_legacy(restored: dict) -> dict:
+    """A legacy restore in today's layout: a cell observed in the episode under way (``n_obs > 0``)
+    gets stamp 0 = the epoch; unobserved cells -1 (``_from_saveable`` fills the missing epochs
+    with 0). The maps read exactly as they did."""
+    out = {k: v for k, v in restored.items() if not k.endswith(_GRID_NOBS)}
+    for k, v in restored.items():
+        if k.endswith(_GRID_NOBS):
+            out[k[: -len(_GRID_NOBS)] + _GRID_STAMP] = jnp.where(v > 0, 0, -1).astype(jnp.int32)
+    return out
+
+
 # ----------------------------------------------------------------------------- manager
 def _ckpt_dir(run_dir: str) -> str:
     return os.path.abspath(os.path.join(run_dir, CKPT_DIR))
@@ -280,8 +308,20 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
             _, init, _ = seeds.make_seeded_train(cfg)
         abstract = jax.eval_shape(init, seeds.init_keys(cfg))
         try:
-            out = mgr.restore(step, args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(_abstract_saveable(abstract))))
+            try:
+                out = mgr.restore(step, args=ocp.args.Composite(
+                    state=ocp.args.StandardRestore(_abstract_saveable(abstract))))
+            except Exception:  # noqa: BLE001
+                legacy = _legacy_grid_saveable(_abstract_saveable(abstract))
+                if legacy is None:
+                    raise
+                try:  # written before the grid's episode stamps (rspt_jax before d2a28be)?
+                    out = mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(legacy)))
+                except Exception:  # noqa: BLE001 - not that either: report the first failure
+                    out = None
+                if out is None:
+                    raise
+                out = {"state": _grid_from_legacy(out["state"])}
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(
                 f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "

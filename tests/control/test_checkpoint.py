@@ -497,3 +497,40 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
     assert mod.main(["--resume", str(base), "--num-envs", "16"]) == 2
     assert "could not be restored" in capsys.readouterr().err
     assert (base / "config.json").read_bytes() == config
+
+
+def test_a_checkpoint_from_before_the_grid_stamps_restores_with_the_same_maps(tmp_path, trained):
+    """Checkpoints written before the grid map's episode stamps (d2a28be) hold ``grid.n_obs``
+    (uint8 frame counts) instead of ``grid.stamp`` / ``grid.epoch``: they restore, every cell
+    observed where it was (``n_obs > 0``) with its log-odds, in episode 0."""
+    import jax.numpy as jnp
+    import orbax.checkpoint as ocp
+
+    from rspt_jax.control import seeds
+    from rspt_jax.perception import gridmap
+
+    cfg, init, _ = trained
+    runner = jax.jit(init)(seeds.init_keys(cfg))
+    grid = runner.percept_state.grid
+    rng = np.random.default_rng(0)
+    n_obs = rng.integers(0, 3, grid.stamp.shape).astype(np.uint8)
+    logodds = rng.normal(size=grid.logodds.shape).astype(np.float32)
+    runner = runner.replace(percept_state=runner.percept_state.replace(grid=grid.replace(logodds=jnp.asarray(logodds))))
+    saveable = ckpt._to_saveable(runner)
+    stamp_key = next(k for k in saveable if k.endswith("grid_stamp"))
+    legacy = {k: v for k, v in saveable.items() if not k.endswith(("grid_stamp", "grid_epoch"))}
+    legacy[stamp_key[: -len("grid_stamp")] + "grid_n_obs"] = jnp.asarray(n_obs)
+    run = str(tmp_path / "old_run")
+    mgr = ckpt._manager(run)
+    mgr.save(2, args=ocp.args.Composite(state=ocp.args.StandardSave(legacy),
+                                        config=ocp.args.JsonSave(codec.config_to_dict(cfg)),
+                                        meta=ocp.args.JsonSave({"update": 2, "env_steps": 0})), force=True)
+    mgr.wait_until_finished()
+    mgr.close()
+    _, state = ckpt.restore(run)
+    got = state.percept_state.grid
+    np.testing.assert_array_equal(np.asarray(gridmap.observed(got)), n_obs > 0)
+    np.testing.assert_array_equal(np.asarray(got.logodds), logodds)
+    assert got.stamp.dtype == jnp.int32 and int(np.asarray(got.epoch).max()) == 0
+    np.testing.assert_array_equal(np.asarray(state.tracker.params["params"]["head"]["policy"]["kernel"]),
+                                  np.asarray(runner.tracker.params["params"]["head"]["policy"]["kernel"]))
