@@ -79,8 +79,9 @@ def main():
     if a.devices > 1:  # train.py's placement needs real arrays (their shardings)
         from rspt_jax.control.loop import jit_on_devices, learn_shards
 
-        parts = make_train_parts(cfg, learn_shards(cfg, a.devices))  # one learning block per device, as train.py
-        runner, update = jit_on_devices(parts["update"], jax.jit(parts["init"])(jax.random.PRNGKey(0)))
+        shards = learn_shards(cfg, a.devices)  # one learning block per device, as train.py
+        parts = make_train_parts(cfg, shards)
+        runner, update = jit_on_devices(parts["update"], jax.jit(parts["init"])(jax.random.PRNGKey(0)), shards=shards)
     else:
         runner, update = jax.eval_shape(parts["init"], jax.random.PRNGKey(0)), jax.jit(parts["update"], donate_argnums=0)
     compiled = update.lower(runner).compile()

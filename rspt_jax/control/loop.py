@@ -461,15 +461,20 @@ def shard_runner(runner: RunnerState, mesh) -> RunnerState:
                           key=put_r(runner.key), update=put_r(runner.update), env_steps=put_r(runner.env_steps))
 
 
-def jit_on_devices(fn, runner: RunnerState, devices=None):
+def jit_on_devices(fn, runner: RunnerState, devices=None, shards: int | None = None):
     """``(runner, jit(fn))`` for the devices (default ``jax.devices()``, every host's; train.py's
     and the benchmark's update).
 
     ``fn(runner) -> (runner, out)`` (the update, or the rollout), jitted with the runner donated;
     with several devices the runner's env batch is sharded over them (:func:`shard_runner`), and
     the update hands the runner back at the shardings it took, so one program serves every
-    update (tests/control/test_sharded.py)."""
+    update (tests/control/test_sharded.py). ``shards``: the learning blocks ``fn`` was built
+    with (``make_train_parts(cfg, shards)``); checked against the devices (several devices need
+    one block each, :func:`learn_shards`), None: not checked."""
     devices = jax.devices() if devices is None else devices
+    if shards is not None and len(devices) > 1 and shards != len(devices):
+        raise ValueError(f"the update learns in {shards} block(s) but is placed on {len(devices)} devices: "
+                         f"build it with shards=learn_shards(cfg, {len(devices)})")
     if len(devices) == 1:
         return runner, jax.jit(fn, donate_argnums=0)
     runner = shard_runner(runner, make_mesh(devices))

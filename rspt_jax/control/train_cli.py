@@ -175,7 +175,8 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     with Interrupts() as stop:
         try:
             # one block of envs per device where the env batch is sharded (loop.make_train_parts)
-            _, init, update = seeds.make_seeded_train(cfg, learn_shards(cfg, jax.device_count()))
+            shards = learn_shards(cfg, jax.device_count())
+            _, init, update = seeds.make_seeded_train(cfg, shards)
             try:
                 runner = initial_state(cfg, run_dir, resuming, init)
             except ckpt.CheckpointError as e:
@@ -183,7 +184,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
                 return 2
             if resuming:
                 print(f"resumed {run_dir} at update {int(seeds.counter(runner.update))}")
-            runner, step_fn = jit_on_devices(update, runner)  # sharded over several local devices
+            runner, step_fn = jit_on_devices(update, runner, shards=shards)  # sharded over several local devices
 
             start = int(seeds.counter(runner.update))
             end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)

@@ -335,10 +335,11 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     devices = jax.device_count()
     if devices > 1:  # as train.py: the env batch sharded over every device, one learning block each
         validate(cfg, devices)
-    parts = _over_seeds(make_train_parts(cfg, learn_shards(cfg, devices)), cfg.num_seeds)
+    shards = learn_shards(cfg, devices)
+    parts = _over_seeds(make_train_parts(cfg, shards), cfg.num_seeds)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
     runner = jax.jit(parts["init"])(seeds.init_keys(cfg))
-    runner, run = jit_on_devices(fn, runner)
+    runner, run = jit_on_devices(fn, runner, shards=shards)
     work = train_stage_work(stage, cfg, env_step_facts(parts["system"].env, cfg.perception),
                             train_network_flops(parts["system"], seeds.one_seed(runner)))
     t0 = time.perf_counter()

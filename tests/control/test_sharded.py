@@ -56,7 +56,12 @@ def run(r, n=2, keep=None, step=step):
 t = time.time()
 r1, m1 = run(init(jax.random.PRNGKey(0)))
 t1 = time.time()
-rs, sharded_step = jit_on_devices(update, init(jax.random.PRNGKey(0)))  # train.py's placement
+try:  # an update built for one learning block cannot be placed on two devices
+    jit_on_devices(update, init(jax.random.PRNGKey(0)), shards=1)
+    raise AssertionError("a 1-block update was placed on 2 devices")
+except ValueError as e:
+    assert "learn_shards(cfg, 2)" in str(e), e
+rs, sharded_step = jit_on_devices(update, init(jax.random.PRNGKey(0)), shards=2)  # train.py's placement
 sh = rs.env.data.qpos.sharding
 kept = []
 r2, m2 = run(rs, keep=kept, step=sharded_step)
