@@ -127,9 +127,10 @@ def test_window_holds_every_cell_a_frame_reaches():
     assert (win, half) == (83, 41) and half * cfg.world_cell_m > cfg.max_range
     rng = np.random.default_rng(1)
     depth = jnp.asarray(rng.uniform(0.3, 12.0, (64, 64)).astype(np.float32))
-    state = gm.update_map(gm.init_map(cfg), depth, jnp.array([3.3, -2.1, 0.7]), K, cfg)
-    lo, nobs = _dense_update(jnp.zeros((160, 160)), jnp.zeros((160, 160), jnp.uint8), depth,
-                             jnp.array([3.3, -2.1, 0.7]), K, cfg, None)
+    pose = jnp.array([3.3, -2.1, 0.7])
+    state, (lo, nobs) = jax.jit(lambda d, p: (
+        gm.update_map(gm.init_map(cfg), d, p, K, cfg),
+        _dense_update(jnp.zeros((160, 160)), jnp.zeros((160, 160), jnp.uint8), d, p, K, cfg, None)))(depth, pose)
     np.testing.assert_array_equal(np.asarray(gm.observed(state)), np.asarray(nobs) > 0)
     np.testing.assert_array_equal(np.asarray(state.logodds), np.asarray(lo))
 
