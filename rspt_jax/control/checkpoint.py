@@ -179,6 +179,27 @@ def _grid_from_legacy(restored: dict) -> dict:
     return out
 
 
+def _restore_state(mgr, step: int, saveable: dict) -> dict:
+    """The saved state of ``step`` in ``saveable``'s layout; a checkpoint written before the grid's
+    episode stamps (rspt_jax before d2a28be) is read in its layout and converted. Raises the
+    current layout's error if neither fits."""
+    import orbax.checkpoint as ocp
+
+    def read(layout):
+        return mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(layout)))["state"]
+
+    try:
+        return read(saveable)
+    except Exception as first:  # noqa: BLE001
+        legacy = _legacy_grid_saveable(saveable)
+        if legacy is None:
+            raise
+        try:
+            return _grid_from_legacy(read(legacy))
+        except Exception:  # noqa: BLE001 - not that either: report the current layout's failure
+            raise first from None
+
+
 # ----------------------------------------------------------------------------- manager
 def _ckpt_dir(run_dir: str) -> str:
     return os.path.abspath(os.path.join(run_dir, CKPT_DIR))
@@ -308,20 +329,7 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
             _, init, _ = seeds.make_seeded_train(cfg)
         abstract = jax.eval_shape(init, seeds.init_keys(cfg))
         try:
-            try:
-                out = mgr.restore(step, args=ocp.args.Composite(
-                    state=ocp.args.StandardRestore(_abstract_saveable(abstract))))
-            except Exception:  # noqa: BLE001
-                legacy = _legacy_grid_saveable(_abstract_saveable(abstract))
-                if legacy is None:
-                    raise
-                try:  # written before the grid's episode stamps (rspt_jax before d2a28be)?
-                    out = mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(legacy)))
-                except Exception:  # noqa: BLE001 - not that either: report the first failure
-                    out = None
-                if out is None:
-                    raise
-                out = {"state": _grid_from_legacy(out["state"])}
+            restored = _restore_state(mgr, step, _abstract_saveable(abstract))
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(
                 f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "
@@ -331,7 +339,7 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
                 "or start a new run without --resume") from e
     finally:
         mgr.close()
-    state = _from_saveable(out["state"], abstract)
+    state = _from_saveable(restored, abstract)
     return cfg, state
 
 
