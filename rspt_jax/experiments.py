@@ -28,13 +28,16 @@ Each call does as much as ``--budget`` seconds allow, in order, and stops cleanl
    intervals, seeds, episodes, protocol, code version), ``paper_tables.md`` and
    ``paper_tables_sr.png`` (SR with intervals); written after every call, finished or not.
 
-Intervals: a two-level bootstrap (resample the seeds, then the episodes within each drawn seed;
-2,000 draws, percentile interval), i.e. the spread a new set of seeds *and* episodes would show.
-Baselines are deterministic and have one "seed".
+Intervals: one bootstrap shared by every row (2,000 draws, percentile intervals). Every seed of
+every row meets the same episodes of a family, so each draw resamples each family's episodes
+once, for all seeds and rows (stratified by family), and each row's seeds; a cell is the mean over
+seeds of the episode mean, the Mean column the mean of the family means, and each row carries
+the paired difference RSPT − row over the same draws. Baselines are deterministic and have one
+"seed".
 
-Protocol: ``--protocol`` (``rspt_jax.evaluate.protocols``; default ``open_v1``: the scripted
-navigating target, a perfect detector, the families of ``scenes/families``; ``cluttered_v2``:
-the denser family files, a target that hides behind obstacles, a DiMP-like detector) is written
+Protocol: ``--protocol`` (``rspt_jax.evaluate.protocols``; default ``cluttered_v2``: the denser
+family files, a target that hides behind obstacles, a DiMP-like detector; ``open_v1``: the
+scripted navigating target, a perfect detector, the families of ``scenes/families``) is written
 into every cell, and the tables refuse to mix cells of different protocols. One experiment
 folder holds one protocol.
 """
@@ -48,6 +51,7 @@ import signal
 import subprocess
 import sys
 import time
+import zlib
 from collections.abc import Callable, Sequence
 from typing import Annotated, Union
 
@@ -55,7 +59,7 @@ import numpy as np
 import tyro
 
 #: the default evaluation protocol of the cells (see the module docstring)
-PROTOCOL = "open_v1"
+PROTOCOL = "cluttered_v2"
 TABLES = {"table1": "Table 1: methods on the unseen families",
           "table2": "Table 2: ablations",
           "table3": "Table 3: grounded inputs",
@@ -134,31 +138,60 @@ ROWS: tuple[Row, ...] = (
 
 
 # ----------------------------------------------------------------------------- statistics
+def episode_draws(episodes: dict[str, int], draws: int = BOOT_DRAWS, seed: int = 0) -> dict[str, np.ndarray]:
+    """The bootstrap's episode picks: family -> ``(draws, n_f)`` indices into that family's
+    ``n_f`` episodes, drawn once and shared by every seed and every row (they all meet the same
+    episodes), stratified by family (each family keeps its ``n_f``)."""
+    rng = np.random.default_rng(seed)
+    return {f: rng.integers(0, n, (draws, n)) for f, n in sorted(episodes.items())}
+
+
+def seed_draws(num_seeds: int, label: str, draws: int = BOOT_DRAWS, seed: int = 0) -> np.ndarray:
+    """``(draws, num_seeds)`` resampled seed indices of one row: a drawn seed is that trained
+    policy in every family. Keyed by the row's label, so a row's interval does not depend on
+    which other rows are in the tables."""
+    rng = np.random.default_rng([seed, zlib.crc32(label.encode())])
+    return rng.integers(0, num_seeds, (draws, num_seeds))
+
+
+def bootstrap_stats(per_family: dict[str, np.ndarray], picks: dict[str, np.ndarray],
+                    seeds: np.ndarray) -> dict[str, np.ndarray]:
+    """Bootstrap replicates of one row's metric: family -> ``(draws,)`` (the mean over drawn seeds
+    of the mean over drawn episodes), and ``"mean"`` -> the mean of the family replicates when
+    every family of ``picks`` is present.
+
+    per_family: family -> ``(seeds, episodes)`` values; picks: :func:`episode_draws`; seeds:
+    :func:`seed_draws` of this row."""
+    out = {}
+    for fam, x in per_family.items():
+        x = np.asarray(x, np.float64)
+        if x.shape[1] != picks[fam].shape[1]:
+            raise ValueError(f"{fam}: {x.shape[1]} episodes where the other rows have {picks[fam].shape[1]}; "
+                             "every row of one experiment folder is evaluated on the same --episodes")
+        per_seed = x[:, picks[fam]].mean(axis=2).T  # (draws, seeds)
+        out[fam] = np.take_along_axis(per_seed, seeds[:, : x.shape[0]] % x.shape[0], axis=1).mean(axis=1)
+    if set(per_family) == set(picks):
+        out["mean"] = np.mean([out[f] for f in picks], axis=0)
+    return out
+
+
+def interval(stats: np.ndarray, level: float = 0.95) -> list[float]:
+    """Percentile interval of bootstrap replicates."""
+    lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
+    return [float(lo), float(hi)]
+
+
 def bootstrap_interval(per_seed: Sequence[Sequence[float]], draws: int = BOOT_DRAWS, level: float = 0.95,
                        seed: int = 0) -> tuple[float, float, float]:
-    """``(mean, low, high)`` of the mean over seeds of each seed's episode mean, with a two-level
-    percentile bootstrap interval (seeds resampled, then episodes within each drawn seed).
-
-    ``per_seed``: one sequence of per-episode values per seed (lengths may differ)."""
-    groups = [np.asarray(g, np.float64) for g in per_seed if len(g)]
-    if not groups:
-        raise ValueError("bootstrap_interval needs at least one non-empty seed")
-    mean = float(np.mean([g.mean() for g in groups]))
-    rng = np.random.default_rng(seed)
-    s = len(groups)
-    if len({len(g) for g in groups}) == 1:  # the usual case, vectorised: (draws, seeds, episodes)
-        n = len(groups[0])
-        data = np.stack(groups)
-        picks = rng.integers(0, s, (draws, s))
-        eps = rng.integers(0, n, (draws, s, n))
-        stats = data[picks[..., None], eps].mean(axis=(1, 2))
-    else:
-        stats = np.empty(draws)
-        for b in range(draws):
-            picks = rng.integers(0, s, s)
-            stats[b] = np.mean([groups[i][rng.integers(0, len(groups[i]), len(groups[i]))].mean() for i in picks])
-    lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
-    return mean, float(lo), float(hi)
+    """``(mean, low, high)`` of the mean over seeds of each seed's episode mean, for one family:
+    the seeds resampled, and the episodes resampled once per draw and shared by every seed
+    (seed ``s`` and seed ``t`` met the same episode ``i``). ``per_seed``: ``(seeds, episodes)``."""
+    x = np.asarray(per_seed, np.float64)
+    if x.ndim != 2 or x.size == 0:
+        raise ValueError("bootstrap_interval needs (seeds, episodes) values of the same episodes for every seed")
+    picks = episode_draws({"f": x.shape[1]}, draws, seed)
+    stats = bootstrap_stats({"f": x}, picks, seed_draws(x.shape[0], "row", draws, seed))["f"]
+    return float(x.mean()), *interval(stats, level)
 
 
 # ----------------------------------------------------------------------------- state on disk
@@ -239,20 +272,26 @@ def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length
 
 
 # ----------------------------------------------------------------------------- tables
-def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protocol: str = PROTOCOL) -> dict:
+def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protocol: str = PROTOCOL,
+           draws: int = BOOT_DRAWS) -> dict:
     """Reads every cell under ``out`` and writes ``paper_tables.{json,md}`` and the SR chart.
-    Missing cells are reported as such (``null``)."""
-    result: dict = {"protocol": protocol, "families": list(families), "tables": {}}
+    Missing cells are reported as such (``null``).
+
+    Statistics: per family, the mean over seeds of each seed's episode mean; the Mean column is
+    the mean of the family means. Intervals are percentile intervals of one bootstrap shared by
+    every row: each draw resamples the episodes of each family once (every seed and every row
+    met the same episodes) and each row's seeds; ``diff_to_rspt`` is the paired difference
+    RSPT − row over the same draws."""
+    result: dict = {"protocol": protocol, "families": list(families), "bootstrap_draws": draws, "tables": {}}
     versions = set()
+    cells: dict[str, dict[str, dict]] = {}  # row.evaluates -> family -> cell
     for row in rows:
-        t = result["tables"].setdefault(row.table, {"title": TABLES[row.table], "rows": {}})
-        entry: dict = {"run": row.run, "baseline": row.baseline, "depth_noise": row.depth_noise,
-                       "pose_noise": row.pose_noise, "missing": row.missing or None, "families": {}}
-        pooled: dict[str, dict[str, list]] = {}
+        if row.missing or row.evaluates in cells:
+            continue
+        cells[row.evaluates] = {}
         for fam in families:
             p = cell_path(out, row, fam)
-            if row.missing or not os.path.exists(p):
-                entry["families"][fam] = None
+            if not os.path.exists(p):
                 continue
             with open(p) as f:
                 cell = json.load(f)
@@ -260,12 +299,56 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
                 raise ValueError(f"{p} was evaluated under protocol {cell['protocol']!r}, not {protocol!r}: "
                                  "pass --protocol " + cell["protocol"] + " or use another --out folder")
             versions.add(cell["code"])
-            entry["families"][fam] = _summary(cell["seeds"], cell["episodes"])
-            for s, v in cell["seeds"].items():
+            cells[row.evaluates][fam] = cell
+    counts: dict[str, int] = {}
+    for ev in cells.values():
+        for fam, cell in ev.items():
+            n = len(next(iter(cell["seeds"].values()))["sr"])
+            if counts.setdefault(fam, n) != n:
+                raise ValueError(f"{fam}: cells of {n} and {counts[fam]} episodes in {out}; every row of one "
+                                 "experiment folder is evaluated on the same --episodes")
+    picks = episode_draws({f: counts[f] for f in families if f in counts}, draws)
+    complete_picks = picks if len(picks) == len(families) else None
+    boot: dict[str, dict[str, dict[str, np.ndarray]]] = {}  # evaluates -> metric -> family|"mean" -> draws
+    point: dict[str, dict[str, dict[str, float]]] = {}
+    for ev, by_fam in cells.items():
+        boot[ev], point[ev] = {}, {}
+        if not by_fam:
+            continue
+        names = sorted(next(iter(by_fam.values()))["seeds"])
+        sd = seed_draws(len(names), ev, draws)
+        for k in ("ar", "el", "sr"):
+            x = {f: np.asarray([c["seeds"][s][k] for s in sorted(c["seeds"])], np.float64) for f, c in by_fam.items()}
+            boot[ev][k] = bootstrap_stats(x, complete_picks or {f: picks[f] for f in x}, sd)
+            if complete_picks is None:
+                boot[ev][k].pop("mean", None)
+            point[ev][k] = {f: float(v.mean()) for f, v in x.items()}
+            if "mean" in boot[ev][k]:
+                point[ev][k]["mean"] = float(np.mean([point[ev][k][f] for f in families]))
+    ref = "rspt" if "rspt" in boot and boot["rspt"] else None
+    for row in rows:
+        t = result["tables"].setdefault(row.table, {"title": TABLES[row.table], "rows": {}})
+        entry: dict = {"run": row.run, "baseline": row.baseline, "depth_noise": row.depth_noise,
+                       "pose_noise": row.pose_noise, "missing": row.missing or None, "families": {}}
+        ev = row.evaluates
+        by_fam = cells.get(ev, {})
+        for fam in [*families, "mean"]:
+            have = fam in boot.get(ev, {}).get("sr", {})
+            s = None
+            if have:
+                c = by_fam[fam] if fam != "mean" else next(iter(by_fam.values()))
+                s = {"seeds": len(c["seeds"]), "episodes": c["episodes"] if fam != "mean" else sum(counts.values())}
                 for k in ("ar", "el", "sr"):
-                    pooled.setdefault(s, {}).setdefault(k, []).extend(v[k])
-        complete = all(entry["families"][f] is not None for f in families)
-        entry["mean"] = _summary(pooled, None) if pooled and complete else None
+                    s[k] = point[ev][k][fam]
+                    s[f"{k}_ci95"] = interval(boot[ev][k][fam])
+                if ref and ev != ref and fam in boot[ref]["sr"]:
+                    s["diff_to_rspt"] = {k: {"value": point[ref][k][fam] - point[ev][k][fam],
+                                             "ci95": interval(boot[ref][k][fam] - boot[ev][k][fam])}
+                                         for k in ("ar", "el", "sr")}
+            if fam == "mean":
+                entry["mean"] = s
+            else:
+                entry["families"][fam] = s
         t["rows"][row.label] = entry
     result["code"] = sorted(versions)
     os.makedirs(out, exist_ok=True)
@@ -277,31 +360,23 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
     return result
 
 
-def _summary(seeds_: dict, episodes: int | None) -> dict:
-    out = {"seeds": len(seeds_), "episodes": episodes if episodes is not None else
-           int(np.mean([len(v["sr"]) for v in seeds_.values()]))}
-    for k in ("ar", "el", "sr"):
-        mean, lo, hi = bootstrap_interval([v[k] for v in seeds_.values()])
-        out[k] = mean
-        out[f"{k}_ci95"] = [lo, hi]
-    return out
-
-
 def markdown(result: dict) -> str:
-    """The tables as Markdown: cells ``AR/EL/SR [SR low-high]``; '–' where not evaluated."""
+    """The tables as Markdown: cells ``AR/EL/SR [SR low-high]``; '–' where not evaluated; the
+    paired difference of mean SR to RSPT with its interval."""
     fams = result["families"]
     lines = [(f"Protocol `{result['protocol']}`; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
-              "[95 % interval of SR]; seeds x episodes per family in the last column."), ""]
+              "[95 % interval of SR]; Mean: the mean of the family means; RSPT − row: paired difference of "
+              "mean SR over the same episodes [95 %]; seeds x episodes per family in the last column."), ""]
     for t in result["tables"].values():
-        lines += [f"### {t['title']}", "", "| Method | " + " | ".join(fams) + " | Mean | seeds x episodes |",
-                  "| --- | " + " | ".join("---" for _ in fams) + " | --- | --- |"]
+        lines += [f"### {t['title']}", "", "| Method | " + " | ".join(fams) + " | Mean | RSPT − row | seeds x episodes |",
+                  "| --- | " + " | ".join("---" for _ in fams) + " | --- | --- | --- |"]
         for label, e in t["rows"].items():
             if e["missing"]:
-                lines.append(f"| {label} | " + " | ".join("–" for _ in fams) + f" | – | {e['missing']} |")
+                lines.append(f"| {label} | " + " | ".join("–" for _ in fams) + f" | – | – | {e['missing']} |")
                 continue
-            cells = [_cell(e["families"][f]) for f in fams] + [_cell(e["mean"])]
+            cells = [_cell(e["families"][f]) for f in fams] + [_cell(e["mean"]), _diff(e["mean"])]
             any_ = next((e["families"][f] for f in fams if e["families"][f]), None)
-            size = f"{any_['seeds']} x {any_['episodes']}" if any_ else "–"
+            size = f"{any_['seeds']} x {any_['episodes']}" if any_ else "not evaluated yet"
             lines.append(f"| {label} | " + " | ".join(cells) + f" | {size} |")
         lines.append("")
     return "\n".join(lines)
@@ -311,6 +386,13 @@ def _cell(s: dict | None) -> str:
     if s is None:
         return "–"
     return f"{s['ar']:.0f}/{s['el']:.0f}/{s['sr']:.2f} [{s['sr_ci95'][0]:.2f}-{s['sr_ci95'][1]:.2f}]"
+
+
+def _diff(s: dict | None) -> str:
+    if s is None or "diff_to_rspt" not in s:
+        return "–"
+    d = s["diff_to_rspt"]["sr"]
+    return f"{d['value']:+.2f} [{d['ci95'][0]:+.2f}, {d['ci95'][1]:+.2f}]"
 
 
 def _plot(result: dict, path: str) -> None:

@@ -18,9 +18,9 @@ def test_bootstrap_matches_the_normal_interval_of_one_seed():
     assert mean == pytest.approx(x.mean(), abs=1e-12)
     assert (hi - lo) / 2 == pytest.approx(half, rel=0.1)
     assert lo < x.mean() < hi
-    # unequal seeds take the loop; the same statistic
-    m2, lo2, hi2 = X.bootstrap_interval([x[:700], x[700:]])
-    assert m2 == pytest.approx((x[:700].mean() + x[700:].mean()) / 2, abs=1e-12) and lo2 < m2 < hi2
+    # seeds that met other episodes (other counts) cannot share the episode draws
+    with pytest.raises(ValueError):
+        X.bootstrap_interval([x[:700], x[700:]])
 
 
 def test_bootstrap_over_seeds_carries_the_spread_between_seeds():
@@ -34,6 +34,65 @@ def test_bootstrap_over_seeds_carries_the_spread_between_seeds():
     assert (hi - lo) / 2 == pytest.approx(1.959964 * g.std() / np.sqrt(len(g)), rel=0.2)
     pooled_half = 1.959964 * np.concatenate(groups).std() / np.sqrt(1000)
     assert (hi - lo) / 2 > 3 * pooled_half / 2
+
+
+def _independent_episode_interval(x, draws, rng):
+    """The rejected scheme, as a reference the coverage test must catch: seeds resampled, then
+    each drawn seed's episodes resampled on their own (as if seeds met other episodes)."""
+    s, n = x.shape
+    picks = rng.integers(0, s, (draws, s))
+    eps = rng.integers(0, n, (draws, s, n))
+    stats = x[picks[..., None], eps].mean(axis=(1, 2))
+    return np.quantile(stats, [0.025, 0.975])
+
+
+def test_shared_episode_bootstrap_covers_the_true_mean_and_the_independent_one_does_not():
+    """Synthetic rows with a known mean: every seed meets the same 50 episodes, whose difficulty
+    (shared by the seeds) dominates the spread, as in the tables (the same layouts for every
+    seed). The interval must cover the true mean (0) about 95 % of the time; resampling each
+    seed's episodes independently pretends 3 x 50 independent episodes and covers far less."""
+    rng = np.random.default_rng(7)
+    trials, seeds, n, draws = 300, 3, 50, 1000
+    hits_shared = hits_indep = 0
+    for t in range(trials):
+        difficulty = rng.normal(0.0, 1.0, n)                      # shared by the seeds
+        x = difficulty[None] + rng.normal(0.0, 0.3, (seeds, n))   # per-seed noise
+        _, lo, hi = X.bootstrap_interval(x, draws=draws, seed=t)
+        hits_shared += lo <= 0.0 <= hi
+        lo, hi = _independent_episode_interval(x, draws, rng)
+        hits_indep += lo <= 0.0 <= hi
+    assert hits_shared / trials >= 0.90, hits_shared / trials
+    assert hits_indep / trials <= 0.85, hits_indep / trials
+
+
+def test_paired_difference_shares_the_episode_draws(tmp_path):
+    """Two rows on the same episodes, one a shifted copy of the other: the paired difference is
+    exactly the shift in every draw (its interval has no width) because both rows resample the
+    same episodes (the seeds agree here, so resampling each row's seeds on its own changes
+    nothing); the Mean column is the mean of the family means with unequal counts per family."""
+    rng = np.random.default_rng(3)
+    rspt = next(r for r in X.ROWS if r.run == "rspt" and r.table == "table2")
+    vist = next(r for r in X.ROWS if r.run == "vist" and r.table == "table2")
+    fams, counts = ("garage", "garden"), {"garage": 6, "garden": 10}
+    base = {f: np.repeat(rng.uniform(0, 100, (1, counts[f])), 3, axis=0) for f in fams}
+    for row, shift in ((rspt, 0.0), (vist, -5.0)):
+        for f in fams:
+            cell = {"protocol": X.PROTOCOL, "episodes": counts[f], "code": "test", "seeds": {
+                f"seed{s}": {"ar": (base[f][s] + shift).tolist(), "el": [500.0] * counts[f],
+                             "sr": [1.0] * counts[f]} for s in range(3)}}
+            path = X.cell_path(str(tmp_path), row, f)
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            with open(path, "w") as fh:
+                json.dump(cell, fh)
+    res = X.tables(str(tmp_path), fams, [rspt, vist], draws=300)
+    rows = res["tables"]["table2"]["rows"]
+    m = rows["VisT"]["mean"]
+    assert m["ar"] == pytest.approx(np.mean([base[f].mean() for f in fams]) - 5.0)
+    d = m["diff_to_rspt"]["ar"]
+    assert d["value"] == pytest.approx(5.0) and d["ci95"] == pytest.approx([5.0, 5.0])
+    assert "diff_to_rspt" not in rows["RSPT"]["mean"]
+    lo, hi = m["ar_ci95"]
+    assert hi - lo > 1.0  # the row's own interval still carries the episodes' spread
 
 
 def test_rows_are_unique_and_shared_cells_are_the_same_evaluation():
@@ -150,7 +209,7 @@ def test_a_cell_holds_what_evaluate_gives_on_the_tables_episodes(tmp_path):
     from rspt_jax.evaluate import evaluate as E
 
     row = next(r for r in X.ROWS if r.baseline == "rule")
-    cell = X.evaluate_cell(str(tmp_path), row, "garage", episodes=2, episode_length=3)
+    cell = X.evaluate_cell(str(tmp_path), row, "garage", episodes=2, episode_length=3, protocol="open_v1")
     with open(X.cell_path(str(tmp_path), row, "garage")) as f:
         assert json.load(f) == cell
     ref = E.evaluate_family(E.baseline("rule"), "garage", 2, E.family_index("garage", ["garage"]),
@@ -158,7 +217,7 @@ def test_a_cell_holds_what_evaluate_gives_on_the_tables_episodes(tmp_path):
     got = cell["seeds"]["baseline"]
     np.testing.assert_array_equal(got["ar"], np.asarray(ref.stats.reward, np.float64))
     np.testing.assert_array_equal(got["el"], np.asarray(ref.stats.length, np.float64))
-    assert cell["protocol"] == X.PROTOCOL and cell["eval_seed"] == E.FAMILY_ORDER.index("garage")
+    assert cell["protocol"] == "open_v1" and cell["eval_seed"] == E.FAMILY_ORDER.index("garage")
 
 
 def test_a_cell_under_another_protocol_evaluates_that_protocols_family_file(tmp_path, monkeypatch):
@@ -174,7 +233,8 @@ def test_a_cell_under_another_protocol_evaluates_that_protocols_family_file(tmp_
     assert seen == [(protocols.family_path("cluttered_v2", "garage"), E.FAMILY_ORDER.index("garage"))]
     assert seen[0][0] != "garage" and cell["protocol"] == "cluttered_v2"
     with pytest.raises(ValueError, match="protocol"):
-        X.tables(str(tmp_path), ("garage",), [row])
+        X.tables(str(tmp_path), ("garage",), [row], protocol="open_v1")
+    assert X.PROTOCOL == "cluttered_v2"  # the paper's tables are measured under the hard protocol
     assert X.tables(str(tmp_path), ("garage",), [row], protocol="cluttered_v2")["protocol"] == "cluttered_v2"
 
 
