@@ -207,18 +207,23 @@ def cell_path(out: str, row: Row, family: str) -> str:
 
 def run_state(out: str, run: str) -> str:
     """"new" (no folder), "fresh" (a folder without a checkpoint: an interrupted start),
-    "partial" (checkpointed, not finished) or "done" (every seed has ``last_metrics.json``)."""
+    "partial" (checkpointed, not finished) or "done" (every seed has ``last_metrics.json``; its
+    checkpoints may be gone, as in a run trained elsewhere and copied back with its policy
+    exports alone)."""
     from rspt_jax.control import checkpoint as ckpt
     from rspt_jax.control import seeds
 
     d = run_dir(out, run)
     if not os.path.isdir(d):
         return "new"
-    if ckpt.latest_step(d) is None:
+    has_ckpt = ckpt.latest_step(d) is not None
+    if not has_ckpt and not os.path.exists(os.path.join(d, "config.json")):
         return "fresh"
     cfg = ckpt.load_config(d)
     done = all(os.path.exists(os.path.join(f, "last_metrics.json")) for f in seeds.seed_folders(d, cfg))
-    return "done" if done else "partial"
+    if done:  # a finished run brought back from a GPU holds its policy exports, not its checkpoints
+        return "done"
+    return "partial" if has_ckpt else "fresh"
 
 
 def code_version() -> str:
@@ -437,6 +442,7 @@ class Plan:
     jobs: int = 6
     tables: tuple[str, ...] = tuple(TABLES)
     protocol: str = PROTOCOL
+    train: bool = True
 
     def rows(self) -> list[Row]:
         return [r for r in ROWS if r.table in self.tables]
@@ -497,6 +503,9 @@ def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None
     for run in plan.runs():
         state = run_state(plan.out, run)
         if state == "done":
+            continue
+        if not plan.train:
+            report["left"].append(f"train {run} ({state}; --no-train)")
             continue
         if left() < 60:
             report["left"].append(f"train {run}")
@@ -605,6 +614,8 @@ class PaperArgs(CommonArgs):
       jobs: evaluation processes at a time.
       tables: the tables to fill (table1 ... table4).
       train_extra: further train.py flags for every run (last on the line: everything after it).
+      train: train the runs that are not done (--no-train: evaluate only what is trained, e.g. on
+        a CPU with the runs a GPU trained copied into OUT/runs/).
     """
 
     seeds: int = Plan.seeds  # the defaults are Plan's (one place)
@@ -614,6 +625,7 @@ class PaperArgs(CommonArgs):
     jobs: int = Plan.jobs
     tables: tuple[str, ...] = Plan.tables
     train_extra: Annotated[tuple[str, ...], tyro.conf.arg(metavar="FLAG ...")] = ()
+    train: bool = Plan.train
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -701,7 +713,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     plan = Plan(out=ns.out, seeds=ns.seeds, episodes=ns.episodes, families=tuple(ns.families), num_envs=ns.num_envs,
                 total_env_steps=ns.total_env_steps, train_extra=tuple(ns.train_extra),
                 episode_length=ns.episode_length, budget_s=ns.budget, jobs=ns.jobs, tables=tuple(ns.tables),
-                protocol=ns.protocol)
+                protocol=ns.protocol, train=ns.train)
     report = drive(plan)
     print(f"[experiments] trained {report['trained']}; {len(report['cells'])} cells written; "
           f"{len(report['left'])} steps left" + (" (call again to go on)" if report["left"] else " (all done)"))

@@ -173,6 +173,37 @@ def test_drive_trains_then_evaluates_then_skips_what_is_done(tmp_path, monkeypat
     assert (tmp_path / "paper_tables_sr.png").stat().st_size > 0
 
 
+def test_no_train_evaluates_what_is_trained_and_lists_the_rest(tmp_path, monkeypatch):
+    plan = X.Plan(out=str(tmp_path), seeds=3, episodes=4, families=("garage",), tables=("table2",), train=False)
+    monkeypatch.setattr(X, "run_state", lambda out, run: "done" if run == "vist" else "new")
+    evaluated = []
+    rep = X.drive(plan, lambda cmd, t: pytest.fail(f"trained {cmd}"),
+                  lambda plan, todo, budget, run_cmd: evaluated.extend(r.evaluates for r, f in todo), log=lambda *_: None)
+    assert evaluated == ["vist"]
+    assert "train rspt (new; --no-train)" in rep["left"] and "cell rspt/garage" in rep["left"]
+
+
+def test_a_run_brought_back_without_checkpoints_is_done(tmp_path):
+    """A GPU run copied back as config + per-seed policy exports + last_metrics.json (no
+    checkpoints: GBs of world grids) counts as trained."""
+    d = tmp_path / "runs" / "vist"
+    assert X.run_state(str(tmp_path), "vist") == "new"
+    d.mkdir(parents=True)
+    assert X.run_state(str(tmp_path), "vist") == "fresh"
+    from rspt_jax.control.config_codec import save_config
+    from rspt_jax.evaluate.evaluate import tiny_config
+    import dataclasses
+
+    cfg = dataclasses.replace(tiny_config(), num_seeds=2)
+    save_config(str(d), cfg)
+    for s in (0, 1):
+        (d / f"seed{s}").mkdir()
+    (d / "seed0" / "last_metrics.json").write_text("{}")
+    assert X.run_state(str(tmp_path), "vist") == "fresh"  # seed 1 unfinished, nothing to resume
+    (d / "seed1" / "last_metrics.json").write_text("{}")
+    assert X.run_state(str(tmp_path), "vist") == "done"
+
+
 def test_tables_refuse_cells_of_another_protocol(tmp_path):
     row = next(r for r in X.ROWS if r.baseline == "rule")
     plan = X.Plan(out=str(tmp_path), episodes=2, families=("garage",))
