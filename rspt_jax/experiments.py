@@ -107,6 +107,12 @@ RUNS: dict[str, tuple[str, ...]] = {
     "vist_pt": ("--method", "vist_pt"),
     "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
     "rspt": ("--method", "rspt"),
+    # trained under the detector cluttered_v2 evaluates with (rspt_jax.evaluate.protocols)
+    "rspt_dimp": ("--method", "rspt", "--perception.localize.detector.noise-enabled",
+                  "--perception.localize.detector.center-sigma-px", "1.0",
+                  "--perception.localize.detector.scale-sigma", "0.1",
+                  "--perception.localize.detector.miss-rate", "0.05",
+                  "--perception.localize.detector.min-visible-fraction", "0.35"),
     "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
     "seg_vt": ("--method", "seg_vt"),
     "e2e": ("--method", "e2e"),
@@ -121,6 +127,9 @@ ROWS: tuple[Row, ...] = (
     Row("table1", "AD-VAT+ / TS (end-to-end)", run="e2e"),
     Row("table1", "VT+RL (VisT)", run="vist"),
     Row("table1", "RSPT", run="rspt"),
+    # Table 1's RSPT is trained with the perfect detector (the paper's does not say otherwise);
+    # this row is RSPT trained under the DiMP-like detector that cluttered_v2 evaluates with
+    Row("table1", "RSPT (trained with the DiMP-like detector)", run="rspt_dimp"),
     Row("table2", "VisT", run="vist"),
     Row("table2", "VisT+RS", run="vist_rs"),
     Row("table2", "VisT+PT", run="vist_pt"),
