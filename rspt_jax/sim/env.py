@@ -36,7 +36,8 @@ from mujoco import mjx
 
 from rspt_jax.sim import scenes
 from rspt_jax.sim.actions import ACTION_TABLE, NUM_ACTIONS
-from rspt_jax.sim.camera import CameraConfig, intrinsics, ray_scene, render_depth
+from rspt_jax.sim import appearance
+from rspt_jax.sim.camera import CameraConfig, intrinsics, ray_scene, render_depth, world_directions
 from rspt_jax.sim.model import AGENT_RADIUS, apply_layout_mjx, build_model
 
 TARGET_MODES = ("policy", "navigate", "random_walk")
@@ -478,6 +479,26 @@ class TrackingEnv:
         model = apply_layout_mjx(self.mjx_model, state.layout, self.index)
         scene = ray_scene(model.geom_pos, model.geom_quat, model.geom_size, state.data.qpos[3:5], self.index)
         return render_depth(self.cfg.camera, state.data.qpos[0:3], scene, self.index.floor)
+
+    @functools.cached_property
+    def look_table(self) -> appearance.LookTable:
+        """The family's palette and class of every geom (static; :mod:`rspt_jax.sim.appearance`)."""
+        return appearance.look_table(self.family.look, self.family.groups,
+                                     self.family.slot_groups(self.slots["box"], self.slots["cylinder"]),
+                                     self.index, self.mj_model.ngeom)
+
+    def look(self, state: EnvState) -> appearance.SceneLook:
+        """The episode's colours, textures and classes per geom (one env): a function of its
+        layout, the same at every step."""
+        return appearance.sample_look(appearance.layout_key(state.layout.tracker_pose), self.look_table)
+
+    def color(self, state: EnvState, depth, hit_id):
+        """The colour image (H, W, 3) float32 in [0, 1] of a render of ``state`` (one env)."""
+        cam = self.cfg.camera
+        pose = state.data.qpos[0:3]
+        origin = jnp.stack([pose[0], pose[1], jnp.asarray(cam.mount_height, pose.dtype)])
+        dirs = world_directions(cam, pose[2]).reshape(cam.height, cam.width, 3)
+        return appearance.color_image(depth, hit_id, self.look(state), origin, dirs)
 
     # ------------------------------------------------------------------ batched helpers
     @functools.partial(jax.jit, static_argnums=(0, 2))

@@ -35,6 +35,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from rspt_jax.sim import appearance
+
 
 def _scenes_dir() -> str:
     """The folder of the MJCF arena and the family files: ``rspt_jax/scenes`` of an installed package
@@ -80,6 +82,10 @@ class Group:
       keep: probability that a grid/row point holds an obstacle.
       rows: y-coordinates of the rows (rows placement).
       region: (xmin, xmax, ymin, ymax) in m where the group lives; default the whole arena.
+      colors: the group's palette, (r, g, b) in [0, 1] each (file: ``["#rrggbb", ...]``); empty:
+        the family's wall palette (see :mod:`rspt_jax.sim.appearance`).
+      label: class code in ``appearance.CLASSES`` (file: a class name; default "crate" for boxes,
+        "pillar" for cylinders), what the object-mask image shows.
     """
 
     shape: str
@@ -94,6 +100,8 @@ class Group:
     keep: float = 1.0
     rows: tuple[float, ...] = ()
     region: tuple[float, float, float, float] | None = None
+    colors: tuple[tuple[float, float, float], ...] = ()
+    label: int = appearance.CLASSES.index("crate")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +121,7 @@ class Family:
       spawn_clearance: free space kept around both agents and their line of sight, m.
       spawn_tries: candidate centres tried per uniform obstacle before it is parked.
       groups: obstacle groups.
+      look: colours and textures (the file's ``[appearance]`` table; :mod:`rspt_jax.sim.appearance`).
     """
 
     name: str
@@ -128,6 +137,7 @@ class Family:
     spawn_clearance: float
     spawn_tries: int
     groups: tuple[Group, ...]
+    look: appearance.Look = appearance.DEFAULT_LOOK
 
     def slot_counts(self) -> dict[str, int]:
         """Obstacle slots this family needs, per shape."""
@@ -135,6 +145,15 @@ class Family:
         for g in self.groups:
             out[g.shape] += _group_slots(g, self)
         return out
+
+    def slot_groups(self, num_box_slots: int, num_cylinder_slots: int) -> dict[str, list[int]]:
+        """The group index of every obstacle slot, per shape (-1: padding), in the order
+        :func:`sample_layout` fills the slots."""
+        out: dict[str, list[int]] = {s: [] for s in SHAPES}
+        for i, g in enumerate(self.groups):
+            out[g.shape] += [i] * _group_slots(g, self)
+        n = {"box": num_box_slots, "cylinder": num_cylinder_slots}
+        return {s: v + [-1] * (n[s] - len(v)) for s, v in out.items()}
 
 
 @struct.dataclass
@@ -166,7 +185,7 @@ class Layout:
 
 NUM_WALLS = 4
 
-_TOP_KEYS = {"name", "split", "description", "arena", "spawn", "groups", "allow_empty"}
+_TOP_KEYS = {"name", "split", "description", "arena", "spawn", "groups", "allow_empty", "appearance"}
 
 # Accepted ranges (inclusive) of every number of a family file; a value outside, NaN or inf fails at load.
 ARENA_SIZE_M = (2.0, 500.0)       # arena.size, each side
@@ -331,7 +350,17 @@ def _parse_group(g: dict, path: str, where: str) -> Group:
         keep=_num(g, "keep", 1.0, path, f"{where}.keep", KEEP),
         rows=rows,
         region=region,
+        colors=_appearance(path, appearance.parse_palette, g["colors"], f"{where}.colors") if "colors" in g else (),
+        label=_appearance(path, appearance.parse_label, g.get("label", "crate" if shape == "box" else "pillar"),
+                          f"{where}.label"),
     )
+
+
+def _appearance(path: str, parse, value, where: str):
+    try:
+        return parse(value, where)
+    except appearance.AppearanceError as e:
+        raise FamilyError(f"{path}: {e}") from None
 
 
 def _parse_family(raw: dict, path: str) -> Family:
@@ -374,6 +403,7 @@ def _parse_family(raw: dict, path: str) -> Family:
         spawn_clearance=_num(spawn, "clearance", 0.8, path, "spawn.clearance", SPAWN_CLEARANCE_M),
         spawn_tries=_int(spawn.get("tries", 8), path, "spawn.tries", SPAWN_TRIES, "a positive integer"),
         groups=tuple(groups),
+        look=_appearance(path, appearance.parse_look, raw.get("appearance"), "appearance"),
     )
 
 
