@@ -1,11 +1,14 @@
 """rspt_jax: RSPT active object tracking, end to end in JAX and MuJoCo-MJX.
 
-Sub-packages follow the paper's pipeline, and imports flow one way:
+Sub-packages follow the paper's pipeline, and imports flow one way (tests/test_layering.py):
 ``sim`` (scenes, physics, depth camera) -> ``perception`` (target localisation,
 occupancy grid map, noise) -> ``predict`` (MDN-RNN, Kalman filter, regression) ->
-``sensing`` (the sensing environment: env step, auto-reset, render, perceive, observe) ->
-``control`` (networks, PPO, training loop) -> ``evaluate`` (metrics, baselines,
-pictures, deployment, benchmark).
+``sensing`` (the sensing environment every caller steps: env step, auto-reset, render,
+perceive, observe) -> ``rl`` (the run config, networks, PPO, the training program) ->
+``runs`` (config codec, checkpoints, exports, run folders, the train command) -> ``evaluate``
+(the paper's metrics, baselines, tables, pictures, deployment, experiments) -> ``bench``
+(benchmark, roofline floors, profiles). ``cli_style`` and ``layers`` (the shared network
+building blocks of ``predict`` and ``rl``) sit below them all.
 """
 
 __version__ = "0.1.0"

@@ -1,10 +1,10 @@
 """The one command-line style of the project: a documented dataclass parsed by tyro.
 
 Every command (``train.py`` / ``rspt-train``, ``eval.py`` / ``rspt-eval``, and ``python -m
-rspt_jax.evaluate.bench``, ``.prediction``, ``.viz``, ``.scene_stats``, ``rspt_jax.control.export``,
-``rspt_jax.experiments``) declares its options as a dataclass whose fields are documented under
+rspt_jax.bench.bench``, ``.prediction``, ``.viz``, ``.scene_stats``, ``rspt_jax.runs.export``,
+``rspt_jax.evaluate.experiments``) declares its options as a dataclass whose fields are documented under
 ``Attributes:`` (tyro reads that section for ``--help``; field docstrings work too) and parses
-with :func:`parse` (train.py with tyro directly, through ``rspt_jax.control.cli.parse``). A bad command line raises
+with :func:`parse` (train.py with tyro directly, through ``rspt_jax.runs.cli.parse``). A bad command line raises
 :class:`UsageError` with one line (tyro's boxed message, flattened), which the command prints as
 ``<prog>: error: <line>`` and exits 2; ``--help`` prints tyro's help and exits 0.
 """

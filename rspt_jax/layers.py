@@ -1,4 +1,4 @@
-"""Network layers shared by the policies (control/networks.py) and the predictor (predict/mdn.py).
+"""Network layers shared by the policies (rl/networks.py) and the predictor (predict/mdn.py).
 
 :class:`ImageEncoder` (at the end) encodes the policy image of the image-based comparison
 methods (Seg+VT+RL, the end-to-end baseline, Object / Target Mask).
@@ -13,7 +13,7 @@ use orthogonal ones as PPO implementations do).
 (E_map and E'_map). Its parameters are those of ``flax.linen.Conv`` (``kernel`` (3, 3, C_in,
 C_out) and ``bias`` (C_out,), the same initialisation), so a module that names it ``Conv_<i>``
 keeps the parameter tree, and the checkpoints, of one built from ``nn.Conv``. Two ways to
-compute it (``impl``), the same function up to float rounding (tests/control/test_networks.py):
+compute it (``impl``), the same function up to float rounding (tests/rl/test_networks.py):
 
 - ``"lax"``: ``lax.conv_general_dilated`` (cuDNN on a GPU);
 - ``"im2col"``: the nine taps as strided slices of the padded input, concatenated, and one

@@ -12,10 +12,11 @@ import tomllib
 import pytest
 
 from rspt_jax import cli_style
-from rspt_jax import experiments as X
-from rspt_jax.control import export
-from rspt_jax.evaluate import bench, prediction, scene_stats, viz
+from rspt_jax.bench import bench
+from rspt_jax.evaluate import prediction, scene_stats, viz
 from rspt_jax.evaluate import eval_cli
+from rspt_jax.evaluate import experiments as X
+from rspt_jax.runs import export
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 
@@ -46,7 +47,7 @@ PARSERS = {"bench": (bench.parse_args, None), "prediction": (None, prediction.Pr
 
 
 def _flag_helps(text: str) -> dict[str, str]:
-    """{flag: help} of tyro's --help (one column at COLUMNS=80; see tests/control/test_cli_help.py)."""
+    """{flag: help} of tyro's --help (one column at COLUMNS=80; see tests/runs/test_cli_help.py)."""
     out, current = {}, None
     for raw in text.splitlines():
         body = raw.strip().strip("│").strip()
@@ -157,7 +158,7 @@ def test_check_choices_is_the_one_choice_check(capsys):
 def test_bench_args_is_the_bench_command_line():
     """The benchmark parses ``BenchArgs`` itself (``sets`` spelled ``--set``): no second dataclass
     copied into it field by field."""
-    from rspt_jax.evaluate import bench_stages
+    from rspt_jax.bench import bench_stages
 
     ns = cli_style.parse(bench_stages.BenchArgs, ["--set", "env.substeps=2", "seed=3", "--steps", "4"], "bench")
     assert type(ns) is bench_stages.BenchArgs and ns.sets == ("env.substeps=2", "seed=3") and ns.steps == 4
@@ -193,7 +194,7 @@ def test_console_scripts_point_at_callables():
 def test_train_and_eval_shims_run_the_package_commands():
     """train.py / eval.py of the checkout are shims: the same --help as the package's commands."""
     env = dict(os.environ, JAX_PLATFORMS="cpu", COLUMNS="80")
-    for shim, module in (("train.py", "rspt_jax.control.train_cli"), ("eval.py", "rspt_jax.evaluate.eval_cli")):
+    for shim, module in (("train.py", "rspt_jax.runs.train_cli"), ("eval.py", "rspt_jax.evaluate.eval_cli")):
         a = subprocess.run([sys.executable, os.path.join(REPO, shim), "--help"], capture_output=True, text=True,
                            env=env, cwd=REPO, timeout=120)
         b = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, env=env,
@@ -204,19 +205,10 @@ def test_train_and_eval_shims_run_the_package_commands():
         assert a.stdout.startswith(f"usage: {shim}"), a.stdout[:200]
 
 
-def test_old_export_spelling_still_runs(tmp_path):
-    """``python -m rspt_jax.control.checkpoint export RUN_DIR`` (the README's spelling before the split)
-    is the export command."""
-    out = subprocess.run([sys.executable, "-m", "rspt_jax.control.checkpoint", "export", str(tmp_path / "none")],
-                         capture_output=True, text=True, cwd=REPO, env=dict(os.environ, JAX_PLATFORMS="cpu"),
-                         timeout=120)
-    assert out.returncode == 2 and out.stderr.startswith("export: error: no checkpoints in"), out.stderr
-
-
 @pytest.mark.parametrize("argv, message", [(["--bogus", "1"], "Unrecognized options: --bogus"),
                                            (["--num-envs", "abc"], "Error parsing --num-envs")])
 def test_train_bad_flags_give_one_line(argv, message, capsys):
-    from rspt_jax.control import train_cli
+    from rspt_jax.runs import train_cli
 
     assert train_cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -1,4 +1,4 @@
-"""The experiment driver (rspt_jax/experiments.py): intervals, resumable planning, one real cell."""
+"""The experiment driver (rspt_jax/evaluate/experiments.py): intervals, resumable planning, one real cell."""
 
 import json
 import os
@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from rspt_jax import experiments as X
+from rspt_jax.evaluate import experiments as X
 
 
 # ----------------------------------------------------------------------------- intervals
@@ -130,12 +130,12 @@ def test_tables_refuse_cells_of_another_protocol(tmp_path):
 
 def test_train_command_is_a_valid_train_py_command_line(tmp_path):
     """The flags the driver passes parse under train.py's own parser (nothing is run)."""
-    from rspt_jax.control import cli
+    from rspt_jax.runs import cli
 
     plan = X.Plan(out=str(tmp_path), seeds=3, num_envs=128, total_env_steps=10_000)
     for run in X.RUNS:
         cmd = X.train_command(plan, run, "new")
-        assert cmd[1:3] == ["-m", "rspt_jax.control.train_cli"]
+        assert cmd[1:3] == ["-m", "rspt_jax.runs.train_cli"]
         cfg, run_args = cli.parse(cmd[3:])
         cli.check(cfg, run_args, 1)
         assert cfg.num_seeds == 3 and cfg.num_envs == 128 and run_args.name == run

@@ -1,4 +1,4 @@
-"""The policy image of the image-based methods (``rspt_jax.sensing.policy_image``) against an
+"""The policy image of the image-based methods (``rspt_jax.sensing.sensing.policy_image``) against an
 independent construction: MuJoCo's C ``mj_ray`` on the same scene, pixel rays written out here in
 float64 NumPy (pinhole, OpenCV axes), geom ids mapped to classes by their MJCF *names*.
 
@@ -19,7 +19,7 @@ import pytest
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "sim"))
 import sim_helpers as H
 
-from rspt_jax import sensing
+from rspt_jax.sensing import sensing
 from rspt_jax.sim.env import make_mujoco_reference
 
 CAM = 16

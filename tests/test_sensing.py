@@ -1,4 +1,4 @@
-"""The sensing environment (rspt_jax/sensing.py) against its pieces composed by hand.
+"""The sensing environment (rspt_jax/sensing/sensing.py) against its pieces composed by hand.
 
 The reference below is written out of the primitives (``TrackingEnv.reset / step /
 auto_reset / render``, ``perception.init / step``) in the order the training loop ran them
@@ -7,7 +7,7 @@ episode ended, render, perceive with ``split(key, N)``. Sensing must give the sa
 bit for bit, with and without the auto-reset. Episodes of 2 steps make the auto-reset happen
 inside the 4 steps; 2 envs, a 16 x 16 camera.
 
-The loop, evaluation and prediction tests (tests/control, tests/evaluate) keep pinning what
+The loop, evaluation and prediction tests (tests/rl, tests/evaluate) keep pinning what
 their callers compute; tests/evaluate/test_deploy.py that the deployment API (which imports
 the observation types) imports no MJX.
 """
@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rspt_jax import sensing
 from rspt_jax.perception import gridmap
 from rspt_jax.perception import pipeline as perception
+from rspt_jax.sensing import sensing
 from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig, TrackingEnv
 
@@ -157,23 +157,24 @@ def _rspt_imports(path: str) -> set[str]:
     return {m for m in mods if m.startswith("rspt_jax")}
 
 
-def test_layers_sensing_sits_below_control_and_observation_below_everything():
-    """docs/design.md: sim -> perception -> predict -> sensing -> control -> evaluate."""
-    above = ("rspt_jax.control", "rspt_jax.evaluate")
-    assert not [m for m in _rspt_imports("rspt_jax/sensing.py") if m.startswith(above)]
-    assert _rspt_imports("rspt_jax/observation.py") == set()
+def test_layers_sensing_sits_below_rl_and_observation_below_everything():
+    """docs/design.md: sim -> perception -> predict -> sensing -> rl -> runs -> evaluate -> bench
+    (every module: tests/test_layering.py)."""
+    above = ("rspt_jax.rl", "rspt_jax.runs", "rspt_jax.evaluate", "rspt_jax.bench")
+    assert not [m for m in _rspt_imports("rspt_jax/sensing/sensing.py") if m.startswith(above)]
+    assert _rspt_imports("rspt_jax/sensing/observation.py") == set()
     for lower in ("sim", "perception", "predict"):
         for name in os.listdir(os.path.join(ROOT, "rspt_jax", lower)):
             if name.endswith(".py"):
-                assert "rspt_jax.sensing" not in _rspt_imports(f"rspt_jax/{lower}/{name}"), name
+                assert not [m for m in _rspt_imports(f"rspt_jax/{lower}/{name}") if m.startswith("rspt_jax.sensing")], name
 
 
 def test_step_keeps_the_profiler_stage_scopes():
-    """rspt_jax/evaluate/profile.py maps kernels to stages by these named scopes: each names
+    """rspt_jax/bench/profile.py maps kernels to stages by these named scopes: each names
     ops of the lowered step (render and perception run under vmap: ``vmap(render)/...``)."""
     import re
 
-    from rspt_jax.evaluate.profile import STAGES
+    from rspt_jax.bench.profile import STAGES
 
     sensor = _sensor()
     env_keys, k_p, keys, actions = _inputs()

@@ -6,11 +6,11 @@ and ``memory_analysis()``), on whatever backend JAX sees (the CPU where no GPU i
 
 XLA's ``cost_analysis()`` counts every loop body once (a scan of 100 matmuls counts as one), so
 its FLOPs and bytes compare only versions with the same loops; ``traffic`` (where the code has
-``rspt_jax.evaluate.profile.hlo_traffic``) counts each instruction's bytes as often as its loops
+``rspt_jax.bench.profile.hlo_traffic``) counts each instruction's bytes as often as its loops
 run, by stage, and the collectives of a sharded update (``--devices N``: N forced CPU devices,
 the env batch sharded as train.py does).
 
-Works with any version of the code that has ``rspt_jax.control.loop.make_train_parts``, so a
+Works with any version of the code that has ``rspt_jax.rl.loop.make_train_parts``, so a
 snapshot of each commit (docs/gpu/variants.sh --make) can be compared with the same script.
 """
 
@@ -42,14 +42,14 @@ def config_args(p: argparse.ArgumentParser, num_envs: int) -> argparse.ArgumentP
 
 def train_config(a):
     """The TrainConfig of the parsed :func:`config_args` (the benchmark's train stage)."""
-    from rspt_jax.control.loop import TrainConfig
+    from rspt_jax.rl.config import TrainConfig
     from rspt_jax.sim.camera import CameraConfig
     from rspt_jax.sim.env import EnvConfig
 
     cfg = TrainConfig(env=EnvConfig(target_mode="policy", camera=CameraConfig(height=a.depth, width=a.depth)),
                       num_envs=a.num_envs, rollout_steps=a.rollout_steps)
     if a.sets:
-        from rspt_jax.evaluate.bench_stages import apply_overrides
+        from rspt_jax.bench.bench_stages import apply_overrides
 
         cfg = apply_overrides(cfg, a.sets)
     return cfg
@@ -62,22 +62,23 @@ def main():
     p.add_argument("--devices", type=int, default=1,
                    help="the env batch sharded over this many (forced CPU) devices, as train.py does")
     a = p.parse_args()
-    from rspt_jax.control.loop import make_train_parts
+    from rspt_jax.rl.loop import make_train_parts
     try:
-        from rspt_jax.evaluate.profile import hlo_traffic
+        from rspt_jax.bench.profile import hlo_traffic
     except ImportError:  # a snapshot older than the HLO walk
         hlo_traffic = None
 
     cfg = train_config(a)
     parts = make_train_parts(cfg)
     if a.num_seeds > 1:
-        from rspt_jax.control import seeds
+        from rspt_jax.runs import seeds
 
         init, _, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"])
         parts = {**parts, "init": lambda k: init(jax.random.split(k, a.num_seeds)), "update": update}
     t0 = time.perf_counter()
     if a.devices > 1:  # train.py's placement needs real arrays (their shardings)
-        from rspt_jax.control.loop import jit_on_devices, learn_shards
+        from rspt_jax.rl.config import learn_shards
+        from rspt_jax.rl.loop import jit_on_devices
 
         shards = learn_shards(cfg, a.devices)  # one learning block per device, as train.py
         parts = make_train_parts(cfg, shards)
@@ -106,7 +107,7 @@ def main():
            "argument_bytes": getattr(mem, "argument_size_in_bytes", None),
            "output_bytes": getattr(mem, "output_size_in_bytes", None), "devices": a.devices,
            # XLA's counts above take every loop body once; this walk of the optimised HLO counts
-           # each as often as it runs (rspt_jax.evaluate.profile.hlo_traffic)
+           # each as often as it runs (rspt_jax.bench.profile.hlo_traffic)
            "while_trips": trips,
            "traffic": hlo_traffic(compiled.as_text(), unknown_trips=trips, top=25) if hlo_traffic else None}
     print(json.dumps({k: v for k, v in row.items() if k != "traffic"}))

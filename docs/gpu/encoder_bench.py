@@ -12,7 +12,7 @@ for the first layer only, whose 1-2 input channels suit cuDNN worst), ``s2d_f32`
 each layer as four contiguous block views of the 2 x 2-blocked input + one matmul with the
 kernel scattered onto a 2 x 2 block kernel) and ``tapsum_f32`` (nine slice-matmuls summed, no
 concatenated patches). The last three are candidates written here only; one that wins moves
-into rspt_jax/layers.py. ``--profile DIR`` writes a kernel summary (rspt_jax.evaluate.profile)
+into rspt_jax/layers.py. ``--profile DIR`` writes a kernel summary (rspt_jax.bench.profile)
 of each variant's fwd+bwd.
 """
 
@@ -20,11 +20,10 @@ import argparse
 import json
 import statistics
 import time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
-
-from functools import partial
 
 from rspt_jax.layers import MapEncoder as _MapEncoder
 
@@ -136,7 +135,7 @@ def main():
                     fn = jax.jit(jax.grad(lambda p, x, apply=apply: jnp.sum(apply(p, x) ** 2)))
                 outs[name], ms = timed(fn, (params, x), a.repeats)
                 if a.profile and mode == "fwd+bwd":
-                    from rspt_jax.evaluate import profile
+                    from rspt_jax.bench import profile
 
                     hlo = fn.lower(params, x).compile().as_text()
                     summ = profile.profile_call(lambda fn=fn, p=params, x=x: fn(p, x), hlo, a.profile, f"{name}_c{c}", top=10)

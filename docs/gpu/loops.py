@@ -1,5 +1,5 @@
 """Device-loop census of one training update, without running it
-(:func:`rspt_jax.evaluate.profile.loop_census`): every ``scan`` / ``while`` of the update's
+(:func:`rspt_jax.bench.profile.loop_census`): every ``scan`` / ``while`` of the update's
 jaxpr with how many times its body runs per update, by stage.
 
 Why: on a GPU each iteration of a device loop outside a CUDA-graph command buffer is a host
@@ -23,8 +23,8 @@ def main():
     from cost import config_args, train_config  # docs/gpu/cost.py, beside this script
 
     a = config_args(argparse.ArgumentParser(description=__doc__.split("\n\n")[0]), 8192).parse_args()
-    from rspt_jax.control.loop import make_train_parts
-    from rspt_jax.evaluate.profile import loop_census
+    from rspt_jax.bench.profile import loop_census
+    from rspt_jax.rl.loop import make_train_parts
     from rspt_jax.sim.model import build_model
 
     cfg = train_config(a)

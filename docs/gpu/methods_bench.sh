@@ -9,7 +9,7 @@ NUM_ENVS=${NUM_ENVS:-8192}
 for m in ${METHODS:-seg_vt e2e object_mask target_mask rspt}; do
   echo "== $m ($NUM_ENVS envs)"
   # shellcheck disable=SC2086
-  timeout "${LIMIT:-150}" python -m rspt_jax.evaluate.bench --stages train --num-envs $NUM_ENVS --no-floors \
+  timeout "${LIMIT:-150}" python -m rspt_jax.bench.bench --stages train --num-envs $NUM_ENVS --no-floors \
     --repeats 2 --steps 32 --set method="$m" --json "$OUT/bench_$m.json" > "$OUT/bench_$m.log" 2>&1
   echo "rc=$?"; grep -v -i warn "$OUT/bench_$m.log" | tail -n 4
 done

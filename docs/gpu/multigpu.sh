@@ -15,7 +15,7 @@ LIMIT=${LIMIT:-150}
 nvidia-smi --query-gpu=index,name,memory.total --format=csv,noheader
 row() {  # row NAME VISIBLE_DEVICES NUM_ENVS
   echo "== $1: GPUs $2, $3 envs in all"
-  CUDA_VISIBLE_DEVICES=$2 timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train --num-envs "$3" \
+  CUDA_VISIBLE_DEVICES=$2 timeout "$LIMIT" python -m rspt_jax.bench.bench --stages train --num-envs "$3" \
     --depth-sizes 64 --steps 32 --no-floors --json "$OUT/$1.json" < /dev/null 2>&1 | grep -v "import warp\|import mujoco_warp"
   echo "rc=${PIPESTATUS[0]}"
 }

@@ -17,7 +17,7 @@ import json
 import jax
 import jax.numpy as jnp
 
-from rspt_jax import sensing
+from rspt_jax.sensing import sensing
 from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig, TrackingEnv
 

@@ -45,9 +45,9 @@ case "${1:-}" in
        --layouts 64 --out "$OUT/protocol/calibration_gpu_$pr.json" 2>&1 | grep -v warp; done
      timeout 250 python eval.py --method rule planner --protocol cluttered_v2 --episodes 50 --out "$OUT/protocol/gpu_cluttered_v2" \
        2>&1 | grep -v warp | tail -8 ;;
-  x) timeout 400 python -m rspt_jax.evaluate.bench --stages train brax_ppo --num-envs 2048 --depth-sizes 64 --steps 32 \
+  x) timeout 400 python -m rspt_jax.bench.bench --stages train brax_ppo --num-envs 2048 --depth-sizes 64 --steps 32 \
        --no-floors --json "$OUT/brax.json" 2>&1 | grep -v warp ;;
-  s) for n in 1 3; do timeout 200 python -m rspt_jax.evaluate.bench --stages train --num-envs 2048 --depth-sizes 64 \
+  s) for n in 1 3; do timeout 200 python -m rspt_jax.bench.bench --stages train --num-envs 2048 --depth-sizes 64 \
        --steps 32 --no-floors --num-seeds $n --json "$OUT/seeds$n.json" 2>&1 | grep -v warp; done ;;
   a) timeout 90 python docs/gpu/encoder_bench.py --json "$OUT/encoder.json" 2>&1 | grep -v warp
      PROFILE="v1_scopes" NUM_ENVS=8192 LIMIT=100 bash docs/gpu/variants.sh $spec v0_base v1_scopes v2_dedupe v3_ctwin v4_slots ;;

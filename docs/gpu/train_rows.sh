@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device call trains one run and brings it back small: the GPU's only job for the paper's
-# tables (evaluation runs on the CPU afterwards, `python -m rspt_jax.experiments`).
+# tables (evaluation runs on the CPU afterwards, `python -m rspt_jax.evaluate.experiments`).
 #
 #   bash docs/gpu/train_rows.sh NAME LIMIT_S [train.py flags...]
 #

@@ -44,7 +44,7 @@ while read -r name commit extra; do
   # run from inside the snapshot: `python -m` puts the working directory first on sys.path, so from
   # the repository root every version would import the checkout's rspt_jax, not its own
   (cd ".variants/$name" && PYTHONPATH="$site" python -c "import rspt_jax, os; print('imports', os.path.relpath(rspt_jax.__file__))")
-  (cd ".variants/$name" && env "${envs[@]}" PYTHONPATH="$site" timeout "$LIMIT" python -m rspt_jax.evaluate.bench --stages train \
+  (cd ".variants/$name" && env "${envs[@]}" PYTHONPATH="$site" timeout "$LIMIT" python -m rspt_jax.bench.bench --stages train \
     --num-envs $NUM_ENVS --depth-sizes 64 --steps "$STEPS" --no-floors --json "/tmp/rows/$name.json" "${prof[@]}" \
     $extra < /dev/null 2>&1 | grep -v "import warp\|import mujoco_warp")
   tar czf "$OUT/rows.tgz" -C /tmp/rows .

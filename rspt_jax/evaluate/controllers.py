@@ -7,7 +7,7 @@ evaluation rollout calls (``rspt_jax.evaluate.evaluate.make_rollout``) for a bat
     ctrl = init(n)                                                  # (N,) controller memory
     ctrl, action = act(params, ctrl, percept, det, env_state, key)  # action (N,) int32
 
-``percept`` is the sensing step's observation (map, Vis_t, history; ``rspt_jax.sensing``),
+``percept`` is the sensing step's observation (map, Vis_t, history; ``rspt_jax.sensing.sensing``),
 ``det`` the detector's bbox (only when ``needs_bbox``, else None), ``env_state`` the env
 states (ground truth: the policy's predictor input, never a baseline's), ``params`` the
 trained parameters (``trained`` controllers only, else None).
@@ -25,15 +25,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from rspt_jax.control import loop, ppo
 from rspt_jax.evaluate import planner as planner_lib
 from rspt_jax.evaluate import rule as rule_lib
+from rspt_jax.rl import config, loop, ppo
 
 InitFn = Callable[[int], Any]
 ActFn = Callable[..., tuple[Any, jax.Array]]
 
 
-def _policy_no_noise_why(cfg: loop.TrainConfig) -> str:
+def _policy_no_noise_why(cfg: config.TrainConfig) -> str:
     """Why a noise switch that does not reach a trained policy of ``cfg`` changes nothing."""
     if cfg.image is not None and not cfg.use_vis:
         return "reads only its policy image (rendered at the true pose), no pose estimate"
@@ -63,8 +63,8 @@ class Controller:
     trained: bool
     needs_bbox: bool
     build: Callable[[loop.System, bool], tuple[InitFn, ActFn]]
-    reaches: Callable[[loop.TrainConfig], dict]
-    no_noise_why: Callable[[loop.TrainConfig], str] = _policy_no_noise_why
+    reaches: Callable[[config.TrainConfig], dict]
+    no_noise_why: Callable[[config.TrainConfig], str] = _policy_no_noise_why
 
 
 CONTROLLERS: dict[str, Controller] = {}
@@ -85,14 +85,14 @@ def get(kind: str) -> Controller:
 
 
 # ----------------------------------------------------------------------------- configs
-def rule_config(cfg: loop.TrainConfig) -> rule_lib.RuleConfig:
+def rule_config(cfg: config.TrainConfig) -> rule_lib.RuleConfig:
     """VT+Rule's constants for the camera and the reward's target distance of ``cfg``."""
     cam = cfg.env.camera
     return rule_lib.RuleConfig(image_width=cam.width, image_height=cam.height, hfov_deg=cam.hfov_deg,
                                expected_distance=cfg.env.expected_distance, dt=cfg.env.control_dt)
 
 
-def planner_config(cfg: loop.TrainConfig) -> planner_lib.PlannerConfig:
+def planner_config(cfg: config.TrainConfig) -> planner_lib.PlannerConfig:
     """VT+Planner's constants for the grid map and the reward's target distance of ``cfg``."""
     g = cfg.perception.gridmap
     return planner_lib.PlannerConfig(cell_size=g.local_cell_m, map_extent=g.local_cells * g.local_cell_m / 2,
@@ -114,7 +114,7 @@ def _policy(sys: loop.System, sample: bool):
     return init, act
 
 
-def _policy_reaches(c: loop.TrainConfig) -> dict:
+def _policy_reaches(c: config.TrainConfig) -> dict:
     # depth reaches a policy through localisation (unless gt_target), the map, the
     # map-based predictors and a policy image with a depth channel (every kind but "seg"); pose
     # noise through Vis_t's last position, the history and the map frames (not an image-only policy)

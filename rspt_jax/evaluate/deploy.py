@@ -16,8 +16,8 @@ frame whose origin is within ``gridmap.world_cells * world_cell_m / 2`` of the r
 (``reset`` centres nothing: pass poses relative to the start if the world frame is far away).
 
 This module imports no MuJoCo / MJX (checked by a test): a robot needs JAX, flax and this
-package's perception / predict / control.networks modules. Only :meth:`from_checkpoint` reads a
-run directory through :mod:`rspt_jax.control.policy_export`, which imports the simulator.
+package's perception / predict / rl.networks modules. Only :meth:`from_checkpoint` reads a
+run directory through :mod:`rspt_jax.runs.checkpoint`, which imports the simulator.
 """
 
 from __future__ import annotations
@@ -29,10 +29,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rspt_jax.control.networks import TrackerNet, TrackerObs
 from rspt_jax.perception import localize
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import as_features, make_predictor
+from rspt_jax.rl.networks import TrackerNet, TrackerObs
 
 
 def deploy_perception(cfg: perception.PerceptionConfig) -> perception.PerceptionConfig:
@@ -82,13 +82,14 @@ class DeployedTracker:
         or of its policy export (``runs/<name>/policy``, used when it holds the latest update).
 
         Raises:
-          rspt_jax.control.checkpoint.CheckpointError: missing or unreadable checkpoint.
+          rspt_jax.runs.checkpoint.CheckpointError: missing or unreadable checkpoint.
         """
-        # these import the simulator (MJX): only here
-        from rspt_jax.control import checkpoint, policy_export
+        # Deferred: the run folder's modules import the training loop and the simulator (MJX); importing
+        # the deployment API loads neither (tests/evaluate/test_deploy.py, tests/test_layering.py).
+        from rspt_jax.runs import checkpoint
 
         if step is None:
-            cfg, params, _ = policy_export.load_trained(run_dir)
+            cfg, params, _ = checkpoint.load_trained(run_dir)
             return cls(cfg, jax.device_put(params["tracker"]), jax.device_put(params["predictor"]), sample=sample)
         cfg, runner = checkpoint.restore(run_dir, step=step)
         return cls(cfg, runner.tracker.params, runner.predictor.params, sample=sample)

@@ -16,8 +16,8 @@ from typing import Annotated
 
 import tyro
 
+from rspt_jax import enable_compilation_cache
 from rspt_jax.cli_style import UsageError, check_choices, parse
-from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.evaluate.evaluate import (
@@ -30,12 +30,16 @@ from rspt_jax.evaluate.evaluate import (
     family_label,
     load_trained,
     noise_reaches,
-    plot_sr,
-    render_gifs,
     run_dir_of,
     run_label,
     write_tables,
 )
+from rspt_jax.evaluate.viz import plot_sr, render_gifs
+from rspt_jax.rl import config
+from rspt_jax.runs import checkpoint as ckpt
+from rspt_jax.runs import policy_export as pe
+from rspt_jax.runs import runfiles
+from rspt_jax.runs.runfiles import CheckpointError
 from rspt_jax.sim import scenes
 from rspt_jax.sim.env import resolve_slots
 
@@ -124,7 +128,7 @@ def merge(ns, log=print) -> dict:
     return table
 
 
-def _check_families(families: Sequence[str], cfgs: Sequence[loop.TrainConfig]) -> None:
+def _check_families(families: Sequence[str], cfgs: Sequence[config.TrainConfig]) -> None:
     seen = set()
     for cfg in cfgs:
         for fam in families:
@@ -153,22 +157,15 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
 def _expand_seeds(paths: list[str]) -> list[str]:
     """``--checkpoint`` paths with each multi-seed run directory replaced by its seeds' folders
     (``runs/<name>/seed<s>``, one policy each)."""
-    from rspt_jax.control import checkpoint as ckpt
-    from rspt_jax.control import policy_export as pe
-
     out = []
     for path in paths:
         multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and pe.policy_dir(path) is None
-        out.extend((pe.seed_dirs(path) or [path]) if multi else [path])
+        out.extend((ckpt.seed_dirs(path) or [path]) if multi else [path])
     return out
 
 
 def load_methods(ns) -> list[Method]:
     """Checks the command line (cheap, nothing compiled) and loads the checkpoints."""
-    from rspt_jax.control import checkpoint as ckpt
-    from rspt_jax.control import policy_export as pe
-    from rspt_jax.control import runfiles
-
     if ns.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {ns.episodes}")
     if ns.render < 0:
@@ -177,7 +174,7 @@ def load_methods(ns) -> list[Method]:
         raise UsageError(f"--episode-length must be >= 1, got {ns.episode_length}")
     if ns.noise_table and (ns.depth_noise or ns.pose_noise):
         raise UsageError("--noise-table runs all four noise rows: drop --depth-noise / --pose-noise")
-    bad = [m for m in ns.method if m not in BASELINES + loop.METHODS]
+    bad = [m for m in ns.method if m not in BASELINES + config.METHODS]
     if bad:
         raise UsageError(f"unknown --method {bad[0]!r}: use rule or planner (baselines), or omit it with --checkpoint")
     if not ns.checkpoint and not ns.method:
@@ -221,7 +218,7 @@ def load_methods(ns) -> list[Method]:
             raise UsageError("--sample applies to trained policies: pass --checkpoint, or drop --sample")
         if ns.camera is not None and ns.camera < 4:
             raise UsageError(f"--camera must be >= 4 pixels, got {ns.camera}")
-        cfg = loop.default_config(camera=ns.camera)
+        cfg = config.default_config(camera=ns.camera)
         for kind in dict.fromkeys(ns.method):
             m = baseline(kind, cfg)
             _check_noise(m, ns.depth_noise, ns.pose_noise, ns.noise_table, m.label)
@@ -269,8 +266,6 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
 
 def main(argv: Sequence[str] | None = None, prog: str = "eval.py") -> int:
     """Evaluates (or merges) as the command line says: exit status 0, or 2 with one line."""
-    from rspt_jax.control.runfiles import CheckpointError
-
     try:
         ns = parse_args(argv, prog)
         if ns.merge:
@@ -288,8 +283,6 @@ def main(argv: Sequence[str] | None = None, prog: str = "eval.py") -> int:
 def console_main(argv: Sequence[str] | None = None, prog: str = "rspt-eval") -> int:
     """The ``rspt-eval`` console script (and ``eval.py``): :func:`main` with JAX's persistent
     compilation cache on (a family's rollout compiles once per config, then loads from disk)."""
-    from rspt_jax import enable_compilation_cache
-
     enable_compilation_cache()
     return main(argv, prog)
 

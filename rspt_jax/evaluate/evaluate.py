@@ -17,7 +17,7 @@ layouts, spawns and target scripts, whichever subset of families is asked for.
 What drives the tracker (:class:`Method`):
 
 * ``policy`` -- a trained tracker (a checkpoint, or any ``RunnerState``): the same sensing
-  step as training (:func:`rspt_jax.sensing.step`, here without auto-reset) and ``loop.observe``,
+  step as training (:func:`rspt_jax.sensing.sensing.step`, here without auto-reset) and ``loop.observe``,
   with the run's own config where only ``env.family`` and ``env.target_mode="navigate"`` are
   replaced (plus the noise switches); greedy ``argmax`` of the logits, or sampled with ``sample=True``.
 * ``rule`` -- VT+Rule (:mod:`rspt_jax.evaluate.rule`) on the detection bbox of each frame
@@ -42,15 +42,17 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
-from rspt_jax import sensing
-from rspt_jax.control import loop
 from rspt_jax.evaluate import controllers, protocols
 from rspt_jax.evaluate import metrics as M
-from rspt_jax.predict import density_on_grid
+from rspt_jax.predict import PredictorConfig, density_on_grid
+from rspt_jax.rl import config, loop
+from rspt_jax.rl.networks import TargetNetConfig, TrackerNetConfig
+from rspt_jax.runs import checkpoint, policy_export
+from rspt_jax.sensing import sensing
 from rspt_jax.sim import actions, scenes
+from rspt_jax.sim.camera import CameraConfig
 
 KINDS = tuple(controllers.CONTROLLERS)  # registered controllers (rspt_jax/evaluate/controllers.py)
 BASELINES = tuple(k for k, c in controllers.CONTROLLERS.items() if not c.trained)
@@ -75,7 +77,7 @@ class Method:
 
     kind: str
     label: str
-    cfg: loop.TrainConfig
+    cfg: config.TrainConfig
     tracker_params: Any = None
     predictor_params: Any = None
     sample: bool = False
@@ -89,14 +91,14 @@ class Method:
         return self.kind == "policy" and self.cfg.use_pred
 
 
-def baseline(kind: str, cfg: loop.TrainConfig | None = None, label: str | None = None) -> Method:
+def baseline(kind: str, cfg: config.TrainConfig | None = None, label: str | None = None) -> Method:
     """VT+Rule / VT+Planner under ``cfg`` (default: ``TrainConfig()``, 64x64 camera)."""
     if kind not in BASELINES:
         raise ValueError(f"baseline must be one of {BASELINES}, got {kind!r}")
-    return Method(kind=kind, label=label or BASELINE_LABELS[kind], cfg=cfg or loop.TrainConfig())
+    return Method(kind=kind, label=label or BASELINE_LABELS[kind], cfg=cfg or config.TrainConfig())
 
 
-def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | None = None,
+def from_runner(cfg: config.TrainConfig, runner: loop.RunnerState, label: str | None = None,
                 sample: bool = False) -> Method:
     """The trained tracker of a ``RunnerState`` (checkpoint or fresh ``init``)."""
     return Method(kind="policy", label=label or cfg.method, cfg=cfg, tracker_params=runner.tracker.params,
@@ -104,18 +106,14 @@ def from_runner(cfg: loop.TrainConfig, runner: loop.RunnerState, label: str | No
 
 
 def run_dir_of(path: str) -> str:
-    """The run directory of ``path`` (see ``rspt_jax.control.policy_export.run_dir_of``)."""
-    from rspt_jax.control.policy_export import run_dir_of as of
-
-    return of(path)
+    """The run directory of ``path`` (see ``rspt_jax.runs.policy_export.run_dir_of``)."""
+    return policy_export.run_dir_of(path)
 
 
 def run_label(path: str) -> str:
     """Row name of a run: the name of its run directory (``<name>/seed<s>`` for one seed of a
     multi-seed run)."""
-    from rspt_jax.control.policy_export import seed_run_of
-
-    seed_run = seed_run_of(path)
+    seed_run = checkpoint.seed_run_of(path)
     if seed_run is not None:
         return f"{os.path.basename(seed_run[0])}/{os.path.basename(run_dir_of(path))}"
     return os.path.basename(run_dir_of(path))
@@ -123,26 +121,20 @@ def run_label(path: str) -> str:
 
 def load_trained(path: str, label: str | None = None, sample: bool = False) -> Method:
     """The tracker of a run directory or of a policy export (``runs/<name>/policy``, written
-    at every checkpoint; small), see ``rspt_jax.control.policy_export.load_trained``.
+    at every checkpoint; small), see ``rspt_jax.runs.checkpoint.load_trained``.
 
     Raises:
-      rspt_jax.control.runfiles.CheckpointError: missing, unreadable or mismatched files.
+      rspt_jax.runs.runfiles.CheckpointError: missing, unreadable or mismatched files.
     """
-    from rspt_jax.control.policy_export import load_trained as load
-
-    cfg, params, _ = load(path)
+    cfg, params, _ = checkpoint.load_trained(path)
     return Method(kind="policy", label=label or run_label(path), cfg=cfg, tracker_params=params["tracker"],
                   predictor_params=params["predictor"], sample=sample)
 
 
-def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt") -> loop.TrainConfig:
+def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt") -> config.TrainConfig:
     """CPU-sized config for tests and smoke runs: tiny camera and networks, short episodes,
     scripted target, 2 envs (only ``make_train``'s init uses ``num_envs``)."""
-    from rspt_jax.control.networks import TargetNetConfig, TrackerNetConfig
-    from rspt_jax.predict import PredictorConfig
-    from rspt_jax.sim.camera import CameraConfig
-
-    base = loop.TrainConfig()
+    base = config.TrainConfig()
     env = dataclasses.replace(base.env, camera=CameraConfig(height=camera, width=camera),
                               episode_length=episode_length, target_mode="navigate")
     return dataclasses.replace(
@@ -153,8 +145,8 @@ def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt"
                                   decoder_hidden=16))
 
 
-def eval_config(cfg: loop.TrainConfig, family: str, depth_noise: bool | None = None,
-                pose_noise: bool | None = None, episode_length: int | None = None) -> loop.TrainConfig:
+def eval_config(cfg: config.TrainConfig, family: str, depth_noise: bool | None = None,
+                pose_noise: bool | None = None, episode_length: int | None = None) -> config.TrainConfig:
     """``cfg`` with the env replaced for evaluation: ``family``, scripted navigating target,
     and (where given) the depth / pose noise switches and the episode length; under the
     protocol the family file belongs to (:func:`protocols.of_family`: open_v1 changes nothing)."""
@@ -311,7 +303,7 @@ def _config_key(cfg) -> str:
     return json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=repr)
 
 
-def compiled(cfg: loop.TrainConfig, kind: str, record: int = 0, sample: bool = False,
+def compiled(cfg: config.TrainConfig, kind: str, record: int = 0, sample: bool = False,
              target_action: int = actions.STOP):
     """``(system, jitted reset(keys), jitted rollout)`` for an eval config, cached (shared
     by every call with the same config and options)."""
@@ -426,62 +418,4 @@ def write_tables(table, out_dir: str, name: str = "eval") -> list[str]:
         with open(p, "w") as f:
             f.write(text)
         paths.append(p)
-    return paths
-
-
-def plot_sr(table, path: str) -> str:
-    """Bar chart of SR per family (and Mean), one bar group per family, one colour per method."""
-    import matplotlib.pyplot as plt
-
-    from rspt_jax.evaluate import viz  # noqa: F401  (sets the Agg backend)
-
-    fams = M.table_families(table)
-    cols = fams + [M.MEAN_COLUMN]
-    methods = list(table)
-    width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(cols), 3.2))
-    x = np.arange(len(cols))
-    for i, m in enumerate(methods):
-        cells = M._row(table[m], fams, True)  # same Mean rule as the tables
-        ax.bar(x + (i - (len(methods) - 1) / 2) * width, [c.sr if c else 0.0 for c in cells], width, label=m)
-    ax.set_xticks(x)
-    ax.set_xticklabels(cols, rotation=20, fontsize=8)
-    ax.set_ylim(0, 1)
-    ax.set_ylabel("SR")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
-
-
-def render_gifs(res: FamilyResult, out_dir: str, tag: str, fan_radius: float = 7.5, fan_half_deg: float = 45.0,
-                stride: int = 2, fps: float = 5.0) -> list[str]:
-    """One GIF per recorded episode: top-down with the target's trail, the depth frame and the
-    tracker map (history, localised target, predicted density when there is one)."""
-    from rspt_jax.evaluate import viz
-
-    tr = res.trace
-    paths = []
-    os.makedirs(out_dir, exist_ok=True)
-    for e in range(tr.action.shape[1]):
-        done = np.asarray(tr.done[:, e])
-        end = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
-        layout = jax.tree_util.tree_map(lambda x, e=e: x[e], res.layouts)
-
-        def draw(axes, t, e=e, layout=layout):
-            a0, ad, a1 = axes
-            viz.draw_topdown(a0, layout, tr.tracker_pose[t, e], tr.target_pose[t, e], res.arena, fan_radius,
-                             fan_half_deg, trail=tr.target_pose[: t + 1, e, :2])
-            a0.set_title(f"{tag}  t={t}", fontsize=8)
-            viz.draw_depth(ad, tr.depth[t, e], tr.hit_id[t, e], res.target_geom_id)
-            ad.set_title("depth (target outlined)", fontsize=8)
-            dens = tr.density[t, e] if np.any(tr.density[t, e]) else None
-            viz.draw_local_map(a1, tr.local_map[t, e], tr.target_est[t, e] if tr.found[t, e] else None,
-                               tr.history[t, e], tr.history_mask[t, e], dens)
-            a1.set_title(f"{actions.ACTION_NAMES[int(tr.action[t, e])]}  r={float(tr.reward[t, e]):.2f}", fontsize=8)
-
-        times = list(range(0, end, stride)) + ([end - 1] if (end - 1) % stride else [])
-        paths.append(viz.write_gif(os.path.join(out_dir, f"{tag}_ep{e}.gif"), times, draw, 3, (9.6, 3.2), fps))
     return paths

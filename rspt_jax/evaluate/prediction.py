@@ -36,11 +36,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rspt_jax import sensing
+from rspt_jax.cli_style import UsageError, parse
+from rspt_jax.evaluate import viz
 from rspt_jax.perception import pipeline as perception
+from rspt_jax.predict import (
+    PredictionBatch,
+    PredictorConfig,
+    cut_windows,
+    init_train_state,
+    make_predictor,
+    make_update,
+)
 from rspt_jax.predict import gmm as gmm_lib
-from rspt_jax.predict import (PredictionBatch, PredictorConfig, cut_windows, init_train_state,
-                              make_predictor, make_update)
+from rspt_jax.sensing import sensing
 from rspt_jax.sim import actions as A
 from rspt_jax.sim import groundtruth, scenes
 from rspt_jax.sim.camera import CameraConfig
@@ -121,7 +129,7 @@ def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: 
 
     Record keys: target_world (T,N,2), tracker_pose (T,N,3), est_world (T,N,2), found (T,N),
     local_map (T,N,40,40,2), done (T,N), visible (T,N) (target inside the fan after the step).
-    The stepping is the training loop's (:func:`rspt_jax.sensing.step`), with the follower in
+    The stepping is the training loop's (:func:`rspt_jax.sensing.sensing.step`), with the follower in
     place of the tracker policy and the env's scripted target.
     """
     sensor = sensing.Sensor(env=env, perception=pcfg)
@@ -247,8 +255,6 @@ def plot_frames(path: str, windows: PredictionBatch, params_mdn, cfg: Experiment
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from rspt_jax.evaluate import viz
 
     fut = np.asarray(windows.future)
     hmask = np.asarray(windows.history_mask)
@@ -390,8 +396,6 @@ PROG = "python -m rspt_jax.evaluate.prediction"
 
 
 def main(argv=None) -> int:
-    from rspt_jax.cli_style import UsageError, parse
-
     try:
         ns = parse(PredictionArgs, argv, PROG, __doc__)
         for fam in (ns.train_family, *ns.families):

@@ -37,7 +37,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from rspt_jax import enable_compilation_cache
+from rspt_jax.cli_style import UsageError, check_choices, parse
+from rspt_jax.evaluate import evaluate as E
+from rspt_jax.evaluate import protocols
 from rspt_jax.evaluate.protocols import DEFAULT as DEFAULT_PROTOCOL
+from rspt_jax.rl import config
 from rspt_jax.sim import scenes
 
 COVERAGE_CELL_M = 0.05  # m, raster cell of the coverage estimate
@@ -216,13 +221,9 @@ def family_stats(family: str, episodes: int, seed_index: int, protocol: str = "o
                  episode_length: int | None = None, camera: int | None = None) -> SceneStats:
     """Scene statistics of one family under ``protocol``: coverage over ``num_layouts``
     sampled layouts, step fractions and SR over ``episodes`` VT+Rule episodes (all traced)."""
-    from rspt_jax.control import loop
-    from rspt_jax.evaluate import evaluate as E
-    from rspt_jax.evaluate import protocols
-
     proto = protocols.get(protocol)
     path = protocols.family_path(proto, family)
-    method = protocols.apply_method(E.baseline("rule", loop.default_config(camera=camera)), proto)
+    method = protocols.apply_method(E.baseline("rule", config.default_config(camera=camera)), proto)
     cov, cov_std = layout_coverage(path, num_layouts, seed_index)
     res = E.evaluate_family(method, path, episodes, seed_index, episode_length=episode_length, record=episodes)
     env = method.cfg.env
@@ -285,10 +286,6 @@ PROG = "python -m rspt_jax.evaluate.scene_stats"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from rspt_jax.cli_style import UsageError, check_choices, parse
-    from rspt_jax.evaluate import evaluate as E
-    from rspt_jax.evaluate import protocols
-
     try:
         ns = parse(SceneStatsArgs, argv, PROG, " ".join(__doc__.split("\n\n")[0].split()))
         check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
@@ -297,7 +294,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
-    from rspt_jax import enable_compilation_cache
 
     enable_compilation_cache()
     doc = {"command": "python -m rspt_jax.evaluate.scene_stats " + " ".join(argv if argv is not None else sys.argv[1:]),

@@ -15,6 +15,7 @@ import sys
 from collections.abc import Sequence
 from typing import Annotated, Literal, Union
 
+import jax
 import matplotlib
 
 matplotlib.use("Agg")
@@ -22,6 +23,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import tyro  # noqa: E402
 from matplotlib import patches, transforms  # noqa: E402
+
+from rspt_jax.cli_style import UsageError, parse
+from rspt_jax.evaluate import evaluate as E
+from rspt_jax.evaluate import metrics as M
+from rspt_jax.perception.camera_model import world_to_ego
+from rspt_jax.rl import config
+from rspt_jax.sim import actions, scenes
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import EnvConfig, TrackingEnv
 
 
 def draw_topdown(ax, layout, tracker_pose, target_pose, arena, fan_radius=7.5, fan_half_deg=45.0,
@@ -117,12 +127,6 @@ def draw_local_map(ax, local_map, target_xy=None, history=None, history_mask=Non
 
 def scene_gallery(out: str, families=None, seed: int = 0, size: int = 64) -> str:
     """One row per family: a sampled layout top-down and the tracker's depth image."""
-    import jax
-
-    from rspt_jax.sim import scenes
-    from rspt_jax.sim.camera import CameraConfig
-    from rspt_jax.sim.env import EnvConfig, TrackingEnv
-
     families = families or scenes.available_families()
     fig, axes = plt.subplots(len(families), 2, figsize=(6.4, 3.0 * len(families)),
                              gridspec_kw={"width_ratios": [1.4, 1]})
@@ -148,7 +152,7 @@ def write_gif(out: str, times, draw, ncols: int, figsize: tuple[float, float], f
     """Writes the GIF ``out``: one frame per step ``t`` of ``times``, a row of ``ncols`` panels
     (``figsize`` inches, ``width_ratios`` where given) that ``draw(axes, t)`` fills, ``fps``
     frames a second, looping. The frame loop of :func:`rollout_gif` and of
-    :func:`rspt_jax.evaluate.evaluate.render_gifs`; makes ``out``'s folder. Returns ``out``."""
+    :func:`render_gifs`; makes ``out``'s folder. Returns ``out``."""
     import imageio.v2 as imageio
 
     frames = []
@@ -165,6 +169,58 @@ def write_gif(out: str, times, draw, ncols: int, figsize: tuple[float, float], f
     return out
 
 
+def plot_sr(table, path: str) -> str:
+    """Bar chart of SR per family (and Mean), one bar group per family, one colour per method."""
+    fams = M.table_families(table)
+    cols = fams + [M.MEAN_COLUMN]
+    methods = list(table)
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(1.2 + 1.1 * len(cols), 3.2))
+    x = np.arange(len(cols))
+    for i, m in enumerate(methods):
+        cells = M._row(table[m], fams, True)  # same Mean rule as the tables
+        ax.bar(x + (i - (len(methods) - 1) / 2) * width, [c.sr if c else 0.0 for c in cells], width, label=m)
+    ax.set_xticks(x)
+    ax.set_xticklabels(cols, rotation=20, fontsize=8)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("SR")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def render_gifs(res: E.FamilyResult, out_dir: str, tag: str, fan_radius: float = 7.5, fan_half_deg: float = 45.0,
+                stride: int = 2, fps: float = 5.0) -> list[str]:
+    """One GIF per recorded episode: top-down with the target's trail, the depth frame and the
+    tracker map (history, localised target, predicted density when there is one)."""
+    tr = res.trace
+    paths = []
+    os.makedirs(out_dir, exist_ok=True)
+    for e in range(tr.action.shape[1]):
+        done = np.asarray(tr.done[:, e])
+        end = int(np.argmax(done)) + 1 if done.any() else done.shape[0]
+        layout = jax.tree_util.tree_map(lambda x, e=e: x[e], res.layouts)
+
+        def draw(axes, t, e=e, layout=layout):
+            a0, ad, a1 = axes
+            draw_topdown(a0, layout, tr.tracker_pose[t, e], tr.target_pose[t, e], res.arena, fan_radius,
+                             fan_half_deg, trail=tr.target_pose[: t + 1, e, :2])
+            a0.set_title(f"{tag}  t={t}", fontsize=8)
+            draw_depth(ad, tr.depth[t, e], tr.hit_id[t, e], res.target_geom_id)
+            ad.set_title("depth (target outlined)", fontsize=8)
+            dens = tr.density[t, e] if np.any(tr.density[t, e]) else None
+            draw_local_map(a1, tr.local_map[t, e], tr.target_est[t, e] if tr.found[t, e] else None,
+                               tr.history[t, e], tr.history_mask[t, e], dens)
+            a1.set_title(f"{actions.ACTION_NAMES[int(tr.action[t, e])]}  r={float(tr.reward[t, e]):.2f}", fontsize=8)
+
+        times = list(range(0, end, stride)) + ([end - 1] if (end - 1) % stride else [])
+        paths.append(write_gif(os.path.join(out_dir, f"{tag}_ep{e}.gif"), times, draw, 3, (9.6, 3.2), fps))
+    return paths
+
+
 def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed: int = 0,
                 size: int = 64, every: int = 2, fps: int = 8, method: str = "rule") -> str:
     """A GIF of one episode driven by a baseline (VT+Rule by default, or VT+Planner): top-down
@@ -174,11 +230,7 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     The episode is the evaluation rollout's (:func:`rspt_jax.evaluate.evaluate.evaluate_family`
     with one recorded episode: the sensing environment's step, each frame rendered once), with
     the scripted navigating target, a ``size`` x ``size`` camera and ``steps`` steps at most."""
-    from rspt_jax.control.loop import default_config
-    from rspt_jax.evaluate import evaluate as E
-    from rspt_jax.perception.camera_model import world_to_ego
-
-    cfg = default_config(camera=size)
+    cfg = config.default_config(camera=size)
     res = E.evaluate_family(E.baseline(method, cfg), family, 1, seed, episode_length=steps, record=1)
     tr = res.trace
     layout = _first(res.layouts)
@@ -199,8 +251,6 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
 
 def _first(layout):
     """The first env's layout of a recorded batch (leaves (R, ...))."""
-    import jax
-
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[0], layout)
 
 
@@ -293,8 +343,6 @@ Command = Union[Annotated[Scenes, tyro.conf.subcommand("scenes")],
 
 
 def main(argv=None) -> int:
-    from rspt_jax.cli_style import UsageError, parse
-
     prog = "python -m rspt_jax.evaluate.viz"
     try:
         cmd = parse(Command, argv, prog, "rspt_jax pictures: scene gallery, rollout GIF, learning curve")

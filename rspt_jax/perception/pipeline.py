@@ -54,7 +54,7 @@ class PerceptionState:
       vis: visibility state (positions in the frame of ``pose_est``).
       history: ring buffer of target estimates (world frame of the pose estimates).
       pose_est: (3,) the last tracker pose estimate [x, y, yaw].
-      frames: (S, S, C) uint8 the last frames of the policy image (``rspt_jax.sensing``:
+      frames: (S, S, C) uint8 the last frames of the policy image (``rspt_jax.sensing.sensing``:
         only for an image of several frames, else None; perception itself never reads it).
     """
 
@@ -77,7 +77,7 @@ class Percept:
       found: () bool target detected this step.
       pose_est: (3,) float32 the pose estimate used.
       image: (S, S, C) uint8 the policy image of the image-based methods (filled in by
-        ``rspt_jax.sensing.perceive``; None for every other method; ``TrackerObs.image``).
+        ``rspt_jax.sensing.sensing.perceive``; None for every other method; ``TrackerObs.image``).
     """
 
     local_map: jax.Array

@@ -37,7 +37,12 @@ from mujoco import mjx
 from rspt_jax.sim import scenes
 from rspt_jax.sim.actions import ACTION_TABLE, NUM_ACTIONS
 from rspt_jax.sim.camera import CameraConfig, intrinsics, ray_scene, render_depth
-from rspt_jax.sim.model import AGENT_RADIUS, apply_layout_mjx, build_model
+from rspt_jax.sim.model import (
+    AGENT_RADIUS,
+    apply_layout_mjx,
+    apply_layout_mujoco,
+    build_model,
+)
 
 TARGET_MODES = ("policy", "navigate", "random_walk")
 NAV_GOALS = ("uniform", "hide")
@@ -496,8 +501,6 @@ class TrackingEnv:
 def make_mujoco_reference(env: TrackingEnv, state: EnvState):
     """A ``mujoco.MjModel`` / ``MjData`` pair holding one (unbatched) env state, for
     reference computations with MuJoCo's C code (``mj_ray``, ``mj_step``)."""
-    from rspt_jax.sim.model import apply_layout_mujoco
-
     m = build_model(env.slots["box"], env.slots["cylinder"], env.cfg.max_geom_pairs,
                     env.cfg.control_dt / env.cfg.substeps, env.cfg.solver_iterations, env.cfg.ls_iterations)[0]
     apply_layout_mujoco(m, state.layout, env.index)

@@ -4,8 +4,8 @@ import functools
 
 import jax
 
-from rspt_jax.control import loop
 from rspt_jax.evaluate import evaluate as E
+from rspt_jax.rl import loop
 
 POLICY_CFG = E.tiny_config(episode_length=30)
 

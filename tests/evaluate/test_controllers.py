@@ -62,10 +62,10 @@ def test_no_noise_why_is_a_function_of_the_config():
     import dataclasses
 
     from rspt_jax.cli_style import UsageError
-    from rspt_jax.control import loop
     from rspt_jax.evaluate import eval_cli as EC
+    from rspt_jax.rl import config
 
-    cfg = loop.TrainConfig()
+    cfg = config.TrainConfig()
     policy = C.get("policy").no_noise_why
     assert policy(dataclasses.replace(cfg, method="e2e")) == (
         "reads only its policy image (rendered at the true pose), no pose estimate")

@@ -1,4 +1,4 @@
-"""``loop.default_config(camera)``: the default config with an N-pixel camera, the one place the
+"""``config.default_config(camera)``: the default config with an N-pixel camera, the one place the
 baselines' commands (``eval.py --camera``, ``scene_stats --camera``, viz's rollout GIF) make it.
 Nothing here compiles."""
 
@@ -6,15 +6,15 @@ import dataclasses
 
 import pytest
 
-from rspt_jax.control import loop
 from rspt_jax.evaluate import eval_cli, scene_stats, viz
 from rspt_jax.evaluate import evaluate as E
+from rspt_jax.rl import config
 
 
 def test_default_config_sets_only_the_camera_size():
-    base = loop.TrainConfig()
-    assert loop.default_config() == base and loop.default_config(None) == base
-    cfg = loop.default_config(camera=24)
+    base = config.TrainConfig()
+    assert config.default_config() == base and config.default_config(None) == base
+    cfg = config.default_config(camera=24)
     assert (cfg.env.camera.height, cfg.env.camera.width) == (24, 24)
     assert cfg.env.camera == dataclasses.replace(base.env.camera, height=24, width=24)
     assert dataclasses.replace(cfg, env=base.env) == base
@@ -27,9 +27,9 @@ class _Stop(Exception):
 
 @pytest.fixture
 def spy(monkeypatch):
-    """Records the ``camera`` of every ``loop.default_config`` call; evaluation stops at once."""
+    """Records the ``camera`` of every ``config.default_config`` call; evaluation stops at once."""
     calls = []
-    real = loop.default_config
+    real = config.default_config
 
     def recording(camera=None):
         calls.append(camera)
@@ -39,7 +39,7 @@ def spy(monkeypatch):
         calls.append(method.cfg.env.camera.height)
         raise _Stop
 
-    monkeypatch.setattr(loop, "default_config", recording)
+    monkeypatch.setattr(config, "default_config", recording)
     monkeypatch.setattr(E, "evaluate_family", stop)
     return calls
 

@@ -19,7 +19,7 @@ from eval_helpers import POLICY_CFG, tiny_runner  # noqa: E402
 def test_deploy_module_imports_no_mjx():
     code = ("import sys; import rspt_jax.evaluate.deploy; "
             "print(sorted(m for m in sys.modules if m == 'mujoco.mjx' or m.startswith('mujoco.mjx.') "
-            "or m == 'rspt_jax.sim.env' or m == 'rspt_jax.control.loop'))")
+            "or m == 'rspt_jax.sim.env' or m == 'rspt_jax.rl.loop'))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
                          env=dict(os.environ, JAX_PLATFORMS="cpu"))
     assert out.returncode == 0, out.stderr
@@ -52,7 +52,7 @@ def test_deployed_tracker_replays_the_simulator_actions():
 def test_from_checkpoint_of_an_export_acts_like_the_runner(tmp_path):
     """A policy export on disk gives the tracker the runner gives: same parameters, same
     actions and logits on the same frames."""
-    from rspt_jax.control import policy_export as pe
+    from rspt_jax.runs import policy_export as pe
     from rspt_jax.sim.camera import intrinsics
 
     runner = tiny_runner()

@@ -20,12 +20,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rspt_jax.control import checkpoint as ckpt
-from rspt_jax.control import runfiles
-from rspt_jax.control.config_codec import save_config
 from rspt_jax.evaluate import eval_cli as EC
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import metrics as M
+from rspt_jax.evaluate import viz
+from rspt_jax.runs import checkpoint as ckpt
+from rspt_jax.runs import runfiles
+from rspt_jax.runs.config_codec import save_config
 from rspt_jax.sim import actions, scenes
 from rspt_jax.sim.env import relative_polar
 
@@ -35,6 +36,7 @@ RULE_STEPS = 80
 RULE_CFG = E.tiny_config(camera=32, episode_length=RULE_STEPS)  # 16 px: a target 5 m away is 3 px
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_helpers import POLICY_CFG, tiny_runner  # noqa: E402
+
 SEED = E.family_index(FAMILY, [FAMILY])  # what evaluate(..., seed=0) uses for this family
 
 
@@ -84,16 +86,14 @@ def test_rule_table_shape_values_and_outputs(tmp_path, monkeypatch):
 
     import imageio.v2 as imageio
 
-    from rspt_jax.evaluate import viz
-
     written = []
     real_gif = viz.write_gif
     monkeypatch.setattr(viz, "write_gif", lambda out, times, *a, **k: (written.append(list(times)),
                                                                         real_gif(out, times, *a, **k))[1])
-    gif = E.render_gifs(res, str(tmp_path / "gifs"), "rule", stride=40)
+    gif = viz.render_gifs(res, str(tmp_path / "gifs"), "rule", stride=40)
     assert len(gif) == 1 and len(imageio.mimread(gif[0])) == 3  # steps 0, 40 and the last, 79
     assert written == [[0, 40, 79]]  # viz's frame loop writes it
-    png = E.plot_sr(table, str(tmp_path / "sr.png"))
+    png = viz.plot_sr(table, str(tmp_path / "sr.png"))
     assert os.path.getsize(png) > 0
 
 

@@ -12,9 +12,9 @@ import hashlib
 import jax
 import numpy as np
 
-from rspt_jax.control import loop
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import protocols
+from rspt_jax.rl import loop
 from rspt_jax.sim.env import TrackingEnv
 
 CFG = E.tiny_config(camera=32, episode_length=40)

@@ -139,7 +139,7 @@ def test_reset_where_with_lazily_cleared_grids_reads_as_zero_filled_ones():
     """sensing.reset_where over a batch where only some envs finished: lazily cleared grids
     (``init_memory(..., reuse=)``'s route: the same arrays, epoch moved on) read, env by env, as
     the zero-filled ones of a dense reset, and the unfinished envs keep their maps."""
-    from rspt_jax import sensing
+    from rspt_jax.sensing import sensing
 
     cfg = gm.GridMapConfig(world_cells=96)
     rng = np.random.default_rng(5)

@@ -1,0 +1,1 @@
+"""bench layer of the RSPT pipeline (see the package docstring): the benchmark, its roofline floors and profiles."""

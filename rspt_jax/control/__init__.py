@@ -1,1 +1,0 @@
-"""control stage of the RSPT pipeline (see the package docstring)."""

@@ -1,0 +1,618 @@
+"""The paper's experiments as one resumable driver: train every row's runs, evaluate every cell,
+write the tables with 95 % intervals.
+
+    python -m rspt_jax.evaluate.experiments paper --out runs/paper --budget 540     # one short GPU call
+    python -m rspt_jax.evaluate.experiments paper --out runs/paper --budget 540     # the next one goes on
+    python -m rspt_jax.evaluate.experiments status --out runs/paper                 # what is done, what is left
+    python -m rspt_jax.evaluate.experiments tables --out runs/paper                 # only (re)write the tables
+
+What runs (``ROWS``): the paper's Table 1 (methods on the six unseen families), Table 2
+(ablations VisT, VisT+RS, VisT+PT, RSPT(KF), RSPT), Table 3 (grounded inputs) and Table 4
+(noise). A row is a trained run (``RUNS``: ``train.py`` flags, trained once with
+``--num-seeds`` seeds and shared by every row that evaluates it) or a baseline, plus evaluation
+switches (noise). Rows whose method does not exist yet are listed with the reason
+(``Row.missing``) and skipped, so the tables say what is absent instead of leaving it out.
+
+Each call does as much as ``--budget`` seconds allow, in order, and stops cleanly:
+
+1. **train**: ``python train.py <flags> --num-seeds S --name <run> --runs-dir OUT/runs`` for a
+   run not started, ``python train.py --resume OUT/runs/<run>`` for one that has a checkpoint
+   and is not finished (a run is finished when every seed folder holds ``last_metrics.json``).
+   At the budget's end train.py gets SIGINT, saves a checkpoint and exits; the next call resumes.
+2. **cells**: one process per (row, family) (``--jobs`` at a time, so that their compiles run in
+   parallel), ``python -m rspt_jax.evaluate.experiments cell ...``: every seed of the row's run (or the
+   baseline once) on the same ``--episodes`` episodes of the family (seed = the family's index
+   in ``evaluate.FAMILY_ORDER``, as ``eval.py``'s default table), per-episode AR / EL / success to
+   ``OUT/cells/<row>/<family>.json``. A cell whose file exists is skipped.
+3. **tables**: ``OUT/paper_tables.json`` (table -> row -> family -> AR/EL/SR means, 95 %
+   intervals, seeds, episodes, protocol, code version), ``paper_tables.md`` and
+   ``paper_tables_sr.png`` (SR with intervals); written after every call, finished or not.
+
+Intervals: a two-level bootstrap (resample the seeds, then the episodes within each drawn seed;
+2,000 draws, percentile interval), i.e. the spread a new set of seeds *and* episodes would show.
+Baselines are deterministic and have one "seed".
+
+Protocol: ``--protocol`` (``rspt_jax.evaluate.protocols``; default ``open_v1``: the scripted
+navigating target, a perfect detector, the families of ``scenes/families``; ``cluttered_v2``:
+the denser family files, a target that hides behind obstacles, a DiMP-like detector) is written
+into every cell, and the tables refuse to mix cells of different protocols. One experiment
+folder holds one protocol.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Annotated, Union
+
+import numpy as np
+import tyro
+
+from rspt_jax import __version__, enable_compilation_cache
+from rspt_jax.cli_style import UsageError, check_choices, parse
+from rspt_jax.evaluate import evaluate as E
+from rspt_jax.evaluate import protocols
+from rspt_jax.evaluate.evaluate import family_label
+from rspt_jax.runs import checkpoint as ckpt
+from rspt_jax.runs import seeds
+from rspt_jax.sim import scenes
+
+#: the default evaluation protocol of the cells (see the module docstring)
+PROTOCOL = "open_v1"
+TABLES = {"table1": "Table 1: methods on the unseen families",
+          "table2": "Table 2: ablations",
+          "table3": "Table 3: grounded inputs",
+          "table4": "Table 4: noise"}
+BOOT_DRAWS = 2000
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One row of one of the paper's tables.
+
+    Attributes:
+      table: key of :data:`TABLES`.
+      label: the row's name in the table (the paper's where it has one).
+      run: key of :data:`RUNS` (a trained row) or None.
+      baseline: "rule" | "planner" (an untrained row) or None.
+      depth_noise / pose_noise: evaluation noise switches (Table 4).
+      missing: why the row cannot run yet ("" = it can).
+    """
+
+    table: str
+    label: str
+    run: str | None = None
+    baseline: str | None = None
+    depth_noise: bool = False
+    pose_noise: bool = False
+    missing: str = ""
+
+    @property
+    def key(self) -> str:
+        """File-system name of the row (unique over :data:`ROWS`)."""
+        return "".join(c if c.isalnum() or c in "-_" else "_" for c in f"{self.table}_{self.label}")
+
+    @property
+    def evaluates(self) -> str:
+        """What the row's cells evaluate (run or baseline, noise switches): rows that agree here
+        (RSPT in Tables 1, 2 and 4) share their cells, evaluated once."""
+        return f"{self.run or self.baseline}" + "_depth" * self.depth_noise + "_pose" * self.pose_noise
+
+
+#: trained runs: train.py flags (besides --num-seeds / --name / --runs-dir and the scale flags)
+RUNS: dict[str, tuple[str, ...]] = {
+    "vist": ("--method", "vist"),
+    "vist_rs": ("--method", "vist_rs"),
+    "vist_pt": ("--method", "vist_pt"),
+    "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
+    "rspt": ("--method", "rspt"),
+    "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
+    "seg_vt": ("--method", "seg_vt"),
+    "e2e": ("--method", "e2e"),
+    "object_mask": ("--method", "object_mask"),
+    "target_mask": ("--method", "target_mask"),
+}
+
+ROWS: tuple[Row, ...] = (
+    Row("table1", "VT+Rule", baseline="rule"),
+    Row("table1", "VT+Planner", baseline="planner"),
+    Row("table1", "Seg+VT+RL", run="seg_vt"),
+    Row("table1", "AD-VAT+ / TS (end-to-end)", run="e2e"),
+    Row("table1", "VT+RL (VisT)", run="vist"),
+    Row("table1", "RSPT", run="rspt"),
+    Row("table2", "VisT", run="vist"),
+    Row("table2", "VisT+RS", run="vist_rs"),
+    Row("table2", "VisT+PT", run="vist_pt"),
+    Row("table2", "RSPT(KF)", run="rspt_kf"),
+    Row("table2", "RSPT", run="rspt"),
+    Row("table3", "Object Mask", run="object_mask"),
+    Row("table3", "Target Mask", run="target_mask"),
+    # the true relative position while the target is visible (--gt-occlusion: hidden, not found)
+    Row("table3", "RSPT with GT", run="rspt_gt"),
+    Row("table4", "RSPT (clean)", run="rspt"),
+    Row("table4", "RSPT (depth noise)", run="rspt", depth_noise=True),
+    Row("table4", "RSPT (pose noise)", run="rspt", pose_noise=True),
+    Row("table4", "RSPT (depth + pose noise)", run="rspt", depth_noise=True, pose_noise=True),
+)
+
+
+# ----------------------------------------------------------------------------- statistics
+def bootstrap_interval(per_seed: Sequence[Sequence[float]], draws: int = BOOT_DRAWS, level: float = 0.95,
+                       seed: int = 0) -> tuple[float, float, float]:
+    """``(mean, low, high)`` of the mean over seeds of each seed's episode mean, with a two-level
+    percentile bootstrap interval (seeds resampled, then episodes within each drawn seed).
+
+    ``per_seed``: one sequence of per-episode values per seed (lengths may differ)."""
+    groups = [np.asarray(g, np.float64) for g in per_seed if len(g)]
+    if not groups:
+        raise ValueError("bootstrap_interval needs at least one non-empty seed")
+    mean = float(np.mean([g.mean() for g in groups]))
+    rng = np.random.default_rng(seed)
+    s = len(groups)
+    if len({len(g) for g in groups}) == 1:  # the usual case, vectorised: (draws, seeds, episodes)
+        n = len(groups[0])
+        data = np.stack(groups)
+        picks = rng.integers(0, s, (draws, s))
+        eps = rng.integers(0, n, (draws, s, n))
+        stats = data[picks[..., None], eps].mean(axis=(1, 2))
+    else:
+        stats = np.empty(draws)
+        for b in range(draws):
+            picks = rng.integers(0, s, s)
+            stats[b] = np.mean([groups[i][rng.integers(0, len(groups[i]), len(groups[i]))].mean() for i in picks])
+    lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
+    return mean, float(lo), float(hi)
+
+
+# ----------------------------------------------------------------------------- state on disk
+def run_dir(out: str, run: str) -> str:
+    return os.path.join(out, "runs", run)
+
+
+def cell_path(out: str, row: Row, family: str) -> str:
+    return os.path.join(out, "cells", row.evaluates, f"{family_label(family)}.json")
+
+
+def run_state(out: str, run: str) -> str:
+    """"new" (no folder), "fresh" (a folder without a checkpoint: an interrupted start),
+    "partial" (checkpointed, not finished) or "done" (every seed has ``last_metrics.json``)."""
+    d = run_dir(out, run)
+    if not os.path.isdir(d):
+        return "new"
+    if ckpt.latest_step(d) is None:
+        return "fresh"
+    cfg = ckpt.load_config(d)
+    done = all(os.path.exists(os.path.join(f, "last_metrics.json")) for f in seeds.seed_folders(d, cfg))
+    return "done" if done else "partial"
+
+
+def code_version() -> str:
+    """The checkout's commit (``git describe``), or the package version outside a checkout."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        return subprocess.run(["git", "-C", here, "describe", "--always", "--dirty"], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return f"rspt_jax {__version__}"
+
+
+# ----------------------------------------------------------------------------- one cell
+def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length: int | None = None,
+                  protocol: str = PROTOCOL) -> dict:
+    """Evaluates one (row, family) cell in this process under ``protocol`` and writes its JSON
+    (returned)."""
+    if row.missing:
+        raise ValueError(f"row {row.label!r} cannot run: {row.missing}")
+    seed_index = E.family_index(family, [family])
+    if row.baseline:
+        methods = [("baseline", E.baseline(row.baseline))]
+    else:
+        d = run_dir(out, row.run)
+        folders = seeds.seed_folders(d, ckpt.load_config(d))
+        methods = [(os.path.relpath(f, d), E.load_trained(f)) for f in folders]
+    cell = {"row": row.label, "table": row.table, "run": row.run, "baseline": row.baseline, "family": family,
+            "protocol": protocol, "episodes": episodes, "episode_length": episode_length, "eval_seed": seed_index,
+            "depth_noise": row.depth_noise, "pose_noise": row.pose_noise, "code": code_version(), "seeds": {}}
+    for name, m in methods:
+        res = E.evaluate_family(m, protocols.family_path(protocol, family), episodes, seed_index,
+                                depth_noise=row.depth_noise,
+                                pose_noise=row.pose_noise, episode_length=episode_length)
+        cell["seeds"][name] = {"ar": np.asarray(res.stats.reward, np.float64).tolist(),
+                               "el": np.asarray(res.stats.length, np.float64).tolist(),
+                               "sr": np.asarray(res.stats.success, np.float64).tolist()}
+    path = cell_path(out, row, family)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(cell, f)
+    os.replace(tmp, path)  # a cell file is whole or absent
+    return cell
+
+
+# ----------------------------------------------------------------------------- tables
+def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protocol: str = PROTOCOL) -> dict:
+    """Reads every cell under ``out`` and writes ``paper_tables.{json,md}`` and the SR chart.
+    Missing cells are reported as such (``null``)."""
+    result: dict = {"protocol": protocol, "families": list(families), "tables": {}}
+    versions = set()
+    for row in rows:
+        t = result["tables"].setdefault(row.table, {"title": TABLES[row.table], "rows": {}})
+        entry: dict = {"run": row.run, "baseline": row.baseline, "depth_noise": row.depth_noise,
+                       "pose_noise": row.pose_noise, "missing": row.missing or None, "families": {}}
+        pooled: dict[str, dict[str, list]] = {}
+        for fam in families:
+            p = cell_path(out, row, fam)
+            if row.missing or not os.path.exists(p):
+                entry["families"][fam] = None
+                continue
+            with open(p) as f:
+                cell = json.load(f)
+            if cell["protocol"] != protocol:
+                raise ValueError(f"{p} was evaluated under protocol {cell['protocol']!r}, not {protocol!r}: "
+                                 "pass --protocol " + cell["protocol"] + " or use another --out folder")
+            versions.add(cell["code"])
+            entry["families"][fam] = _summary(cell["seeds"], cell["episodes"])
+            for s, v in cell["seeds"].items():
+                for k in ("ar", "el", "sr"):
+                    pooled.setdefault(s, {}).setdefault(k, []).extend(v[k])
+        complete = all(entry["families"][f] is not None for f in families)
+        entry["mean"] = _summary(pooled, None) if pooled and complete else None
+        t["rows"][row.label] = entry
+    result["code"] = sorted(versions)
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "paper_tables.json"), "w") as f:
+        json.dump(result, f, indent=1)
+    with open(os.path.join(out, "paper_tables.md"), "w") as f:
+        f.write(markdown(result))
+    _plot(result, os.path.join(out, "paper_tables_sr.png"))
+    return result
+
+
+def _summary(seeds_: dict, episodes: int | None) -> dict:
+    out = {"seeds": len(seeds_), "episodes": episodes if episodes is not None else
+           int(np.mean([len(v["sr"]) for v in seeds_.values()]))}
+    for k in ("ar", "el", "sr"):
+        mean, lo, hi = bootstrap_interval([v[k] for v in seeds_.values()])
+        out[k] = mean
+        out[f"{k}_ci95"] = [lo, hi]
+    return out
+
+
+def markdown(result: dict) -> str:
+    """The tables as Markdown: cells ``AR/EL/SR [SR low-high]``; '–' where not evaluated."""
+    fams = result["families"]
+    lines = [(f"Protocol `{result['protocol']}`; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
+              "[95 % interval of SR]; seeds x episodes per family in the last column."), ""]
+    for t in result["tables"].values():
+        lines += [f"### {t['title']}", "", "| Method | " + " | ".join(fams) + " | Mean | seeds x episodes |",
+                  "| --- | " + " | ".join("---" for _ in fams) + " | --- | --- |"]
+        for label, e in t["rows"].items():
+            if e["missing"]:
+                lines.append(f"| {label} | " + " | ".join("–" for _ in fams) + f" | – | {e['missing']} |")
+                continue
+            cells = [_cell(e["families"][f]) for f in fams] + [_cell(e["mean"])]
+            any_ = next((e["families"][f] for f in fams if e["families"][f]), None)
+            size = f"{any_['seeds']} x {any_['episodes']}" if any_ else "–"
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {size} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _cell(s: dict | None) -> str:
+    if s is None:
+        return "–"
+    return f"{s['ar']:.0f}/{s['el']:.0f}/{s['sr']:.2f} [{s['sr_ci95'][0]:.2f}-{s['sr_ci95'][1]:.2f}]"
+
+
+def _plot(result: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tabs = list(result["tables"].items())
+    fig, axes = plt.subplots(len(tabs), 1, figsize=(9, 2.6 * len(tabs)), squeeze=False)
+    for ax, (key, t) in zip(axes[:, 0], tabs):
+        labels, sr, err = [], [], []
+        for label, e in t["rows"].items():
+            m = e["mean"]
+            labels.append(label if len(label) < 28 else label[:26] + "..")
+            sr.append(m["sr"] if m else 0.0)
+            err.append([m["sr"] - m["sr_ci95"][0], m["sr_ci95"][1] - m["sr"]] if m else [0.0, 0.0])
+        ax.bar(range(len(sr)), sr, yerr=np.asarray(err).T if err else None, capsize=3, color="tab:blue")
+        ax.set_xticks(range(len(sr)), labels, rotation=20, ha="right", fontsize=7)
+        ax.set_ylim(0, 1.05)
+        ax.set_ylabel("mean SR")
+        ax.set_title(t["title"], fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- the driver
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """What one ``paper`` call does (the scale of the runs and of the evaluation)."""
+
+    out: str
+    seeds: int = 3
+    episodes: int = 50
+    families: tuple[str, ...] = ()
+    num_envs: int = 2048
+    total_env_steps: int = 24_000_000
+    train_extra: tuple[str, ...] = ()
+    episode_length: int | None = None
+    budget_s: float = 540.0
+    jobs: int = 6
+    tables: tuple[str, ...] = tuple(TABLES)
+    protocol: str = PROTOCOL
+
+    def rows(self) -> list[Row]:
+        return [r for r in ROWS if r.table in self.tables]
+
+    def runs(self) -> list[str]:
+        return list(dict.fromkeys(r.run for r in self.rows() if r.run and not r.missing))
+
+
+Runner = Callable[[list, float], int]
+
+
+def _run_process(cmd: list, timeout_s: float) -> int:
+    """Runs ``cmd``; at ``timeout_s`` sends SIGINT (train.py saves and exits), then SIGKILL 120 s
+    later. Returns the exit code (130 = interrupted by us)."""
+    p = subprocess.Popen(cmd)
+    try:
+        return p.wait(timeout=max(timeout_s, 1.0))
+    except subprocess.TimeoutExpired:
+        p.send_signal(signal.SIGINT)
+        try:
+            p.wait(timeout=120)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+        return 130
+
+
+def train_command(plan: Plan, run: str, state: str) -> list:
+    """The train.py command line that starts or continues ``run`` (train.py's command from the
+    package, ``python -m rspt_jax.runs.train_cli``, so an installed wheel drives it too)."""
+    base = [sys.executable, "-m", "rspt_jax.runs.train_cli"]
+    common = ["--no-progress", "--log-every", "10"]
+    if state == "partial":
+        return base + ["--resume", run_dir(plan.out, run)] + common
+    return base + list(RUNS[run]) + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
+                                     "--total-env-steps", str(plan.total_env_steps), "--name", run,
+                                     "--runs-dir", os.path.join(plan.out, "runs")] + list(plan.train_extra) + common
+
+
+def cell_command(plan: Plan, row: Row, family: str) -> list:
+    cmd = [sys.executable, "-m", "rspt_jax.evaluate.experiments", "cell", "--out", plan.out, "--row", row.key,
+           "--family", family, "--episodes", str(plan.episodes), "--protocol", plan.protocol]
+    return cmd + (["--episode-length", str(plan.episode_length)] if plan.episode_length else [])
+
+
+def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None = None,
+          clock: Callable[[], float] = time.monotonic, log=print) -> dict:
+    """One ``paper`` call: train, then evaluate the cells whose runs are done, then the tables.
+    Returns ``{"trained": [...], "cells": [...], "left": [...]}``."""
+    import shutil
+
+    t0 = clock()
+
+    def left() -> float:
+        return plan.budget_s - (clock() - t0)
+
+    report: dict = {"trained": [], "cells": [], "left": []}
+    for run in plan.runs():
+        state = run_state(plan.out, run)
+        if state == "done":
+            continue
+        if left() < 60:
+            report["left"].append(f"train {run}")
+            continue
+        if state == "fresh":  # interrupted before its first checkpoint: nothing to keep
+            shutil.rmtree(run_dir(plan.out, run))
+        log(f"[experiments] train {run} ({state}), {left():.0f} s left")
+        rc = run_cmd(train_command(plan, run, "partial" if state == "partial" else "new"), left())
+        report["trained"].append((run, rc))
+        if run_state(plan.out, run) != "done":
+            report["left"].append(f"train {run}")
+    todo, seen = [], set()
+    for r in plan.rows():
+        for f in plan.families:
+            if r.missing or (r.evaluates, f) in seen or os.path.exists(cell_path(plan.out, r, f)):
+                continue
+            seen.add((r.evaluates, f))
+            if r.baseline or run_state(plan.out, r.run) == "done":
+                todo.append((r, f))
+            else:
+                report["left"].append(f"cell {r.evaluates}/{f}")
+    if todo and left() >= 60:
+        log(f"[experiments] {len(todo)} cells, {plan.jobs} at a time, {left():.0f} s left")
+        (run_cells or _run_cells)(plan, todo, left(), run_cmd)
+    for r, f in todo:
+        (report["cells"] if os.path.exists(cell_path(plan.out, r, f)) else report["left"]).append(f"{r.evaluates}/{f}")
+    tables(plan.out, plan.families, plan.rows(), plan.protocol)
+    return report
+
+
+def _run_cells(plan: Plan, todo: list, budget_s: float, run_cmd: Runner) -> None:
+    """The cells as parallel processes, ``plan.jobs`` at a time, until ``budget_s``."""
+    t0 = time.monotonic()
+    pending = list(todo)
+    active: list = []
+    while pending or active:
+        while pending and len(active) < plan.jobs and time.monotonic() - t0 < budget_s - 30:
+            r, f = pending.pop(0)
+            env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
+            active.append(subprocess.Popen(cell_command(plan, r, f), env=env))
+        if time.monotonic() - t0 >= budget_s - 30:  # no new cell starts in the last 30 s
+            pending = []
+        for p in list(active):
+            if p.poll() is not None:
+                active.remove(p)
+            elif time.monotonic() - t0 > budget_s:
+                p.kill()
+                p.wait()
+                active.remove(p)
+        time.sleep(0.5)
+
+
+def status(out: str, families: Sequence[str]) -> list[str]:
+    """One line per run and per row: what is done and what is left."""
+    lines = [f"run {run}: {run_state(out, run)}" for run in RUNS]
+    for r in ROWS:
+        if r.missing:
+            lines.append(f"{r.table} {r.label}: missing ({r.missing})")
+            continue
+        n = sum(os.path.exists(cell_path(out, r, f)) for f in families)
+        lines.append(f"{r.table} {r.label}: {n}/{len(families)} cells")
+    return lines
+
+
+def _row_by_key(key: str) -> Row:
+    for r in ROWS:
+        if r.key == key:
+            return r
+    raise SystemExit(f"experiments: error: unknown row {key!r}; rows: {', '.join(r.key for r in ROWS)}")
+
+
+def _unseen_families() -> tuple[str, ...]:
+    return tuple(scenes.UNSEEN_FAMILIES)
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class CommonArgs:
+    """Options every subcommand takes.
+
+    Attributes:
+      out: experiment folder (runs/, cells/, paper_tables.*).
+      families: families of the tables (default: the six unseen).
+      episodes: episodes per family and seed.
+      episode_length: override the episode length (tests).
+      protocol: evaluation protocol (rspt_jax.evaluate.protocols); one per --out folder.
+    """
+
+    out: Annotated[str, tyro.conf.arg(metavar="DIR")]
+    families: tuple[str, ...] = dataclasses.field(default_factory=_unseen_families)
+    episodes: int = Plan.episodes
+    episode_length: Annotated[int | None, tyro.conf.arg(metavar="STEPS")] = Plan.episode_length
+    protocol: str = PROTOCOL
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class PaperArgs(CommonArgs):
+    """Train and evaluate what the budget allows, then write the tables.
+
+    Attributes:
+      seeds: training seeds per trained row.
+      num_envs: envs per seed.
+      total_env_steps: env steps per seed.
+      budget: seconds this call may take.
+      jobs: evaluation processes at a time.
+      tables: the tables to fill (table1 ... table4).
+      train_extra: further train.py flags for every run (last on the line: everything after it).
+    """
+
+    seeds: int = Plan.seeds  # the defaults are Plan's (one place)
+    num_envs: int = Plan.num_envs
+    total_env_steps: int = Plan.total_env_steps
+    budget: float = Plan.budget_s
+    jobs: int = Plan.jobs
+    tables: tuple[str, ...] = Plan.tables
+    train_extra: Annotated[tuple[str, ...], tyro.conf.arg(metavar="FLAG ...")] = ()
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class StatusArgs(CommonArgs):
+    """What is done and what is left."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class TablesArgs(CommonArgs):
+    """Write the tables from the cells."""
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class CellArgs(CommonArgs):
+    """Evaluate one (row, family) cell (the paper command runs these).
+
+    Attributes:
+      row: row key (see `status`).
+      family: the family of the cell.
+    """
+
+    row: str
+    family: str
+
+
+#: the command line: one subcommand each
+Command = Union[Annotated[PaperArgs, tyro.conf.subcommand("paper")],
+                Annotated[StatusArgs, tyro.conf.subcommand("status")],
+                Annotated[TablesArgs, tyro.conf.subcommand("tables")],
+                Annotated[CellArgs, tyro.conf.subcommand("cell")]]
+
+
+PROG = "python -m rspt_jax.evaluate.experiments"
+
+
+def parse_args(argv: Sequence[str] | None = None):
+    """The command line as a :data:`Command` (:class:`PaperArgs`, :class:`StatusArgs`, :class:`TablesArgs`, :class:`CellArgs`);
+    UsageError (one line) for a bad one. ``--train-extra`` takes the rest of the line as it is."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra: list[str] = []
+    if "--train-extra" in argv:
+        i = argv.index("--train-extra")
+        argv, extra = argv[:i], argv[i + 1:]
+    ns = parse(Command, argv, PROG, __doc__.split("\n\n")[0])
+    if extra:
+        if not hasattr(ns, "train_extra"):
+            raise UsageError("--train-extra belongs to the paper subcommand")
+        ns = dataclasses.replace(ns, train_extra=tuple(extra))
+    check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
+    check_choices("--tables", getattr(ns, "tables", ()), TABLES)
+    return ns
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        ns = parse_args(argv)
+    except UsageError as e:
+        print(f"experiments: error: {e}", file=sys.stderr)
+        return 2
+    cmd = type(ns).__name__.removesuffix("Args").lower()
+    if ns.episodes < 1:
+        print("experiments: error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    if cmd == "cell":
+        enable_compilation_cache()
+        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, ns.episodes, ns.episode_length, ns.protocol)
+        return 0
+    if cmd == "status":
+        print("\n".join(status(ns.out, ns.families)))
+        return 0
+    if cmd == "tables":
+        print(markdown(tables(ns.out, ns.families, protocol=ns.protocol)))
+        return 0
+    if ns.seeds < 1 or ns.num_envs < 1 or ns.total_env_steps < 1 or ns.jobs < 1 or ns.budget <= 0:
+        print("experiments: error: --seeds, --num-envs, --total-env-steps, --jobs and --budget must be positive",
+              file=sys.stderr)
+        return 2
+    plan = Plan(out=ns.out, seeds=ns.seeds, episodes=ns.episodes, families=tuple(ns.families), num_envs=ns.num_envs,
+                total_env_steps=ns.total_env_steps, train_extra=tuple(ns.train_extra),
+                episode_length=ns.episode_length, budget_s=ns.budget, jobs=ns.jobs, tables=tuple(ns.tables),
+                protocol=ns.protocol)
+    report = drive(plan)
+    print(f"[experiments] trained {report['trained']}; {len(report['cells'])} cells written; "
+          f"{len(report['left'])} steps left" + (" (call again to go on)" if report["left"] else " (all done)"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,178 @@
+"""What defines a training run: :class:`TrainConfig` (saved beside every checkpoint), the method
+names, the default config and its validation.
+
+Training (:mod:`rspt_jax.rl.loop`), the run folders (:mod:`rspt_jax.runs`) and evaluation
+(:mod:`rspt_jax.evaluate`) import this module; it imports no training program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.predict import PredictorConfig
+from rspt_jax.rl import ppo
+from rspt_jax.rl.networks import TargetNetConfig, TrackerNetConfig
+from rspt_jax.sensing import sensing
+from rspt_jax.sim.env import EnvConfig
+
+METHODS = ("vist", "vist_rs", "vist_pt", "rspt", "seg_vt", "e2e", "object_mask", "target_mask")
+#: the image-based methods: the kind of policy image each one sees (``sensing.ImageConfig``)
+IMAGE_METHODS = {"seg_vt": "seg", "e2e": "depth_target", "object_mask": "object_mask",
+                 "target_mask": "target_mask"}
+#: the methods whose tracker does not read Vis_t (image only)
+NO_VIS_METHODS = ("e2e", "object_mask", "target_mask")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run (saved beside every checkpoint).
+
+    Attributes:
+      env: environment (scene family, physics, camera, rewards, scripted target).
+      perception: localisation, grid map, noise switches.
+      predictor: trajectory predictor (kind, sizes, optimiser).
+      tracker_ppo / target_ppo: PPO constants of each agent.
+      tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are derived
+        from ``method`` in ``__post_init__``, not flags).
+      method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations), or a comparison method on a
+        policy image (``TrackerObs.image``): "seg_vt" (Seg+VT+RL: semantic segmentation + Vis_t),
+        "e2e" (the end-to-end baseline in the spirit of AD-VAT+ / TS: a CNN-LSTM over the last
+        ``image_frames`` depth + target-mask images, no Vis_t, map or predictor), "object_mask" /
+        "target_mask" (paper Table 3: depth + instance labels of all objects / the target mask, no
+        Vis_t). The derived switches are the properties below (``use_map``, ``use_pred``,
+        ``use_vis``, ``image``).
+      gt_target: tracker sees the ground-truth target position ("RSPT with GT").
+      gt_occlusion: with ``gt_target``, the true position only while the target is visible (at
+        least one of its pixels in the hit-id image); hidden behind an obstacle it is not found,
+        as a perfect detector would miss it (the paper's RSPT with GT respects occlusion). Off:
+        found whenever the target is inside the camera fan, even behind a wall.
+      adversarial: train the target by PPO (asymmetric dueling); False = scripted target.
+      num_envs: parallel environments (2048 default scale).
+      rollout_steps: control steps per env per update (T).
+      total_env_steps: stop after this many env steps (num_envs x T x updates).
+      predictor_batch: windows per predictor update (random subset of the rollout's T x N).
+      seed: PRNG seed.
+      image_size: side S of the image methods' policy image (the camera's sides must be multiples of
+        it; default 32: the 64 x 64 depth render in 2 x 2 blocks).
+      image_frames: frames the end-to-end baseline ("e2e") stacks for its LSTM (default 4 = 0.4 s;
+        the other image methods see one frame).
+      num_seeds: independent seeds trained side by side in one program (seeds seed,
+        seed + 1, ...; see rspt_jax/runs/seeds.py); 1 = a plain single-seed run.
+    """
+
+    env: EnvConfig = EnvConfig(target_mode="policy")
+    perception: perception.PerceptionConfig = perception.PerceptionConfig()
+    predictor: PredictorConfig = PredictorConfig()
+    tracker_ppo: ppo.PPOConfig = ppo.PPOConfig()
+    target_ppo: ppo.PPOConfig = ppo.PPOConfig()
+    tracker_net: TrackerNetConfig = TrackerNetConfig()
+    target_net: TargetNetConfig = TargetNetConfig()
+    method: str = "rspt"
+    gt_target: bool = False
+    gt_occlusion: bool = False
+    adversarial: bool = True
+    num_envs: int = 2048
+    rollout_steps: int = 32
+    total_env_steps: int = 50_000_000
+    predictor_batch: int = 4096
+    seed: int = 0
+    num_seeds: int = 1
+    image_size: int = 32
+    image_frames: int = 4
+
+    def __post_init__(self):
+        # the tracker's inputs follow the method (a saved or passed tracker_net.use_map is overridden)
+        image = self.image
+        derived = {"use_map": self.use_map, "use_pred": self.use_pred, "use_vis": self.use_vis,
+                   "image_kind": image.kind if image else "", "image_frames": image.frames if image else 1}
+        if any(getattr(self.tracker_net, k) != v for k, v in derived.items()):
+            object.__setattr__(self, "tracker_net", dataclasses.replace(self.tracker_net, **derived))
+
+    @property
+    def use_vis(self) -> bool:
+        return self.method not in NO_VIS_METHODS
+
+    @property
+    def image(self) -> sensing.ImageConfig | None:
+        """The policy image of an image method (None for the others)."""
+        if self.method not in IMAGE_METHODS:
+            return None
+        return sensing.ImageConfig(kind=IMAGE_METHODS[self.method], size=self.image_size,
+                                   frames=self.image_frames if self.method == "e2e" else 1)
+
+    @property
+    def use_map(self) -> bool:
+        return self.method in ("vist_rs", "rspt")
+
+    @property
+    def use_pred(self) -> bool:
+        return self.method in ("vist_pt", "rspt")
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.rollout_steps
+
+    @property
+    def num_updates(self) -> int:
+        return max(self.total_env_steps // self.steps_per_update, 1)
+
+
+def default_config(camera: int | None = None) -> TrainConfig:
+    """The default :class:`TrainConfig`; with ``camera``, its camera renders ``camera`` x ``camera``
+    pixels (the camera's other fields as they are). The baselines' config of ``eval.py --camera``,
+    ``scene_stats --camera`` and viz's rollout GIF."""
+    cfg = TrainConfig()
+    if camera is None:
+        return cfg
+    cam = dataclasses.replace(cfg.env.camera, height=camera, width=camera)
+    return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, camera=cam))
+
+
+def learn_shards(cfg: TrainConfig, num_devices: int) -> int:
+    """The ``shards`` of :func:`make_train_parts` for a run over ``num_devices`` devices: one
+    block of envs per device when the env batch is sharded over them (one seed, N divisible by
+    the count), else 1."""
+    return num_devices if num_devices > 1 and cfg.num_seeds == 1 and cfg.num_envs % num_devices == 0 else 1
+
+
+def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
+    """Raises ValueError with a message that says what to change (before any compile)."""
+    if cfg.method not in METHODS:
+        raise ValueError(f"--method must be one of {METHODS}, got {cfg.method!r}")
+    if cfg.adversarial and cfg.env.target_mode != "policy":
+        raise ValueError("adversarial training needs env.target_mode='policy'; pass --no-adversarial "
+                         "to train against a scripted target")
+    if not cfg.adversarial and cfg.env.target_mode == "policy":
+        raise ValueError("without --adversarial the target must be scripted: set --env.target-mode "
+                         "navigate or random_walk")
+    if cfg.num_envs < 1 or cfg.rollout_steps < 1:
+        raise ValueError("--num-envs and --rollout-steps must be positive")
+    cam = cfg.env.camera
+    if cfg.method in IMAGE_METHODS and (cam.height % cfg.image_size or cam.width % cfg.image_size):
+        raise ValueError(f"--image-size {cfg.image_size} must divide the camera's {cam.height} x {cam.width} "
+                         "(--env.camera.height / --env.camera.width)")
+    if cfg.num_seeds < 1:
+        raise ValueError(f"--num-seeds must be >= 1, got {cfg.num_seeds}")
+    if cfg.gt_occlusion and not cfg.gt_target:
+        raise ValueError("--gt-occlusion applies to the ground-truth target: add --gt-target, or drop --gt-occlusion")
+    if cfg.num_seeds > 1 and num_devices > 1:
+        raise ValueError(f"--num-seeds {cfg.num_seeds} runs on one device, not sharded over {num_devices}: "
+                         "make one device visible (e.g. CUDA_VISIBLE_DEVICES=0), or train one seed per run")
+    if cfg.num_envs % num_devices:
+        raise ValueError(f"--num-envs {cfg.num_envs} is not divisible by the {num_devices} devices: "
+                         f"use a multiple of {num_devices}")
+    blocks = learn_shards(cfg, num_devices)
+    share = cfg.steps_per_update // blocks  # what each learning block shuffles (ppo.ppo_update's shards)
+    what = (f"num_envs x rollout_steps = {share}" if blocks == 1 else
+            f"the {blocks} devices' share of num_envs x rollout_steps, {share},")
+    for name, p in (("tracker", cfg.tracker_ppo), ("target", cfg.target_ppo)):
+        if share % p.num_minibatches:
+            raise ValueError(f"{what} is not divisible by --{name}-ppo.num-minibatches {p.num_minibatches}")
+    if cfg.predictor.kind != "kf" and cfg.use_pred and cfg.predictor_batch % blocks:
+        raise ValueError(f"--predictor-batch {cfg.predictor_batch} does not split over the {blocks} devices: "
+                         f"use a multiple of {blocks}")
+    if cfg.predictor_batch > cfg.steps_per_update:
+        raise ValueError(f"--predictor-batch {cfg.predictor_batch} exceeds the {cfg.steps_per_update} "
+                         "windows of one rollout: lower it")
+

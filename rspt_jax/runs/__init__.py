@@ -1,0 +1,1 @@
+"""runs layer of the RSPT pipeline (see the package docstring): run folders, checkpoints, exports, seeds and the train command."""

@@ -1,0 +1,416 @@
+"""Checkpoints of a training run (orbax): the RunnerState pytree, the config and the update count.
+
+The config's json form is :mod:`rspt_jax.runs.config_codec`, the policy export
+:mod:`rspt_jax.runs.policy_export`, the file names :mod:`rspt_jax.runs.runfiles`, its command
+line :mod:`rspt_jax.runs.export`.
+
+Layout of a run directory::
+
+    runs/<name>/config.json          resolved TrainConfig (dataclasses.asdict), written at a fresh
+                                     start and with every save (that of the latest checkpoint)
+    runs/<name>/checkpoints/<step>/  one orbax checkpoint per saved update (last 3 kept):
+        state/   the RunnerState arrays (StandardSave)
+        config/  the TrainConfig as json (so a checkpoint alone rebuilds the run)
+        meta/    {"update": int, "env_steps": float}
+    runs/<name>/policy/              the trained networks alone, rewritten at every save (MBs, not
+        config.json                  the GBs of the runner's world grids): what eval.py and the
+        params.msgpack               deployment API need, and what comes back from a remote GPU
+        meta.json                    (see ``policy_export``)
+
+A run of several seeds (``--num-seeds S``, rspt_jax/runs/seeds.py) keeps all seeds in each
+checkpoint (every state leaf with a leading seed axis) and writes one single-seed export per
+seed, ``runs/<name>/seed<s>/policy/`` (``s`` = the seed's value, its config's ``seed``) instead
+of ``runs/<name>/policy/`` (see ``policy_export.export_policies``).
+
+:func:`restore` rebuilds the config from the checkpoint and restores into an abstract template
+(``jax.eval_shape`` of ``init``, nothing is computed), so evaluation needs only the run dir;
+:func:`load_trained` takes a run's networks from its policy export, else from its checkpoint.
+
+PRNG keys may be raw ``uint32`` arrays (``jax_default_prng_impl=rbg`` or ``PRNGKey``) or typed
+key arrays (``jax.random.key``); typed keys are stored as their ``key_data``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from rspt_jax.rl.config import TrainConfig
+from rspt_jax.rl.loop import RunnerState
+from rspt_jax.runs import seeds
+from rspt_jax.runs.config_codec import config_from_dict, config_to_dict, save_config
+from rspt_jax.runs.policy_export import (
+    export_policies,
+    load_policy,
+    policy_dir,
+    run_dir_of,
+)
+from rspt_jax.runs.runfiles import (
+    CKPT_DIR,
+    CONFIG_FILE,
+    POLICY_PARTS,
+    CheckpointError,
+    one_line,
+)
+
+MAX_TO_KEEP = 3
+
+
+def load_config(run_dir: str) -> TrainConfig:
+    """The config of a run: from its latest checkpoint, else from ``config.json``."""
+    mgr = _manager(run_dir, create=False) if os.path.isdir(_ckpt_dir(run_dir)) else None
+    try:
+        step = mgr.latest_step() if mgr is not None else None
+        if step is not None:
+            try:
+                import orbax.checkpoint as ocp
+
+                out = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
+                return config_from_dict(out["config"])
+            except CheckpointError:
+                raise
+            except Exception:  # noqa: BLE001 - fall back to config.json
+                pass
+    finally:
+        if mgr is not None:
+            mgr.close()
+    path = os.path.join(run_dir, CONFIG_FILE)
+    if not os.path.exists(path):
+        raise CheckpointError(f"{run_dir} is not a run directory (no {CONFIG_FILE} and no readable checkpoint): "
+                              "pass the directory train.py created, e.g. --resume runs/<name>")
+    try:
+        with open(path) as f:
+            return config_from_dict(json.load(f))
+    except (json.JSONDecodeError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{path} is not a valid config ({one_line(e)}); restore it from the run's checkpoint "
+                              "or start a new run") from e
+
+
+# ----------------------------------------------------------------------------- tree <-> stored dict
+# Stored as a flat {readable leaf path: array} dict: orbax refuses zero-size arrays (MJX data has
+# some, e.g. ``act``), so those are left out and rebuilt from the template; typed PRNG keys are
+# stored as their uint32 key data.
+def _is_key(x) -> bool:
+    return hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _leaf_names(tree) -> list[str]:
+    paths = [jax.tree_util.keystr(p) for p, _ in jax.tree_util.tree_flatten_with_path(tree)[0]]
+    names = [re.sub(r"[^A-Za-z0-9_]+", "_", p).strip("_") or "leaf" for p in paths]
+    if len(set(names)) != len(names):  # never expected; fall back to positions
+        names = [f"leaf{i:05d}_{n}" for i, n in enumerate(names)]
+    return names
+
+
+def _to_saveable(tree) -> dict:
+    leaves = jax.tree_util.tree_leaves(tree)
+    out = {}
+    for name, x in zip(_leaf_names(tree), leaves):
+        if _is_key(x):
+            x = jax.random.key_data(x)
+        if np.prod(np.shape(x)) > 0:
+            out[name] = x
+    return out
+
+
+def _abstract_saveable(abstract) -> dict:
+    out = {}
+    for name, x in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
+        if _is_key(x):
+            x = jax.eval_shape(jax.random.key_data, x)
+        if np.prod(x.shape) > 0:
+            sharding = getattr(x, "sharding", None)
+            if sharding is None:
+                sharding = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+            out[name] = jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=sharding)
+    return out
+
+
+def _weak(x):
+    try:
+        from jax._src.lax.lax import (
+            _convert_element_type,  # no public way to set weak_type
+        )
+
+        return _convert_element_type(x, x.dtype, weak_type=True)
+    except Exception:  # noqa: BLE001 - only costs a recompile
+        return x
+
+
+def _uncommitted(x):
+    """``x`` as a fresh run's arrays are: on the default device but not bound to it. orbax returns
+    arrays committed to a device, and jit compiles (and caches on disk) a separate program for
+    committed inputs, so a resumed run would compile the update again (and once more for the mixed
+    state after its first step)."""
+    if isinstance(x, jax.Array) and getattr(x, "committed", False) and len(x.sharding.device_set) == 1:
+        return jax.device_put(np.asarray(x))
+    return x
+
+
+def _from_saveable(restored: dict, abstract):
+    restored = {k: _uncommitted(v) for k, v in restored.items()}
+    leaves = []
+    for name, t in zip(_leaf_names(abstract), jax.tree_util.tree_leaves(abstract)):
+        if _is_key(t):
+            data = restored[name] if name in restored else jnp.zeros(jax.eval_shape(jax.random.key_data, t).shape,
+                                                                      jnp.uint32)
+            leaves.append(jax.random.wrap_key_data(data, impl=t.dtype._impl))  # noqa: SLF001
+        else:
+            x = restored[name] if name in restored else jnp.zeros(t.shape, t.dtype)
+            # keep weak types (e.g. TrainState.step): a changed input type would recompile update
+            leaves.append(_weak(x) if getattr(t, "weak_type", False) else x)
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(abstract), leaves)
+
+
+_GRID_STAMP, _GRID_EPOCH, _GRID_NOBS = "grid_stamp", "grid_epoch", "grid_n_obs"
+
+
+def _legacy_grid_saveable(saveable: dict) -> dict | None:
+    """The saveable layout of a checkpoint written before the grid map's episode stamps: each
+    grid held ``n_obs`` (uint8 frames counted per cell) where it now holds ``stamp`` and
+    ``epoch``; None if the state has no grid."""
+    stamps = [k for k in saveable if k.endswith(_GRID_STAMP)]
+    if not stamps:
+        return None
+    out = {k: v for k, v in saveable.items() if not k.endswith((_GRID_STAMP, _GRID_EPOCH))}
+    for k in stamps:
+        x = saveable[k]
+        out[k[: -len(_GRID_STAMP)] + _GRID_NOBS] = jax.ShapeDtypeStruct(x.shape, np.uint8, sharding=x.sharding)
+    return out
+
+
+def _grid_from_legacy(restored: dict) -> dict:
+    """A legacy restore in today's layout: a cell observed in the episode under way (``n_obs > 0``)
+    gets stamp 0 = the epoch; unobserved cells -1 (``_from_saveable`` fills the missing epochs
+    with 0). The maps read exactly as they did."""
+    out = {k: v for k, v in restored.items() if not k.endswith(_GRID_NOBS)}
+    for k, v in restored.items():
+        if k.endswith(_GRID_NOBS):
+            out[k[: -len(_GRID_NOBS)] + _GRID_STAMP] = jnp.where(v > 0, 0, -1).astype(jnp.int32)
+    return out
+
+
+def _restore_state(mgr, step: int, saveable: dict) -> dict:
+    """The saved state of ``step`` in ``saveable``'s layout; a checkpoint written before the grid's
+    episode stamps (rspt_jax before d2a28be) is read in its layout and converted. Raises the
+    current layout's error if neither fits."""
+    import orbax.checkpoint as ocp
+
+    def read(layout):
+        return mgr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(layout)))["state"]
+
+    try:
+        return read(saveable)
+    except Exception as first:  # noqa: BLE001
+        legacy = _legacy_grid_saveable(saveable)
+        if legacy is None:
+            raise
+        try:
+            return _grid_from_legacy(read(legacy))
+        except Exception:  # noqa: BLE001 - not that either: report the current layout's failure
+            raise first from None
+
+
+# ----------------------------------------------------------------------------- manager
+def _ckpt_dir(run_dir: str) -> str:
+    return os.path.abspath(os.path.join(run_dir, CKPT_DIR))
+
+
+def _manager(run_dir: str, create: bool = True):
+    import orbax.checkpoint as ocp
+
+    opts = ocp.CheckpointManagerOptions(max_to_keep=MAX_TO_KEEP, create=create,
+                                        enable_async_checkpointing=False)
+    return ocp.CheckpointManager(_ckpt_dir(run_dir), options=opts)
+
+
+TMP_MARK = ".orbax-checkpoint-tmp"  # orbax names an unfinished save <step>.orbax-checkpoint-tmp[-<time>]
+
+
+def remove_unfinished_saves(run_dir: str) -> list[str]:
+    """Deletes what an interrupted save left in ``run_dir/checkpoints`` (orbax's temporary step
+    folders, never listed as checkpoints); returns their names."""
+    import shutil
+
+    d = _ckpt_dir(run_dir)
+    gone = sorted(n for n in (os.listdir(d) if os.path.isdir(d) else []) if TMP_MARK in n)
+    for n in gone:
+        shutil.rmtree(os.path.join(d, n), ignore_errors=True)
+    return gone
+
+
+class Checkpointer:
+    """Saves the runner state of one run (synchronously: ``update`` donates its input buffers,
+    so nothing may still read them after :meth:`save` returns). Keeps the last 3.
+
+    The writer of a run directory: on creation it removes what an interrupted save left
+    behind, and every save also rewrites ``config.json`` (so the folder's config is always the
+    one of its latest checkpoint, also after a resume with overrides)."""
+
+    def __init__(self, run_dir: str, cfg: TrainConfig):
+        self.run_dir = run_dir
+        self.cfg = cfg
+        if jax.process_index() == 0:
+            remove_unfinished_saves(run_dir)
+        self._mgr = _manager(run_dir)
+
+    def save(self, runner: RunnerState) -> int:
+        """Saves ``runner`` under its update count; returns that step."""
+        import orbax.checkpoint as ocp
+
+        step = int(seeds.counter(runner.update))
+        if step in (self._mgr.all_steps() or []):
+            return step
+        meta = {"update": step, "env_steps": seeds.counter(runner.env_steps)}
+        self._mgr.save(step, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(_to_saveable(runner)),
+            config=ocp.args.JsonSave(config_to_dict(self.cfg)),
+            meta=ocp.args.JsonSave(meta)), force=True)
+        self._mgr.wait_until_finished()
+        if jax.process_index() == 0:
+            save_config(self.run_dir, self.cfg)
+            export_policies(self.run_dir, self.cfg, runner)
+        return step
+
+    def latest_step(self) -> int | None:
+        return self._mgr.latest_step()
+
+    def close(self) -> None:
+        self._mgr.wait_until_finished()
+        self._mgr.close()
+
+
+def latest_step(run_dir: str) -> int | None:
+    """The newest saved update of a run, or None."""
+    if not os.path.isdir(_ckpt_dir(run_dir)):
+        return None
+    mgr = _manager(run_dir, create=False)
+    try:
+        return mgr.latest_step()
+    finally:
+        mgr.close()
+
+
+def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = None,
+            init=None) -> tuple[TrainConfig, RunnerState]:
+    """Restores a run: ``(config, runner)``.
+
+    Args:
+      run_dir: the run directory (``runs/<name>``).
+      cfg: config to restore into (default: the one saved with the checkpoint). Fields that
+        change array shapes (num_envs, camera, network sizes ...) must match the saved run.
+      step: update to restore (default: the latest).
+      init: ``init(key) -> RunnerState`` of ``seeds.make_seeded_train(cfg)`` (``make_train``'s
+        for one seed; default: built here); only traced with ``jax.eval_shape``.
+
+    Raises:
+      CheckpointError: no checkpoint, an unreadable one, or one that does not fit ``cfg``.
+    """
+    import orbax.checkpoint as ocp
+
+    if not os.path.isdir(_ckpt_dir(run_dir)):
+        raise CheckpointError(
+            f"no checkpoints in {run_dir} (expected {_ckpt_dir(run_dir)}): pass the directory of a run "
+            "train.py has saved (runs/<name>), or start a new run without --resume")
+    mgr = _manager(run_dir, create=False)
+    try:
+        steps = sorted(mgr.all_steps())
+        if not steps:
+            raise CheckpointError(f"{_ckpt_dir(run_dir)} holds no complete checkpoint (the run stopped before "
+                                  "its first save?): start a new run without --resume")
+        if step is None:
+            step = steps[-1]
+        elif step not in steps:
+            raise CheckpointError(f"no checkpoint of update {step} in {run_dir}; saved updates: {steps}")
+        where = os.path.join(_ckpt_dir(run_dir), str(step))
+        if cfg is None:
+            try:
+                saved = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
+                cfg = config_from_dict(saved["config"])
+            except CheckpointError:
+                raise
+            except Exception as e:  # noqa: BLE001
+                raise CheckpointError(
+                    f"checkpoint {where} is corrupt (its config cannot be read: {type(e).__name__}: {e}). "
+                    f"Delete that directory to resume from an earlier one (saved: {steps}), "
+                    "or start a new run without --resume") from e
+        if init is None:
+            _, init, _ = seeds.make_seeded_train(cfg)
+        abstract = jax.eval_shape(init, seeds.init_keys(cfg))
+        try:
+            restored = _restore_state(mgr, step, _abstract_saveable(abstract))
+        except Exception as e:  # noqa: BLE001
+            raise CheckpointError(
+                f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "
+                "changed array shapes (--num-envs, --num-seeds, camera, network sizes, method), resume with the saved config; "
+                "if an older rspt_jax wrote it (its state's layout differs), resume with that version; "
+                f"if the files are damaged, delete that directory to fall back to an earlier one (saved: {steps}) "
+                "or start a new run without --resume") from e
+    finally:
+        mgr.close()
+    state = _from_saveable(restored, abstract)
+    return cfg, state
+
+
+def seed_run_of(path: str) -> tuple[str, int] | None:
+    """``(run directory, seed index)`` of one seed's folder of a multi-seed run
+    (``runs/<name>/seed<s>`` or its ``policy/`` export), else None."""
+    d = run_dir_of(path)
+    m = re.fullmatch(r"seed(\d+)", os.path.basename(d))
+    parent = os.path.dirname(d)
+    if m is None or not os.path.isfile(os.path.join(parent, CONFIG_FILE)):
+        return None
+    try:
+        cfg = load_config(parent)
+    except CheckpointError:
+        return None
+    k = int(m.group(1)) - cfg.seed
+    return (parent, k) if cfg.num_seeds > 1 and 0 <= k < cfg.num_seeds else None
+
+
+def seed_dirs(run_dir: str) -> list[str]:
+    """The per-seed folders ``run_dir/seed<s>`` of a multi-seed run (each loadable like a run
+    directory by :func:`load_trained` and ``eval.py --checkpoint``); [] for a single-seed run."""
+    cfg = load_config(run_dir)
+    return [os.path.join(run_dir, seeds.SEED_DIR.format(s)) for s in seeds.seed_values(cfg)] \
+        if cfg.num_seeds > 1 else []
+
+
+def load_trained(path: str) -> tuple[TrainConfig, dict, int]:
+    """The networks of a run directory or a policy export: ``(config, params, update)``, with
+    params as in :func:`rspt_jax.runs.policy_export.load_policy`.
+
+    A run directory's ``policy/`` export is used when it holds the newest saved update (it
+    is rewritten at every save; a stale or damaged one is skipped and the latest checkpoint
+    restored instead). A bare export (no checkpoints beside it) is used as it is. One seed's
+    folder of a multi-seed run (``runs/<name>/seed<s>``) works the same way, with the run's
+    checkpoints; the run directory itself holds several policies and is refused.
+
+    Raises:
+      CheckpointError: nothing loadable at ``path``, or a multi-seed run directory.
+    """
+    seed_run = seed_run_of(path)
+    latest = latest_step(seed_run[0] if seed_run else path)
+    if policy_dir(path) is not None:
+        try:
+            cfg, params, meta = load_policy(path, check=True)
+        except CheckpointError:
+            if latest is None:
+                raise
+        else:
+            if latest is None or meta["update"] == latest:
+                return cfg, params, meta["update"]
+    if seed_run is not None:
+        run_dir, k = seed_run
+        cfg, runner = restore(run_dir)
+        cfg, runner = seeds.seed_config(cfg, k), seeds.seed_runner(runner, k)
+    elif latest is not None and load_config(path).num_seeds > 1:
+        raise CheckpointError(f"{path} trained several seeds, one policy each: pass one of {seed_dirs(path)}")
+    else:
+        cfg, runner = restore(path)
+    return cfg, {k: getattr(runner, k).params for k in POLICY_PARTS}, int(jax.device_get(runner.update))

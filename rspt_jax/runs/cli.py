@@ -1,0 +1,246 @@
+"""Command line of ``train.py``: the whole :class:`TrainConfig` tree (tyro) plus run options.
+
+Every config field is a flag; nested configs use dotted prefixes::
+
+    python train.py --small                                  # CPU-sized smoke run (~2-4 min on a laptop CPU)
+    python train.py --num-envs 2048                          # default scale (GPU)
+    python train.py --env.family garage --tracker-ppo.learning-rate 1e-4 --perception.pose-noise.enabled
+    python train.py --method vist --no-adversarial --env.target-mode navigate
+    python train.py --resume runs/<name>                     # continue a run (its saved config)
+    python train.py --num-seeds 3                            # seeds 0, 1, 2 in one compiled program
+    python train.py --help                                   # every flag with its doc
+
+``--small`` and ``--resume`` replace the *defaults* (the preset, or the saved config); other flags
+still override them, e.g. ``--resume runs/x --total-env-steps 1e8`` trains a finished run longer.
+
+Bad values fail before anything is compiled, with one line that says what to change (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import sys
+import time
+from typing import Annotated
+
+import tyro
+
+from rspt_jax import cli_style
+from rspt_jax.cli_style import UsageError  # a bad command line (exit 2, one line)
+from rspt_jax.rl.config import TrainConfig, validate
+from rspt_jax.rl.ppo import PPOConfig
+from rspt_jax.runs.checkpoint import CheckpointError, latest_step, load_config
+from rspt_jax.runs.config_codec import LEGACY_RENAMES
+from rspt_jax.sim import scenes
+from rspt_jax.sim.camera import CameraConfig
+from rspt_jax.sim.env import resolve_slots
+
+
+@dataclasses.dataclass(frozen=True)
+class RunArgs:
+    """Run options (not part of the saved config)."""
+
+    name: str | None = None
+    """run name; the run lives in RUNS_DIR/NAME (default: method-family-sSEED-YYYYmmdd-HHMMSS)."""
+    runs_dir: str = "runs"
+    """parent folder of the run directories."""
+    resume: str | None = None
+    """a run directory (runs/<name>) to continue from its latest checkpoint, with its saved config."""
+    checkpoint_every: int = 50
+    """save a checkpoint every N updates (also on Ctrl-C and at the end; the last 3 are kept)."""
+    log_every: int = 1
+    """write TensorBoard / CSV metrics every N updates."""
+    max_updates: int | None = None
+    """stop after this many updates in this invocation (a checkpoint is saved; --resume continues)."""
+    no_progress: bool = False
+    """no progress bar (print one line every --log-every updates instead)."""
+    small: bool = False
+    """CPU-sized preset: 8 envs x 16 steps, 32x32 camera, 2,048 env steps = 16 updates (flags still override)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    train: Annotated[TrainConfig, tyro.conf.arg(name="")]
+    run: Annotated[RunArgs, tyro.conf.arg(name="")] = RunArgs()
+
+
+def small_config() -> TrainConfig:
+    """The ``--small`` preset: a run a CPU finishes in minutes (adversarial RSPT, tiny batch)."""
+    base = TrainConfig()
+    ppo_small = PPOConfig(num_epochs=2, num_minibatches=2)
+    return dataclasses.replace(
+        base,
+        env=dataclasses.replace(base.env, camera=CameraConfig(height=32, width=32)),
+        num_envs=8, rollout_steps=16, total_env_steps=2_048, predictor_batch=64,
+        tracker_ppo=ppo_small, target_ppo=ppo_small)
+
+
+
+
+# Ranges of the float fields of TrainConfig, by field path: (lo, hi, lo_open, hi_open) (None: unbounded).
+# Every float must also be finite, and every int >= 1 unless listed in _INT_MIN.
+_POS = (0.0, None, True, False)      # > 0
+_NONNEG = (0.0, None, False, False)  # >= 0
+_PROB = (0.0, 1.0, False, False)     # [0, 1]
+_FLOAT_RANGES = {
+    "tracker_ppo.gamma": (0.0, 1.0, True, False), "tracker_ppo.gae_lambda": _PROB, "tracker_ppo.clip_eps": _POS,
+    "tracker_ppo.vf_coef": _NONNEG, "tracker_ppo.ent_coef": _NONNEG, "tracker_ppo.learning_rate": _POS,
+    "tracker_ppo.max_grad_norm": _POS, "tracker_ppo.value_clip_eps": _POS, "tracker_ppo.adam_eps": _POS,
+    "env.control_dt": _POS, "env.fan_radius": _POS, "env.fan_half_angle_deg": (0.0, 180.0, True, False),
+    "env.expected_distance": _POS, "env.reward_distance_scale": _POS, "env.reward_angle_scale_deg": _POS,
+    "env.pzr_weight": _NONNEG, "env.target_speed_scale": _NONNEG, "env.nav_speed": _NONNEG,
+    "env.nav_goal_radius": _POS, "env.nav_avoid_distance": _NONNEG,
+    "env.camera.hfov_deg": (0.0, 180.0, True, True), "env.camera.max_range": _POS, "env.camera.mount_height": _POS,
+    "predictor.pos_scale": _POS, "predictor.std_min": _POS, "predictor.std_max": _POS,
+    "predictor.regression_std": _POS, "predictor.dt": _POS, "predictor.kf_accel_std": _POS,
+    "predictor.kf_meas_std": _POS, "predictor.kf_init_pos_std": _POS, "predictor.kf_init_vel_std": _POS,
+    "predictor.learning_rate": _POS, "predictor.max_grad_norm": _POS,
+    "perception.gridmap.world_cell_m": _POS, "perception.gridmap.max_range": _POS,
+    "perception.gridmap.free_step_m": _POS, "perception.gridmap.mount_height": _POS,
+    "perception.gridmap.local_cell_m": _POS,
+    "perception.localize.center_fraction": (0.0, 1.0, True, False), "perception.localize.target_radius": _POS,
+    "perception.localize.mount_height": _POS, "perception.localize.detector.center_sigma_px": _NONNEG,
+    "perception.localize.detector.scale_sigma": _NONNEG, "perception.localize.detector.miss_rate": _PROB,
+    "perception.depth_noise.shift_sigma_px": _NONNEG, "perception.depth_noise.baseline_m": _POS,
+    "perception.depth_noise.focal_px": _POS, "perception.depth_noise.disparity_quantum_px": _NONNEG,
+    "perception.depth_noise.disparity_sigma": _NONNEG, "perception.depth_noise.max_range": _POS,
+    "perception.pose_noise.sigma_xy": _NONNEG, "perception.pose_noise.sigma_yaw_deg": _NONNEG,
+}
+for _k in [k for k in _FLOAT_RANGES if k.startswith("tracker_ppo.")]:
+    _FLOAT_RANGES["target_ppo." + _k.split(".", 1)[1]] = _FLOAT_RANGES[_k]
+# smallest allowed value of int fields that may be < 1 (seed: any int)
+_INT_MIN = {"seed": None, "env.num_box_slots": 0, "env.num_cylinder_slots": 0, "perception.gridmap.min_hits": 0,
+            "perception.localize.detector.min_pixels": 0}
+
+
+def flag(path: str) -> str:
+    """The command-line flag of a config field path, e.g. ``tracker_ppo.learning_rate`` -> ``--tracker-ppo.learning-rate``."""
+    return "--" + path.replace("_", "-")
+
+
+def _leaves(obj, prefix: str = ""):
+    """(field path, value) of every leaf of a config dataclass tree (sequences stay one leaf)."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        path = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(v):
+            yield from _leaves(v, path + ".")
+        else:
+            yield path, v
+
+
+def _range_text(lo, hi, lo_open, hi_open) -> str:
+    if hi is None:
+        return f"{'>' if lo_open else '>='} {lo:g}"
+    return f"in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def check_values(cfg: TrainConfig) -> None:
+    """Every number of ``cfg`` is finite and in range (see ``_FLOAT_RANGES`` / ``_INT_MIN``): raises
+    ValueError naming the flag, the value and the allowed range."""
+    for path, v in _leaves(cfg):
+        items = v if isinstance(v, (tuple, list)) else (v,)
+        for x in items:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                continue
+            if isinstance(x, float) and not math.isfinite(x):
+                raise ValueError(f"{flag(path)} must be a finite number, got {v}")
+            if isinstance(x, int) and not isinstance(v, float):
+                lo = _INT_MIN.get(path, 1)
+                if lo is not None and x < lo:
+                    raise ValueError(f"{flag(path)} must be >= {lo}, got {v}")
+            elif path in _FLOAT_RANGES:
+                lo, hi, lo_open, hi_open = _FLOAT_RANGES[path]
+                if x < lo or (lo_open and x == lo) or (hi is not None and (x > hi or (hi_open and x == hi))):
+                    raise ValueError(f"{flag(path)} must be {_range_text(lo, hi, lo_open, hi_open)}, got {v}")
+    for path, (lo, hi) in (("env.nav_speed", cfg.env.nav_speed), ("env.walk_hold", cfg.env.walk_hold)):
+        if lo > hi:
+            raise ValueError(f"{flag(path)} is (min, max): got min {lo} > max {hi}")
+    if cfg.predictor.std_min >= cfg.predictor.std_max:
+        raise ValueError(f"--predictor.std-min {cfg.predictor.std_min} must be below --predictor.std-max "
+                         f"{cfg.predictor.std_max}")
+
+
+def check(cfg: TrainConfig, run: RunArgs, num_devices: int) -> None:
+    """All checks that can run before compiling. Raises ValueError with what to change."""
+    check_values(cfg)
+    validate(cfg, num_devices)
+    # unknown / broken scene family -> FamilyError (a ValueError) naming file and field
+    scenes.load_family(cfg.env.family, resolve_slots(cfg.env))
+    if cfg.env.camera.height < 1 or cfg.env.camera.width < 1:
+        raise ValueError("--env.camera.height and --env.camera.width must be positive")
+    if run.checkpoint_every < 1 or run.log_every < 1:
+        raise ValueError("--checkpoint-every and --log-every must be >= 1")
+    if run.max_updates is not None and run.max_updates < 1:
+        raise ValueError("--max-updates must be >= 1 (or leave it out)")
+
+
+def default_name(cfg: TrainConfig) -> str:
+    fam = cfg.env.family.replace("/", "_").removesuffix(".toml")
+    return f"{cfg.method}-{fam}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def legacy_flags(argv: list[str]) -> list[str]:
+    """``argv`` with the flags of renamed config fields (``config_codec.LEGACY_RENAMES``, e.g.
+    ``--tracker-ppo.lr``) spelled as today's (``--tracker-ppo.learning-rate``)."""
+    renamed = {flag(f"{section}.{old}"): flag(f"{section}.{new}") for (section, old), new in LEGACY_RENAMES.items()}
+    out = []
+    for a in argv:
+        name, eq, value = a.partition("=")
+        out.append(renamed[name] + eq + value if name in renamed else a)
+    return out
+
+
+def parse(argv: list[str] | None = None, prog: str = "train.py") -> tuple[TrainConfig, RunArgs]:
+    """Parses the command line into ``(TrainConfig, RunArgs)`` (no validation; see :func:`check`);
+    ``prog`` is the command's name in ``--help``.
+
+    Raises:
+      UsageError: flags that do not parse (one line), ``--resume`` of a directory that is not a run
+        (CheckpointError message).
+      SystemExit(0): after ``--help``.
+    """
+    argv = legacy_flags(list(sys.argv[1:] if argv is None else argv))
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--small", action="store_true")
+    pre.add_argument("--resume", default=None)
+    known, _ = pre.parse_known_args(argv)
+    if known.resume is not None:
+        try:
+            default_cfg = load_config(known.resume)
+        except CheckpointError as e:
+            raise UsageError(str(e)) from e
+    elif known.small:
+        default_cfg = small_config()
+    else:
+        default_cfg = TrainConfig()
+    args = cli_style.parse(Args, argv, prog, __doc__.split("\n\n")[0], default=Args(train=default_cfg))
+    return args.train, args.run
+
+
+def resolve_run_dir(cfg: TrainConfig, run: RunArgs) -> str:
+    """The run directory this invocation may write, or UsageError (before anything is written).
+
+    ``--resume DIR`` needs a saved checkpoint in DIR (a policy export or a run stopped before its first
+    save has none: nothing to continue). Without ``--resume`` the directory must not exist yet or be
+    empty, so no earlier run, export or copied folder is ever overwritten or appended to.
+    """
+    if run.resume is not None:
+        run_dir = run.resume.rstrip("/") or "/"
+        if latest_step(run_dir) is None:
+            raise UsageError(f"{run_dir} holds no checkpoint to resume (a policy export, or a run stopped before "
+                             "its first save): start a new run under another --name (nothing in it was changed)")
+        return run_dir
+    run_dir = os.path.join(run.runs_dir, run.name or default_name(cfg))
+    if os.path.isdir(run_dir) and os.listdir(run_dir):
+        if latest_step(run_dir) is not None:
+            raise UsageError(f"{run_dir} already holds checkpoints: pass --resume {run_dir} to continue it, "
+                             "or pick another --name")
+        raise UsageError(f"{run_dir} already exists and holds no checkpoint to resume: pick another --name "
+                         "(or delete that folder to start it again)")
+    if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+        raise UsageError(f"{run_dir} is a file, not a run directory: pick another --name")
+    return run_dir

@@ -1,0 +1,106 @@
+"""The run's config as json: :class:`~rspt_jax.rl.config.TrainConfig` <-> plain data, the
+``config.json`` of a run directory, and the compatibility rules that let configs of older runs
+load (fields added since, with the value those runs had; fields renamed since).
+
+The on-disk form is ``dataclasses.asdict(cfg)`` (tuples as lists), written by :func:`save_config`,
+inside every orbax checkpoint (``config/``) and inside every policy export (``params.msgpack``).
+"""
+
+from __future__ import annotations
+
+import collections.abc
+import dataclasses
+import json
+import os
+import types
+import typing
+import warnings
+from typing import Any
+
+from rspt_jax.rl.config import TrainConfig
+from rspt_jax.runs.runfiles import CONFIG_FILE, CheckpointError, atomic_write
+
+
+def config_to_dict(cfg: TrainConfig) -> dict:
+    """The resolved config as plain json-able data (``dataclasses.asdict``; tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def _build(tp: Any, value: Any, where: str) -> Any:
+    """Rebuilds a value of type hint ``tp`` from its json form."""
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        return _dataclass_from_dict(tp, value, where)
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        if isinstance(value, dict):
+            for arg in typing.get_args(tp):
+                if dataclasses.is_dataclass(arg):
+                    return _dataclass_from_dict(arg, value, where)
+        if isinstance(value, list):
+            for arg in typing.get_args(tp):
+                if typing.get_origin(arg) in (tuple, list) or arg in (tuple, list):
+                    return _build(arg, value, where)
+        return value
+    if origin is tuple or tp is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_build(args[0], v, where) for v in value)
+        if args and len(args) == len(value):
+            return tuple(_build(a, v, where) for a, v in zip(args, value))
+        return tuple(value)
+    if origin is list:
+        (arg,) = typing.get_args(tp) or (Any,)
+        return [_build(arg, v, where) for v in value]
+    if origin in (collections.abc.Sequence, typing.Sequence) and isinstance(value, list):
+        (arg,) = typing.get_args(tp) or (Any,)
+        return tuple(_build(arg, v, where) for v in value)
+    if tp is float and isinstance(value, int):
+        return float(value)
+    return value
+
+
+def _dataclass_from_dict(cls: type, d: dict, where: str) -> Any:
+    if not isinstance(d, dict):
+        raise CheckpointError(f"{where}: expected an object for {cls.__name__}, got {d!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        warnings.warn(f"{where}: ignoring config keys this version does not know: {unknown}")
+    kwargs = {k: _build(hints[k], v, f"{where}.{k}") for k, v in d.items() if k in names}
+    return cls(**kwargs)
+
+
+# Fields added after runs were saved, with the value that reproduces those runs (a field
+# missing from a saved config takes this, not today's default).
+LEGACY_DEFAULTS = {("perception", "map_excludes_target"): False}
+
+
+# Fields renamed since runs were saved: (section, old name) -> new name. A saved config with the
+# old name loads (its value under the new name), so older runs resume and evaluate.
+LEGACY_RENAMES = {("tracker_ppo", "lr"): "learning_rate", ("target_ppo", "lr"): "learning_rate"}
+
+
+def config_from_dict(d: dict) -> TrainConfig:
+    """Inverse of :func:`config_to_dict`. Fields missing from ``d`` take today's defaults,
+    except those of :data:`LEGACY_DEFAULTS`, which take the value older runs were trained with;
+    the old names of :data:`LEGACY_RENAMES` are read as their new ones."""
+    d = dict(d)
+    for (section, old), new in LEGACY_RENAMES.items():
+        if isinstance(d.get(section), dict) and old in d[section]:
+            sec = dict(d[section])
+            value = sec.pop(old)
+            sec.setdefault(new, value)
+            d[section] = sec
+    for (section, field), value in LEGACY_DEFAULTS.items():
+        if isinstance(d.get(section), dict) and field not in d[section]:
+            d[section] = {**d[section], field: value}
+    return _dataclass_from_dict(TrainConfig, d, "config")
+
+
+def save_config(run_dir: str, cfg: TrainConfig) -> str:
+    """Writes ``run_dir/config.json``; returns its path."""
+    os.makedirs(run_dir, exist_ok=True)
+    path = os.path.join(run_dir, CONFIG_FILE)
+    atomic_write(path, json.dumps(config_to_dict(cfg), indent=2).encode())
+    return path

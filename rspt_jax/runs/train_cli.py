@@ -1,0 +1,292 @@
+"""Train the RSPT tracker (and the adversarial target) end to end in JAX: the ``train.py`` command.
+
+Installed as ``rspt-train`` (and ``python -m rspt_jax.runs.train_cli``); ``train.py`` in a
+checkout is a shim of this module. The flags are :mod:`rspt_jax.runs.cli`'s.
+
+    python train.py --small                 # newcomer run on a CPU (minutes)
+    python train.py --num-envs 2048         # default scale, one GPU (all local GPUs if several)
+    python train.py --resume runs/<name>    # continue after Ctrl-C / preemption
+    python train.py --help                  # every flag
+
+Writes ``runs/<name>/``: ``config.json`` (resolved config), ``metrics.csv``, TensorBoard events
+(``tensorboard --logdir runs``) and ``checkpoints/`` (orbax, last 3; evaluate with
+``python eval.py --checkpoint runs/<name>``). An existing non-empty folder is never written by a
+new run (``--resume`` one that holds checkpoints); on resume the log rows after the restored
+update are dropped, so a crash or ``kill -9`` leaves every update logged once.
+
+Several seeds in one program: ``--num-seeds S`` trains seeds ``--seed``, ``--seed`` + 1, ...
+side by side (one compiled update vmapped over the seeds; each seed equals its single-seed
+run). ``metrics.csv`` then has one row per update and seed with a ``seed`` column, TensorBoard
+events and ``last_metrics.json`` go to ``runs/<name>/seed<s>/``, each checkpoint holds all
+seeds, and each seed's policy export is ``runs/<name>/seed<s>/policy/`` (``eval.py
+--checkpoint runs/<name>/seed<s>``; ``runs/<name>`` evaluates every seed). The progress line's
+SPS is summed over seeds, its return and success are means over seeds.
+
+Several local devices: the env batch is sharded over all of them (``--num-envs`` must be a
+multiple of the device count). Several hosts: set ``RSPT_DISTRIBUTED=1`` and launch one process
+per host with the usual ``jax.distributed`` environment (coordinator address, process count and
+id, e.g. from SLURM or ``JAX_COORDINATOR_ADDRESS`` / ``JAX_NUM_PROCESSES`` / ``JAX_PROCESS_ID``);
+``jax.distributed.initialize()`` is called first and the mesh spans every host's devices. Only
+process 0 writes logs; all processes take part in checkpointing (untested: no multi-host here).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+
+from rspt_jax import enable_compilation_cache
+from rspt_jax.rl.config import learn_shards
+from rspt_jax.rl.loop import jit_on_devices
+from rspt_jax.runs import checkpoint as ckpt
+from rspt_jax.runs import cli, guards, seeds
+from rspt_jax.runs.config_codec import save_config
+from rspt_jax.runs.runlog import RunLog
+
+
+def _command(prog: str) -> str:
+    """How a user runs this command again: ``python train.py`` or the console script's name."""
+    return f"python {prog}" if prog.endswith(".py") else prog
+
+
+def _resume_command(prog: str, run_dir: str) -> str:
+    """The command line that resumes ``run_dir``, as the messages print it (``python train.py
+    --resume runs/<name>``)."""
+    return f"{_command(prog)} --resume {run_dir}"
+
+
+def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
+    """Parses, checks and trains (exit status: 0 done, 2 bad command line, 3 out of device memory,
+    4 non-finite values, 130 interrupted). ``prog`` names the command in its messages."""
+    if os.environ.get("RSPT_DISTRIBUTED") == "1":
+        import jax
+
+        jax.distributed.initialize()
+    import jax
+
+    # Recompiling the update takes minutes: keep compiled programs across runs
+
+    enable_compilation_cache()
+
+    try:
+        cfg, run = cli.parse(argv, prog=prog)
+        cli.check(cfg, run, jax.device_count())
+        run_dir = cli.resolve_run_dir(cfg, run)
+    except ValueError as e:  # includes FamilyError and UsageError
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    return train(cfg, run, run_dir, prog)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+class Interrupts:
+    """SIGINT / SIGTERM while training (a context manager, installed before anything is built so a
+    Ctrl-C during initialisation or compiling is seen too). First signal: ``requested`` is set and
+    the loop stops after the current update (with a save). Second: KeyboardInterrupt, deferred
+    to the end of a save in progress (``saving``) so a checkpoint is never left half written."""
+
+    def __init__(self):
+        self.requested = False
+        self.saving = False
+        self._abort = False
+
+    def _on_signal(self, signum, frame):
+        if not self.requested:
+            self.requested = True
+            print("\nCtrl-C/SIGTERM: stopping after this update with a save (press Ctrl-C again to abort "
+                  "without saving)", file=sys.stderr)
+        elif self.saving:
+            self._abort = True
+        else:
+            raise KeyboardInterrupt
+
+    def saved(self) -> None:
+        """Ends a save: a second signal that came during it aborts now."""
+        self.saving = False
+        if self._abort:
+            raise KeyboardInterrupt
+
+    def __enter__(self):
+        self._old = (signal.signal(signal.SIGINT, self._on_signal), signal.signal(signal.SIGTERM, self._on_signal))
+        return self
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self._old[0])
+        signal.signal(signal.SIGTERM, self._old[1])
+        return False
+
+
+def initial_state(cfg, run_dir: str, resuming: bool, init):
+    """The runner to start from: restored from the run's latest checkpoint, or fresh from the seed.
+    Both are placed alike (``checkpoint.restore`` returns arrays as ``init`` makes them), so a resumed
+    run reuses the fresh run's compiled update."""
+    import jax
+
+    if resuming:
+        return ckpt.restore(run_dir, cfg=cfg, init=init)[1]
+    return jax.jit(init)(seeds.init_keys(cfg))
+
+
+def _rows(cfg, runner, per_seed: list[dict], sps: float, u: int) -> list[dict]:
+    """The metrics.csv rows of update ``u``: one, or with several seeds one per seed (long format,
+    a ``seed`` column after ``update``; ``env_steps`` and ``env_steps_per_s`` are the seed's own)."""
+    env_steps, now = float(seeds.counter(runner.env_steps)), time.time()
+    if cfg.num_seeds == 1:
+        return [{"update": u, "env_steps": env_steps, "env_steps_per_s": sps, "wall_time": now, **per_seed[0]}]
+    return [{"update": u, "seed": s, "env_steps": env_steps, "env_steps_per_s": sps / cfg.num_seeds,
+             "wall_time": now, **m} for s, m in zip(seeds.seed_values(cfg), per_seed)]
+
+
+def _mean_over_seeds(per_seed: list[dict]) -> dict:
+    return {k: sum(m[k] for m in per_seed) / len(per_seed) for k in per_seed[0]}
+
+
+def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved, prog: str = "train.py") -> str:
+    lower = (f"--tracker-ppo.learning-rate {cfg.tracker_ppo.learning_rate / 3:.2g} "
+             f"--target-ppo.learning-rate {cfg.target_ppo.learning_rate / 3:.2g}")
+    if last_saved is None:
+        return (f"{prog}: non-finite values at update {u} ({what}) before the first checkpoint; nothing was "
+                f"saved. Start a new run under another --name with a lower learning rate, e.g. {lower}")
+    return (f"{prog}: non-finite values at update {u} ({what}); stopped without saving this state. Resume from "
+            f"the last good checkpoint ({run_dir}/checkpoints/{last_saved}) with a lower learning rate: "
+            f"{_resume_command(prog, run_dir)} {lower}")
+
+
+def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
+    import jax
+    from tqdm import tqdm
+
+    lead = jax.process_index() == 0
+    resuming = run.resume is not None
+    resume_hint = _resume_command(prog, run_dir)
+    runner = saver = log = bar = done = last_saved = metrics = per_seed = None
+    with Interrupts() as stop:
+        try:
+            # one block of envs per device where the env batch is sharded (loop.make_train_parts)
+            shards = learn_shards(cfg, jax.device_count())
+            _, init, update = seeds.make_seeded_train(cfg, shards)
+            try:
+                runner = initial_state(cfg, run_dir, resuming, init)
+            except ckpt.CheckpointError as e:
+                print(f"{prog}: error: {e}", file=sys.stderr)
+                return 2
+            if resuming:
+                print(f"resumed {run_dir} at update {int(seeds.counter(runner.update))}")
+            runner, step_fn = jit_on_devices(update, runner, shards=shards)  # sharded over several local devices
+
+            start = int(seeds.counter(runner.update))
+            end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)
+            if start >= end:
+                print(f"{run_dir} is already at update {start} of {cfg.num_updates}; raise --total-env-steps to go on")
+                return 0
+            if stop.requested:
+                print("interrupted before the first update: " + (f"{run_dir} is unchanged" if resuming
+                                                                 else "nothing was written"), file=sys.stderr)
+                return 130
+            if lead:
+                if not resuming:  # a resume's config.json is rewritten with its first checkpoint
+                    save_config(run_dir, cfg)
+                log = RunLog(run_dir, start, seeds.seed_folders(run_dir, cfg))
+            saver = ckpt.Checkpointer(run_dir, cfg)
+            last_saved = saver.latest_step()
+
+            def save(r) -> int:
+                stop.saving = True
+                if log is not None:
+                    log.flush()  # every row up to this checkpoint is on disk before the checkpoint is
+                step = saver.save(r)
+                stop.saved()
+                return step
+
+            bar = tqdm(total=end, initial=start, unit="upd", disable=run.no_progress or not lead, dynamic_ncols=True)
+            if start == 0 and lead:
+                print(f"compiling the update ({cfg.num_envs} envs x {cfg.rollout_steps} steps); "
+                      "this takes a while the first time", file=sys.stderr)
+            t_prev = time.perf_counter()
+            for i in range(start, end):
+                try:
+                    runner, metrics = step_fn(runner)
+                    per_seed = seeds.split_metrics(metrics, cfg.num_seeds)
+                    metrics = per_seed[0] if cfg.num_seeds == 1 else _mean_over_seeds(per_seed)
+                    finite = bool(guards.params_finite(runner))
+                except jax.errors.JaxRuntimeError as e:
+                    if guards.is_oom(e):
+                        print(f"\n{prog}: out of device memory with --num-envs {cfg.num_envs}: lower --num-envs "
+                              f"(e.g. {max(cfg.num_envs // 2, 1)}) or --rollout-steps; last checkpoint: "
+                              f"{_last(run_dir, last_saved, prog)}", file=sys.stderr)
+                        return 3
+                    raise
+                bad = sorted({k for m in per_seed for k in guards.nonfinite_metrics(m)})
+                if bad or not finite:
+                    print("\n" + _nonfinite_message(i + 1, ", ".join(bad) if bad else "parameters", cfg, run_dir,
+                                                    last_saved, prog), file=sys.stderr)
+                    return 4
+                now = time.perf_counter()
+                sps = cfg.num_seeds * cfg.steps_per_update / max(now - t_prev, 1e-9)  # summed over seeds
+                t_prev = now
+                u = i + 1
+                done = (u, _rows(cfg, runner, per_seed, sps, u))
+                must_save = u % run.checkpoint_every == 0 or u == end or stop.requested
+                if lead:
+                    bar.update(1)
+                    bar.set_postfix(sps=f"{sps:.0f}", ret=_fmt(metrics["episode/return_tracker"]),
+                                    succ=_fmt(metrics["episode/success"]), r=_fmt(metrics["step/reward_tracker"]))
+                    if u % run.log_every == 0 or must_save:  # every checkpoint has its row
+                        log.write(*done)
+                        if run.no_progress:
+                            print(f"update {u}/{end} env_steps {done[1][0]['env_steps']:.0f} sps {sps:.0f} "
+                                  f"return {_fmt(metrics['episode/return_tracker'])} "
+                                  f"success {_fmt(metrics['episode/success'])} "
+                                  f"reward/step {_fmt(metrics['step/reward_tracker'])}"
+                                  + (f" ({cfg.num_seeds} seeds: sps summed, others mean)" if cfg.num_seeds > 1
+                                     else ""), flush=True)
+                if must_save:
+                    last_saved = save(runner)
+                if stop.requested:
+                    print(f"interrupted; resume with: {resume_hint}", file=sys.stderr)
+                    return 130
+        except KeyboardInterrupt:
+            # second Ctrl-C: save only a finished update whose buffers are still alive (with its row)
+            alive = runner is not None and saver is not None and \
+                not any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree_util.tree_leaves(runner))
+            if alive and done is not None and done[0] == int(seeds.counter(runner.update)) > (last_saved or 0):
+                if log is not None and log.last_update < done[0]:
+                    log.write(*done)
+                last_saved = save(runner)
+            print(f"\ninterrupted; resume with: {resume_hint}" if last_saved is not None
+                  else "\ninterrupted before the first checkpoint; start again (nothing to resume)", file=sys.stderr)
+            return 130
+        finally:
+            if bar is not None:
+                bar.close()
+            if saver is not None:
+                saver.close()
+            if log is not None:
+                log.close()
+    if lead:
+        print(f"done: {end} updates, {int(seeds.counter(runner.env_steps))} env steps"
+              + (f" per seed ({cfg.num_seeds} seeds)" if cfg.num_seeds > 1 else "") + f"; run dir {run_dir}")
+        for folder, m in zip(seeds.seed_folders(run_dir, cfg), per_seed):
+            with open(os.path.join(folder, "last_metrics.json"), "w") as f:
+                json.dump(m, f, indent=2)
+    return 0
+
+
+def _last(run_dir: str, step, prog: str = "train.py") -> str:
+    return f"{run_dir}/checkpoints/{step} (resume with: {_resume_command(prog, run_dir)})" if step is not None \
+        else "none (start again)"
+
+
+def console_main() -> int:
+    """The ``rspt-train`` console script."""
+    return main(prog="rspt-train")
+
+
+if __name__ == "__main__":
+    sys.exit(main(prog="python -m rspt_jax.runs.train_cli"))

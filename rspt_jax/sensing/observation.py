@@ -1,0 +1,82 @@
+"""The observations the sensing layer makes and the networks read (no MJX, no sim).
+
+:class:`TrackerObs` (the tracker policy's input), :class:`TargetObs` (the adversarial
+target's) and :class:`Observation` (both of one step) are plain pytrees. They live here,
+below both :mod:`rspt_jax.sensing.sensing` (which builds them) and :mod:`rspt_jax.rl.networks`
+(which reads them; it re-exports the two classes), so that importing the networks (e.g. the
+deployment API, :mod:`rspt_jax.evaluate.deploy`) pulls in no MuJoCo-MJX.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax
+
+#: the semantic classes of the policy image's ``"seg"`` kind, by code (uint8; built by
+#: rspt_jax.sensing.sensing.policy_image, one-hot decoded by rspt_jax.rl.networks.decode_image)
+SEG_CLASSES = ("none", "floor", "wall", "obstacle", "target")
+
+
+@flax.struct.dataclass
+class TrackerObs:
+    """Observation of the tracker policy, in the tracker ("ego") frame.
+
+    Fields (``...`` = any leading batch dims, identical for all fields):
+      vis: (..., 5) float32. ``[P01_x, P01_y, P1last_x, P1last_y, C_inv]``: current relative
+        position of the target (m), last position where the target was seen (m, in the
+        current tracker frame), and ``C_inv`` the number of consecutive steps the target has
+        been invisible (steps, >= 0; scaled by ``TrackerNetConfig.c_inv_scale`` in the net).
+      local_map: (..., 40, 40, 2) float32. Tracker-centric grid map, channels
+        [occupancy probability in [0, 1] (0.5 unknown), observed mask in {0, 1}].
+        May be ``None`` when ``use_map=False``.
+      pred: (..., F, 5K) float32. Predicted target trajectory per future step, as made by
+        :func:`flatten_prediction`: ``[softmax weights (K), means (2K, m, xy interleaved
+        per component), stds (2K, m)]``. May be ``None`` when ``use_pred=False``.
+      image: (..., S, S, C) uint8, the policy image of the image-based methods
+        (``rspt_jax.sensing.sensing.policy_image``, built from the depth render and its hit ids,
+        downsampled to S x S = ``ImageConfig.size``, default 32); ``None`` for every other
+        method (then nothing reads or stores it). Channels by ``ImageConfig.kind``:
+        ``"seg"`` (Seg+VT+RL) C = 1, the semantic class of the pixel (0 nothing within range,
+        1 floor, 2 wall, 3 obstacle, 4 target); ``"target_mask"`` C = 2, [depth, target mask
+        (0 / 1)]; ``"object_mask"`` C = 2, [depth, instance label (0 floor / nothing, 1-4 the
+        walls, 5 + i box slot i, 128 + j cylinder slot j, 255 the target)]; ``"depth_target"``
+        (the end-to-end baseline) C = 2k, the ``target_mask`` pair of each of the last k frames,
+        oldest first (zeros before the episode's first frame). Depth is uint8-quantised
+        z-depth, ``round(255 d / max_range)`` with ``max_range`` = the camera's 10 m (0.04 m a
+        step; 255 also where nothing is hit).
+    """
+
+    vis: jax.Array
+    local_map: jax.Array | None
+    pred: jax.Array | None
+    image: jax.Array | None = None
+
+
+@flax.struct.dataclass
+class TargetObs:
+    """Observation of the adversarial target policy (ground truth).
+
+    Fields (``...`` = any leading batch dims):
+      rel_pose: (..., 10) float32. ``[x, y, cos, sin, dist]`` of the tracker seen from the
+        target (target frame; x, y, dist in m; cos/sin of the tracker's yaw minus the
+        target's), then the same five for the target seen from the tracker (tracker frame).
+      local_map: (..., 40, 40, C) with C in {1, 2}. Ground-truth local map around the
+        target (occupancy in [0, 1], optional observed-mask channel); float32, or uint8 for
+        a 0 / 1 map (the training loop's; the net casts it to float32).
+    """
+
+    rel_pose: jax.Array
+    local_map: jax.Array
+
+
+@flax.struct.dataclass
+class Observation:
+    """What both agents observe at one step (leading dims (N,) or (T, N)).
+
+    Attributes:
+      tracker: tracker policy input (Vis_t, M0_t, predicted trajectory features).
+      target: target policy input (ground-truth relative poses and local map).
+    """
+
+    tracker: TrackerObs
+    target: TargetObs

@@ -1,0 +1,347 @@
+"""The sensing environment: a batch of tracking envs seen through the perception stage.
+
+One sensing step is what every caller (training, evaluation, the prediction experiment, the
+benchmark) does between two decisions of the agents::
+
+    env step (physics) -> auto-reset with a new layout -> perception reset where done
+                       -> render (depth + hit ids) -> perceive (localisation, map, history)
+
+:func:`step` does exactly this for ``N`` envs, :func:`start` / :func:`reset` make the first
+state, and :func:`observe` turns a percept into both agents' observations (predicted
+trajectory, ground-truth inputs of the target). :func:`perceive` (one env) and
+:func:`gt_detection` are the pieces the step is made of; :func:`reset_where` is the masked
+per-env reset of any batched pytree.
+
+Layers (docs/design.md): above ``sim``, ``perception`` and ``predict``, below ``rl``;
+the observation types come from :mod:`rspt_jax.sensing.observation`. Everything is a pure function
+over pytrees, jittable; the stages keep the ``jax.named_scope`` names the profiler maps
+kernels by (physics, reset, render, perception, predict, ground_truth).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from rspt_jax.perception import gridmap
+from rspt_jax.perception import pipeline as perception
+from rspt_jax.perception.camera_model import ego_to_world
+from rspt_jax.predict import as_features
+from rspt_jax.sensing.observation import SEG_CLASSES, Observation, TargetObs, TrackerObs
+from rspt_jax.sim import groundtruth
+from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
+from rspt_jax.sim.scenes import NUM_WALLS
+
+__all__ = ["IMAGE_KINDS", "SEG_CLASSES", "ImageConfig", "Observation", "SenseState", "Sensor", "TargetObs",
+           "TrackerObs", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
+           "perceive", "perceive_batch", "policy_image", "reset", "reset_where", "start", "step"]
+
+#: the policy image kinds (``TrackerObs.image``; see :class:`ImageConfig`)
+IMAGE_KINDS = ("seg", "target_mask", "object_mask", "depth_target")
+#: the target's instance label in the ``"object_mask"`` image (walls 1-4, boxes 5 + i, cylinders 128 + j)
+TARGET_INSTANCE = 255
+
+
+@dataclasses.dataclass(frozen=True)
+class ImageConfig:
+    """The policy image of the image-based methods (``TrackerObs.image``, uint8 (S, S, C)).
+
+    Built in one place, :func:`policy_image`, from the depth render and its hit ids (the ground
+    truth of the segmentation: the hit geom of every pixel); the layout of each kind's channels is
+    in the ``TrackerObs`` docstring.
+
+    Attributes:
+      kind: one of :data:`IMAGE_KINDS`: ``"seg"`` semantic classes (Seg+VT+RL), ``"target_mask"``
+        depth + target mask, ``"object_mask"`` depth + instance labels of every object,
+        ``"depth_target"`` depth + target mask as ``"target_mask"`` (the end-to-end baseline,
+        with several frames).
+      size: S, the image is the S x S downsampling of the camera image by blocks of
+        (H / S) x (W / S) pixels (the camera's sides must be multiples of S): the highest class /
+        label / mask of the block (so the target wins), the smallest depth (no hit = max range).
+      frames: the last ``frames`` images stacked along the channels, oldest first (zeros before
+        the episode's first frame; kept in ``PerceptionState.frames``); 1 = the current one.
+    """
+
+    kind: str = "seg"
+    size: int = 32
+    frames: int = 1
+
+    def __post_init__(self):
+        if self.kind not in IMAGE_KINDS:
+            raise ValueError(f"ImageConfig.kind must be one of {IMAGE_KINDS}, got {self.kind!r}")
+        if self.size < 1 or self.frames < 1:
+            raise ValueError(f"ImageConfig size and frames must be >= 1, got {self.size}, {self.frames}")
+
+    @property
+    def channels(self) -> int:
+        """C of the stored image (all frames)."""
+        return image_channels(self.kind) * self.frames
+
+
+def image_channels(kind: str) -> int:
+    """Channels of one frame of the policy image of ``kind``."""
+    return 1 if kind == "seg" else 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Sensor:
+    """What a sensing environment is made of (static; hashable, closed over by jit).
+
+    Attributes:
+      env: the tracking environment (scene family, physics, camera).
+      perception: the perception stage's config (localisation, grid map, noise switches).
+      gt_target: the percept's target position is the ground truth (``--gt-target``, "RSPT
+        with GT") instead of the one localised from the depth image.
+      gt_occlusion: with ``gt_target``, the ground truth only while at least one target pixel
+        is in the hit-id image (``--gt-occlusion``; see :func:`gt_detection`).
+      image: the policy image the percept carries (``Percept.image``, then ``TrackerObs.image``),
+        or None (default: no image is built, stored or read).
+    """
+
+    env: TrackingEnv
+    perception: perception.PerceptionConfig = perception.PerceptionConfig()
+    gt_target: bool = False
+    gt_occlusion: bool = False
+    image: ImageConfig | None = None
+
+
+@struct.dataclass
+class SenseState:
+    """A batch of sensing envs between two steps, leaves (N, ...).
+
+    Attributes:
+      env: (N,) env states (after the auto-reset: a finished episode is already replaced
+        by a fresh one; its done flags and last reward are kept, see ``TrackingEnv.auto_reset``).
+      percept_state: (N,) perception memories (world grid, Vis_t memory, target history),
+        cleared where an episode began.
+      percept: (N,) the observation of ``env``'s current frame: local map (N, 40, 40, 2),
+        Vis_t (N, 5), history (N, H, 2) + mask (N, H), found (N,), pose estimate (N, 3).
+        :func:`step` does not read it (callers that keep only ``env`` and ``percept_state``
+        may pass None).
+      frame: ``(depth (N, H, W), hit_id (N, H, W))``, the noise-free frame ``percept`` was
+        perceived from, with ``keep_frame=True`` (evaluation's traces); else None.
+      detection: (N,) ``localize.Detection``, the detector's box of ``frame`` with the key the
+        perception stage gave it (the box the percept was localised from, see
+        ``perception.step``'s ``keep_detection``), with ``keep_frame=True`` (evaluation's
+        VT+Rule and traces); else None.
+    """
+
+    env: EnvState
+    percept_state: perception.PerceptionState
+    percept: Any
+    frame: Any = None
+    detection: Any = None
+
+
+# ----------------------------------------------------------------------------- one env
+def gt_detection(env_cfg: EnvConfig, env_state: EnvState, hit_id: jax.Array | None = None,
+                 target_geom_id: int = -1):
+    """Ground-truth (p01, found) of one env: the true relative position, found in the fan;
+    with ``hit_id`` (H, W) also only where at least one pixel shows ``target_geom_id`` (a
+    target hidden behind an obstacle is not found)."""
+    tracker, target = env_state.data.qpos[0:3], env_state.data.qpos[3:6]
+    rho, theta = relative_polar(tracker, target)
+    found = in_fan(env_cfg, rho, theta)
+    if hit_id is not None:
+        found = found & jnp.any(hit_id == target_geom_id)
+    rel = groundtruth.relative_pose(tracker, target)[:2]
+    return jnp.where(found, rel, 0.0), found
+
+
+def _label_tables(env: TrackingEnv) -> tuple[np.ndarray, np.ndarray]:
+    """(class, instance label) per geom id + 1 (index 0: no hit), uint8 (static numpy)."""
+    idx = env.index
+    n = env.mj_model.ngeom + 1
+    cls, inst = np.zeros(n, np.uint8), np.zeros(n, np.uint8)
+    cls[idx.floor + 1] = SEG_CLASSES.index("floor")
+    for i, g in enumerate(idx.boxes):
+        cls[g + 1] = SEG_CLASSES.index("wall" if i < NUM_WALLS else "obstacle")
+        inst[g + 1] = min(1 + i, 127)  # walls 1-4, box slot k: 5 + k
+    for j, g in enumerate(idx.cylinders):
+        cls[g + 1] = SEG_CLASSES.index("obstacle")
+        inst[g + 1] = min(128 + j, TARGET_INSTANCE - 1)
+    cls[idx.target_geom + 1] = SEG_CLASSES.index("target")
+    inst[idx.target_geom + 1] = TARGET_INSTANCE
+    return cls, inst
+
+
+def _blocks(x: jax.Array, size: int, reduce) -> jax.Array:
+    """(H, W) -> (size, size) by ``reduce`` over (H / size) x (W / size) blocks."""
+    h, w = x.shape
+    if h % size or w % size:
+        raise ValueError(f"the policy image size {size} must divide the camera's {h} x {w}")
+    return reduce(x.reshape(size, h // size, size, w // size), axis=(1, 3))
+
+
+def policy_image(sensor: Sensor, depth: jax.Array, hit_id: jax.Array) -> jax.Array:
+    """One frame of the policy image (one env): (S, S, C) uint8 from the (H, W) depth (m, 0 = no
+    hit) and hit ids (-1 = none) of the camera; kinds and channels in :class:`ImageConfig` and the
+    ``TrackerObs`` docstring."""
+    cfg, env = sensor.image, sensor.env
+    cls_table, inst_table = (jnp.asarray(t) for t in _label_tables(env))
+    hit = jnp.clip(hit_id + 1, 0, cls_table.shape[0] - 1)
+    if cfg.kind == "seg":
+        return _blocks(cls_table[hit], cfg.size, jnp.max)[..., None]
+    r = env.cfg.camera.max_range
+    d = jnp.where(depth > 0, jnp.minimum(depth, r), r)
+    d = jnp.round(_blocks(d, cfg.size, jnp.min) * (255.0 / r)).astype(jnp.uint8)
+    if cfg.kind == "object_mask":
+        second = _blocks(inst_table[hit], cfg.size, jnp.max)
+    else:  # target_mask, depth_target
+        second = _blocks((hit_id == env.target_geom_id).astype(jnp.uint8), cfg.size, jnp.max)
+    return jnp.stack([d, second], -1)
+
+
+def _empty_frames(cfg: ImageConfig) -> jax.Array:
+    return jnp.zeros((cfg.size, cfg.size, cfg.channels), jnp.uint8)
+
+
+def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
+             keep_frame: bool = False):
+    """Renders the camera and runs the perception stage (one env): ``(p_state, percept)``, with
+    ``keep_frame`` ``(p_state, percept, (depth, hit_id), detection)``: the rendered frame and the
+    detector's box of it (``perception.step``'s ``keep_detection``); with ``sensor.image`` the
+    percept carries the policy image (:func:`policy_image`, depth noise included: the same noisy
+    depth as the perception stage's)."""
+    env = sensor.env
+    with jax.named_scope("render"):
+        depth, hit_id = env.render(env_state)
+    with jax.named_scope("perception"):
+        detection = gt_detection(env.cfg, env_state, hit_id if sensor.gt_occlusion else None,
+                                 env.target_geom_id) if sensor.gt_target else None
+        new, percept, *frame_det = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key,
+                                                   depth, hit_id, env_state.data.qpos[0:3], detection=detection,
+                                                   keep_detection=keep_frame)
+    if sensor.image is not None:
+        with jax.named_scope("perception"):
+            # the noisy depth perception.step saw (the same draw; XLA computes it once)
+            image = policy_image(sensor, perception.noisy_depth(sensor.perception, key, depth), hit_id)
+            if sensor.image.frames > 1:
+                # init_memory gives a several-frame image's state its (empty) frames
+                image = jnp.concatenate([p_state.frames[..., image.shape[-1]:], image], -1)
+                new = new.replace(frames=image)
+        percept = percept.replace(image=image)
+    return (new, percept, (depth, hit_id), *frame_det) if keep_frame else (new, percept)
+
+
+# ----------------------------------------------------------------------------- a batch of envs
+def reset_where(done: jax.Array, fresh, old):
+    """Per env, ``fresh`` where ``done`` else ``old``: leaves (N, ...), ``done`` (N,) bool. A
+    leaf that ``fresh`` shares with ``old`` (the same array, e.g. a grid cleared lazily) is
+    passed on without a select."""
+    return jax.tree_util.tree_map(
+        lambda a, b: b if a is b else jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), fresh, old)
+
+
+def perceive_batch(sensor: Sensor, p_state: perception.PerceptionState, env_state: EnvState, key,
+                   keep_frame: bool = False):
+    """:func:`perceive` of N envs, env ``i`` with the ``i``-th key of ``split(key, N)``."""
+    keys = jax.random.split(key, env_state.t.shape[0])
+    return jax.vmap(lambda p, s, k: perceive(sensor, p, s, k, keep_frame))(p_state, env_state, keys)
+
+
+def _state(env_state, perceived) -> SenseState:
+    p_state, percept, *kept = perceived
+    frame, detection = kept if kept else (None, None)
+    return SenseState(env=env_state, percept_state=p_state, percept=percept, frame=frame, detection=detection)
+
+
+def init_memory(sensor: Sensor, env_state: EnvState, reuse: perception.PerceptionState | None = None
+                ) -> perception.PerceptionState:
+    """(N,) empty perception memories, each at its env's current (spawn) tracker pose (with empty
+    frames of a several-frame policy image). With ``reuse``, the (N,) memories they replace, the
+    grids are ``reuse``'s arrays in a new episode (``gridmap.reset_map``: read exactly as empty
+    grids, cleared lazily), so that :func:`reset_where` makes no pass over them."""
+    def one(s):
+        p = perception.init(sensor.perception, s.data.qpos[0:3])
+        if sensor.image is not None and sensor.image.frames > 1:
+            p = p.replace(frames=_empty_frames(sensor.image))
+        return p
+
+    fresh = jax.vmap(one)(env_state)
+    return fresh if reuse is None else fresh.replace(grid=gridmap.reset_map(reuse.grid))
+
+
+def start(sensor: Sensor, env_state: EnvState, key, keep_frame: bool = False) -> SenseState:
+    """The sensing state of given (N,) env states at their episode start: empty perception
+    memory at the spawn pose, then the first frame perceived (keys from ``key``; with
+    ``keep_frame`` the frame and its detection are kept in the state)."""
+    return _state(env_state, perceive_batch(sensor, init_memory(sensor, env_state), env_state, key, keep_frame))
+
+
+def reset(sensor: Sensor, env_keys: jax.Array, key) -> SenseState:
+    """New episodes (new layouts) of ``len(env_keys)`` envs, env ``i`` reset with ``env_keys[i]``;
+    perceived as in :func:`start` with ``key``."""
+    return start(sensor, jax.vmap(sensor.env.reset)(env_keys), key)
+
+
+def step(sensor: Sensor, state: SenseState, action: jax.Array, key, auto_reset: bool = True,
+         keep_frame: bool = False):
+    """One control step of N envs; returns ``(next state, stepped)``.
+
+    Args:
+      sensor: the sensing environment (static).
+      state: the current state (its ``env`` and ``percept_state``; ``percept`` is not read).
+      action: (N, 2) int32 [tracker, target] action indices (the target's is used only
+        when ``env.target_mode == "policy"``).
+      key: PRNG key of the perception noise models (env ``i`` gets ``split(key, N)[i]``).
+      auto_reset: replace finished episodes by fresh ones (new layout, empty perception
+        memory) before rendering. False (static): every env keeps stepping its episode
+        (evaluation, which records each env's first episode only).
+      keep_frame: keep the rendered frame and its detection in the next state's ``frame`` and
+        ``detection`` (static).
+
+    Returns:
+      ``next``: :class:`SenseState` after the step (with the new frame perceived).
+      ``stepped``: (N,) env states right after the physics step, before the auto-reset: the
+        step's reward (N, 2), terminated / truncated (N,), episode_return (N, 2) and length
+        ``t`` (N,), and for an episode that ended here its last frame (for bootstrapping).
+    """
+    env = sensor.env
+    with jax.named_scope("physics"):
+        stepped = jax.vmap(env.step)(state.env, action)
+    env_state, p_state = stepped, state.percept_state
+    if auto_reset:
+        with jax.named_scope("reset"):
+            env_state = jax.vmap(env.auto_reset)(stepped)
+            p_state = reset_where(stepped.done, init_memory(sensor, env_state, reuse=p_state), p_state)
+    return _state(env_state, perceive_batch(sensor, p_state, env_state, key, keep_frame)), stepped
+
+
+# ----------------------------------------------------------------------------- observations
+def observe(predictor, predictor_params, percept: perception.Percept, env_state: EnvState,
+            use_map: bool = True) -> Observation:
+    """Both agents' observations for a batch (N,) of envs.
+
+    Args:
+      predictor: the trajectory predictor (``rspt_jax.predict.make_predictor``) whose GMM
+        fills ``TrackerObs.pred``; None: no prediction (``pred`` is None).
+      predictor_params: its parameters.
+      percept: (N,) percepts. env_state: (N,) env states (the target's ground truth).
+      use_map: the tracker observes the map (else ``TrackerObs.local_map`` is None).
+    ``TrackerObs.image`` is the percept's policy image (None unless the sensor builds one).
+    """
+    pred = None
+    if predictor is not None:
+        with jax.named_scope("predict"):
+            gmm = predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
+            pred = jax.lax.stop_gradient(as_features(gmm))
+    tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if use_map else None, pred=pred,
+                         image=percept.image)
+    with jax.named_scope("ground_truth"):
+        tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
+        rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),
+                               jax.vmap(groundtruth.relative_pose)(tq, gq)], -1)
+        gt_map = jax.vmap(groundtruth.local_map)(env_state.layout, gq)
+    # the ground-truth map holds 0 / 1 only: uint8 stores it exactly in a quarter of the bytes
+    return Observation(tracker=tracker, target=TargetObs(rel_pose=rel, local_map=gt_map.astype(jnp.uint8)))
+
+
+def estimated_target_world(percept: perception.Percept) -> jax.Array:
+    """(N, 2) the localised target P01 moved to the world with the pose estimate."""
+    return jax.vmap(ego_to_world)(percept.pose_est, percept.vis[:, :2])

@@ -1,0 +1,43 @@
+"""``PPOConfig.lr`` became ``learning_rate`` (the predictor's name): configs saved by older runs
+(config.json, a checkpoint's config, a policy export) and the old flags still read, so old runs
+resume and evaluate with the learning rate they were trained with."""
+
+import dataclasses
+import json
+import warnings
+
+from rspt_jax.rl.config import TrainConfig
+from rspt_jax.rl.ppo import PPOConfig
+from rspt_jax.runs import checkpoint as ckpt
+from rspt_jax.runs import cli
+from rspt_jax.runs import config_codec as codec
+
+
+def _old_style(cfg: TrainConfig) -> dict:
+    d = codec.config_to_dict(cfg)
+    for section in ("tracker_ppo", "target_ppo"):
+        d[section]["lr"] = d[section].pop("learning_rate")
+    return d
+
+
+def test_old_config_key_reads_as_learning_rate(tmp_path):
+    cfg = dataclasses.replace(TrainConfig(), tracker_ppo=PPOConfig(learning_rate=1e-3),
+                              target_ppo=PPOConfig(learning_rate=2e-3))
+    old = _old_style(cfg)
+    assert "learning_rate" not in old["tracker_ppo"] and old["tracker_ppo"]["lr"] == 1e-3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "ignoring config keys" warning either
+        back = codec.config_from_dict(old)
+    assert back == cfg and back.tracker_ppo.learning_rate == 1e-3 and back.target_ppo.learning_rate == 2e-3
+    # a run directory of an older version (what --resume and eval.py read when no checkpoint is readable)
+    (tmp_path / "config.json").write_text(json.dumps(old))
+    assert ckpt.load_config(str(tmp_path)) == cfg
+    # written back in today's spelling
+    assert "learning_rate" in codec.config_to_dict(back)["tracker_ppo"]
+
+
+def test_old_flags_still_parse():
+    cfg, _ = cli.parse(["--tracker-ppo.lr", "1e-4", "--target-ppo.lr=5e-4"])
+    assert (cfg.tracker_ppo.learning_rate, cfg.target_ppo.learning_rate) == (1e-4, 5e-4)
+    cfg, _ = cli.parse(["--tracker-ppo.learning-rate", "2e-4"])
+    assert cfg.tracker_ppo.learning_rate == 2e-4
