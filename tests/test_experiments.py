@@ -1,4 +1,4 @@
-"""The experiment driver (rspt_jax/experiments.py): intervals, resumable planning, one real cell."""
+"""The experiment driver (rspt_jax/evaluate/experiments.py): intervals, resumable planning, one real cell."""
 
 import json
 import os
@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from rspt_jax import experiments as X
+from rspt_jax.evaluate import experiments as X
 
 
 # ----------------------------------------------------------------------------- intervals
@@ -190,7 +190,7 @@ def test_a_run_brought_back_without_checkpoints_is_done(tmp_path):
     assert X.run_state(str(tmp_path), "vist") == "new"
     d.mkdir(parents=True)
     assert X.run_state(str(tmp_path), "vist") == "fresh"
-    from rspt_jax.control.config_codec import save_config
+    from rspt_jax.runs.config_codec import save_config
     from rspt_jax.evaluate.evaluate import tiny_config
     import dataclasses
 
@@ -220,12 +220,12 @@ def test_tables_refuse_cells_of_another_protocol(tmp_path):
 
 def test_train_command_is_a_valid_train_py_command_line(tmp_path):
     """The flags the driver passes parse under train.py's own parser (nothing is run)."""
-    from rspt_jax.control import cli
+    from rspt_jax.runs import cli
 
     plan = X.Plan(out=str(tmp_path), seeds=3, num_envs=128, total_env_steps=10_000)
     for run in X.RUNS:
         cmd = X.train_command(plan, run, "new")
-        assert cmd[1:3] == ["-m", "rspt_jax.control.train_cli"]
+        assert cmd[1:3] == ["-m", "rspt_jax.runs.train_cli"]
         cfg, run_args = cli.parse(cmd[3:])
         cli.check(cfg, run_args, 1)
         assert cfg.num_seeds == 3 and cfg.num_envs == 128 and run_args.name == run
