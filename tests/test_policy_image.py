@@ -94,8 +94,8 @@ def test_masks_and_depth_follow_the_segmentation(scene):
         om = _image(j, "object_mask", size, depth, hit_id)
         assert tm.dtype == om.dtype == np.uint8 and tm.shape == om.shape == (2, size, size, 2)
         np.testing.assert_array_equal(tm[..., 1], (seg == 4).astype(np.uint8))
-        np.testing.assert_array_equal(om[..., 1] == sensing.TARGET_INSTANCE, seg == 4)
-        np.testing.assert_array_equal(om[..., 1] > 0, seg >= 2)  # every object has a label, the floor none
+        np.testing.assert_array_equal(om[..., 1] == sensing.TARGET_LABEL, seg == 4)
+        np.testing.assert_array_equal(om[..., 1] > 1, seg >= 2)  # every object has a class above the floor (1)
         np.testing.assert_array_equal(tm[..., 0], om[..., 0])
     # the depth channel: uint8 z-depth over the 10 m range (nothing within range: 255)
     for i in range(2):
@@ -118,3 +118,35 @@ def test_frames_shift_oldest_first(scene):
     np.testing.assert_array_equal(b[..., :4], a[..., 2:])
     np.testing.assert_array_equal(b[..., 4:], a[..., 4:])  # nothing moved between the two renders
     np.testing.assert_array_equal(np.asarray(p2.frames), b)
+
+
+def test_seg_carries_depth_and_the_object_mask_the_family_classes(scene):
+    """Seg+VT+RL reads the mask and depth (Hong et al.'s input); the object mask labels each
+    object with its class in the family file (flexible_room: boxes are crates, cylinders
+    pillars), the same code in every family that has the class."""
+    from rspt_jax.sim.appearance import CLASSES
+
+    j, state, depth, hit_id = scene
+    seg = _image(j, "seg", CAM, depth, hit_id)
+    tm = _image(j, "target_mask", CAM, depth, hit_id)
+    om = _image(j, "object_mask", CAM, depth, hit_id)
+    np.testing.assert_array_equal(seg[..., 1], tm[..., 0])
+    idx = j.env.index
+    for code, geoms in ((CLASSES.index("crate"), idx.boxes[4:]), (CLASSES.index("pillar"), idx.cylinders),
+                        (CLASSES.index("wall"), idx.boxes[:4]), (CLASSES.index("floor"), (idx.floor,))):
+        hit = np.isin(hit_id[:2], geoms)
+        assert hit.any() and (om[..., 1][hit] == code).all(), CLASSES[code]
+
+
+def test_rgbd_is_the_colour_image_in_blocks_and_the_depth(scene):
+    j, state, depth, hit_id = scene
+    env = j.env
+    sensor = sensing.Sensor(env=env, image=sensing.ImageConfig(kind="rgbd", size=CAM // 2))
+    img = np.asarray(jax.jit(jax.vmap(lambda d, h, s: sensing.policy_image(sensor, d, h, s)))(
+        depth[:2], hit_id[:2], H.index(state, slice(0, 2))))
+    assert img.shape == (2, CAM // 2, CAM // 2, 4) and img.dtype == np.uint8
+    rgb = np.asarray(jax.jit(jax.vmap(env.color))(H.index(state, slice(0, 2)), depth[:2], hit_id[:2]))
+    want = rgb.reshape(2, CAM // 2, 2, CAM // 2, 2, 3).mean(axis=(2, 4)) * 255.0
+    assert np.abs(img[..., :3] - want).max() <= 1.0  # uint8 rounding
+    np.testing.assert_array_equal(img[..., 3], _image(j, "target_mask", CAM // 2, depth, hit_id)[..., 0])
+    assert img[..., :3].std() > 5  # colours, not a constant

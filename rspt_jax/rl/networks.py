@@ -55,11 +55,14 @@ from rspt_jax.layers import (
     orthogonal,
 )
 from rspt_jax.sensing.observation import (  # defined there (MJX-free), re-exported here
+    KIND_CHANNELS,
     SEG_CLASSES,
+    TARGET_LABEL,
     TargetObs,
     TrackerObs,
 )
 from rspt_jax.sim.actions import NUM_ACTIONS
+from rspt_jax.sim.appearance import CLASSES
 
 
 def flatten_prediction(logits: jax.Array, mean: jax.Array, std: jax.Array) -> jax.Array:
@@ -191,20 +194,28 @@ NUM_SEG_CLASSES = len(SEG_CLASSES)
 
 
 def decode_image(image: jax.Array, kind: str) -> jax.Array:
-    """The stored uint8 policy image (..., S, S, C) as the float32 channels the encoder reads:
-    ``"seg"``: one-hot of the 5 classes per frame; ``"object_mask"``: [depth / 255, label / 255,
-    object (label > 0)]; ``"target_mask"`` / ``"depth_target"``: [depth / 255, target mask] per frame
-    (depth / 255 is the z-depth over the 10 m range)."""
+    """The stored uint8 policy image (..., S, S, C) as the float32 channels the encoder reads, per
+    frame: ``"seg"``: one-hot of the 5 classes and depth / 255; ``"object_mask"``: depth / 255 and
+    one-hot of the semantic classes (``appearance.CLASSES``, the target's code as the "target"
+    class); ``"target_mask"`` / ``"depth_target"``: [depth / 255, target mask]; ``"rgbd"``: colour
+    and depth / 255 (depth / 255 is the z-depth over the 10 m range)."""
     x = image.astype(jnp.float32)
+    per = KIND_CHANNELS[kind] if kind in KIND_CHANNELS else None
+    if per is None:
+        raise ValueError(f"unknown policy image kind {kind!r}")
+    frames = x.reshape(x.shape[:-1] + (x.shape[-1] // per, per))
     if kind == "seg":
-        onehot = jax.nn.one_hot(image.astype(jnp.int32), NUM_SEG_CLASSES, dtype=jnp.float32)
-        return onehot.reshape(image.shape[:-1] + (image.shape[-1] * NUM_SEG_CLASSES,))
-    if kind == "object_mask":
-        return jnp.stack([x[..., 0] / 255.0, x[..., 1] / 255.0, (x[..., 1] > 0).astype(jnp.float32)], -1)
-    if kind in ("target_mask", "depth_target"):
-        is_depth = (jnp.arange(image.shape[-1]) % 2) == 0
-        return jnp.where(is_depth, x / 255.0, x)
-    raise ValueError(f"unknown policy image kind {kind!r}")
+        onehot = jax.nn.one_hot(frames[..., 0].astype(jnp.int32), NUM_SEG_CLASSES, dtype=jnp.float32)
+        out = jnp.concatenate([onehot, frames[..., 1:] / 255.0], -1)
+    elif kind == "object_mask":
+        code = frames[..., 1].astype(jnp.int32)
+        code = jnp.where(code == TARGET_LABEL, CLASSES.index("target"), jnp.minimum(code, len(CLASSES) - 1))
+        out = jnp.concatenate([frames[..., :1] / 255.0, jax.nn.one_hot(code, len(CLASSES), dtype=jnp.float32)], -1)
+    elif kind == "rgbd":
+        out = frames / 255.0
+    else:  # target_mask, depth_target
+        out = jnp.concatenate([frames[..., :1] / 255.0, frames[..., 1:]], -1)
+    return out.reshape(x.shape[:-1] + (-1,))
 
 
 def _flat(x: jax.Array, n_trailing: int) -> jax.Array:

@@ -15,6 +15,11 @@ import jax
 #: the semantic classes of the policy image's ``"seg"`` kind, by code (uint8; built by
 #: rspt_jax.sensing.sensing.policy_image, one-hot decoded by rspt_jax.rl.networks.decode_image)
 SEG_CLASSES = ("none", "floor", "wall", "obstacle", "target")
+#: the target's code in the ``"object_mask"`` image (every other object: its class code,
+#: ``rspt_jax.sim.appearance.CLASSES``; the block reduction takes the highest, so the target wins)
+TARGET_LABEL = 255
+#: channels of one frame of each policy image kind (see ``TrackerObs.image``)
+KIND_CHANNELS = {"seg": 2, "target_mask": 2, "object_mask": 2, "depth_target": 2, "rgbd": 4}
 
 
 @flax.struct.dataclass
@@ -36,11 +41,13 @@ class TrackerObs:
         (``rspt_jax.sensing.sensing.policy_image``, built from the depth render and its hit ids,
         downsampled to S x S = ``ImageConfig.size``, default 32); ``None`` for every other
         method (then nothing reads or stores it). Channels by ``ImageConfig.kind``:
-        ``"seg"`` (Seg+VT+RL) C = 1, the semantic class of the pixel (0 nothing within range,
-        1 floor, 2 wall, 3 obstacle, 4 target); ``"target_mask"`` C = 2, [depth, target mask
-        (0 / 1)]; ``"object_mask"`` C = 2, [depth, instance label (0 floor / nothing, 1-4 the
-        walls, 5 + i box slot i, 128 + j cylinder slot j, 255 the target)]; ``"depth_target"``
-        (the end-to-end baseline) C = 2k, the ``target_mask`` pair of each of the last k frames,
+        ``"seg"`` (Seg+VT+RL) C = 2, [semantic class of the pixel (0 nothing within range,
+        1 floor, 2 wall, 3 obstacle, 4 target), depth]; ``"target_mask"`` C = 2, [depth, target
+        mask (0 / 1)]; ``"object_mask"`` C = 2, [depth, semantic class code of the object hit
+        (``rspt_jax.sim.appearance.CLASSES``: 0 nothing, 1 floor, 2 wall, then the classes the
+        family files name, e.g. car, tree, hedge; shared between families; ``TARGET_LABEL`` the
+        target)]; ``"rgbd"`` C = 4, [r, g, b, depth] (the episode's look, block means of
+        colour); ``"depth_target"`` C = 2. Any kind with k frames: the k frames' channels,
         oldest first (zeros before the episode's first frame). Depth is uint8-quantised
         z-depth, ``round(255 d / max_range)`` with ``max_range`` = the camera's 10 m (0.04 m a
         step; 255 also where nothing is hit).

@@ -32,19 +32,19 @@ from rspt_jax.perception import gridmap
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.perception.camera_model import ego_to_world
 from rspt_jax.predict import as_features
-from rspt_jax.sensing.observation import SEG_CLASSES, Observation, TargetObs, TrackerObs
+from rspt_jax.sensing.observation import KIND_CHANNELS, SEG_CLASSES, TARGET_LABEL, Observation, TargetObs, TrackerObs
 from rspt_jax.sim import groundtruth
 from rspt_jax.sim.env import EnvConfig, EnvState, TrackingEnv, in_fan, relative_polar
 from rspt_jax.sim.scenes import NUM_WALLS
 
-__all__ = ["IMAGE_KINDS", "SEG_CLASSES", "ImageConfig", "Observation", "SenseState", "Sensor", "TargetObs",
+__all__ = ["IMAGE_KINDS", "KIND_CHANNELS", "SEG_CLASSES", "TARGET_LABEL", "ImageConfig", "Observation", "SenseState",
+           "Sensor", "TargetObs",
            "TrackerObs", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
            "perceive", "perceive_batch", "policy_image", "reset", "reset_where", "start", "step"]
 
 #: the policy image kinds (``TrackerObs.image``; see :class:`ImageConfig`)
-IMAGE_KINDS = ("seg", "target_mask", "object_mask", "depth_target")
-#: the target's instance label in the ``"object_mask"`` image (walls 1-4, boxes 5 + i, cylinders 128 + j)
-TARGET_INSTANCE = 255
+IMAGE_KINDS = tuple(KIND_CHANNELS)
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,13 +56,15 @@ class ImageConfig:
     in the ``TrackerObs`` docstring.
 
     Attributes:
-      kind: one of :data:`IMAGE_KINDS`: ``"seg"`` semantic classes (Seg+VT+RL), ``"target_mask"``
-        depth + target mask, ``"object_mask"`` depth + instance labels of every object,
-        ``"depth_target"`` depth + target mask as ``"target_mask"`` (the end-to-end baseline,
-        with several frames).
+      kind: one of :data:`IMAGE_KINDS`: ``"seg"`` semantic classes + depth (Seg+VT+RL),
+        ``"target_mask"`` depth + target mask, ``"object_mask"`` depth + the semantic class of
+        every object (the family's labels, shared between families), ``"depth_target"`` depth +
+        target mask as ``"target_mask"`` (with several frames), ``"rgbd"`` colour + depth (the
+        end-to-end trackers; the episode's look, :mod:`rspt_jax.sim.appearance`).
       size: S, the image is the S x S downsampling of the camera image by blocks of
         (H / S) x (W / S) pixels (the camera's sides must be multiples of S): the highest class /
-        label / mask of the block (so the target wins), the smallest depth (no hit = max range).
+        label / mask of the block (so the target wins), the smallest depth (no hit = max range),
+        the mean colour.
       frames: the last ``frames`` images stacked along the channels, oldest first (zeros before
         the episode's first frame; kept in ``PerceptionState.frames``); 1 = the current one.
     """
@@ -85,7 +87,7 @@ class ImageConfig:
 
 def image_channels(kind: str) -> int:
     """Channels of one frame of the policy image of ``kind``."""
-    return 1 if kind == "seg" else 2
+    return KIND_CHANNELS[kind]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,20 +156,22 @@ def gt_detection(env_cfg: EnvConfig, env_state: EnvState, hit_id: jax.Array | No
 
 
 def _label_tables(env: TrackingEnv) -> tuple[np.ndarray, np.ndarray]:
-    """(class, instance label) per geom id + 1 (index 0: no hit), uint8 (static numpy)."""
+    """(seg class, object-mask label) per geom id + 1 (index 0: no hit), uint8 (static numpy).
+    The object-mask label is the geom's semantic class in its family's file (a car is a car in
+    every family), :data:`TARGET_LABEL` for the target."""
     idx = env.index
     n = env.mj_model.ngeom + 1
-    cls, inst = np.zeros(n, np.uint8), np.zeros(n, np.uint8)
+    cls = np.zeros(n, np.uint8)
     cls[idx.floor + 1] = SEG_CLASSES.index("floor")
     for i, g in enumerate(idx.boxes):
         cls[g + 1] = SEG_CLASSES.index("wall" if i < NUM_WALLS else "obstacle")
-        inst[g + 1] = min(1 + i, 127)  # walls 1-4, box slot k: 5 + k
-    for j, g in enumerate(idx.cylinders):
+    for g in idx.cylinders:
         cls[g + 1] = SEG_CLASSES.index("obstacle")
-        inst[g + 1] = min(128 + j, TARGET_INSTANCE - 1)
     cls[idx.target_geom + 1] = SEG_CLASSES.index("target")
-    inst[idx.target_geom + 1] = TARGET_INSTANCE
-    return cls, inst
+    label = np.zeros(n, np.uint8)
+    label[1:] = env.look_table.geom_label
+    label[idx.target_geom + 1] = TARGET_LABEL
+    return cls, label
 
 
 def _blocks(x: jax.Array, size: int, reduce) -> jax.Array:
@@ -178,20 +182,27 @@ def _blocks(x: jax.Array, size: int, reduce) -> jax.Array:
     return reduce(x.reshape(size, h // size, size, w // size), axis=(1, 3))
 
 
-def policy_image(sensor: Sensor, depth: jax.Array, hit_id: jax.Array) -> jax.Array:
+def policy_image(sensor: Sensor, depth: jax.Array, hit_id: jax.Array, env_state: EnvState | None = None) -> jax.Array:
     """One frame of the policy image (one env): (S, S, C) uint8 from the (H, W) depth (m, 0 = no
     hit) and hit ids (-1 = none) of the camera; kinds and channels in :class:`ImageConfig` and the
-    ``TrackerObs`` docstring."""
+    ``TrackerObs`` docstring. ``env_state`` (the frame's env) gives the ``"rgbd"`` kind the
+    episode's colours."""
     cfg, env = sensor.image, sensor.env
-    cls_table, inst_table = (jnp.asarray(t) for t in _label_tables(env))
+    cls_table, label_table = (jnp.asarray(t) for t in _label_tables(env))
     hit = jnp.clip(hit_id + 1, 0, cls_table.shape[0] - 1)
-    if cfg.kind == "seg":
-        return _blocks(cls_table[hit], cfg.size, jnp.max)[..., None]
     r = env.cfg.camera.max_range
     d = jnp.where(depth > 0, jnp.minimum(depth, r), r)
     d = jnp.round(_blocks(d, cfg.size, jnp.min) * (255.0 / r)).astype(jnp.uint8)
+    if cfg.kind == "seg":
+        return jnp.stack([_blocks(cls_table[hit], cfg.size, jnp.max), d], -1)
+    if cfg.kind == "rgbd":
+        if env_state is None:
+            raise ValueError("the rgbd policy image needs the frame's env state (its look)")
+        rgb = env.color(env_state, depth, hit_id)
+        rgb = jnp.stack([_blocks(rgb[..., c], cfg.size, jnp.mean) for c in range(3)], -1)
+        return jnp.concatenate([jnp.round(rgb * 255.0).astype(jnp.uint8), d[..., None]], -1)
     if cfg.kind == "object_mask":
-        second = _blocks(inst_table[hit], cfg.size, jnp.max)
+        second = _blocks(label_table[hit], cfg.size, jnp.max)
     else:  # target_mask, depth_target
         second = _blocks((hit_id == env.target_geom_id).astype(jnp.uint8), cfg.size, jnp.max)
     return jnp.stack([d, second], -1)
@@ -220,7 +231,7 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
     if sensor.image is not None:
         with jax.named_scope("perception"):
             # the noisy depth perception.step saw (the same draw; XLA computes it once)
-            image = policy_image(sensor, perception.noisy_depth(sensor.perception, key, depth), hit_id)
+            image = policy_image(sensor, perception.noisy_depth(sensor.perception, key, depth), hit_id, env_state)
             if sensor.image.frames > 1:
                 # init_memory gives a several-frame image's state its (empty) frames
                 image = jnp.concatenate([p_state.frames[..., image.shape[-1]:], image], -1)
