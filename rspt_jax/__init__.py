@@ -7,8 +7,9 @@ occupancy grid map, noise) -> ``predict`` (MDN-RNN, Kalman filter, regression) -
 perceive, observe) -> ``rl`` (the run config, networks, PPO, the training program) ->
 ``runs`` (config codec, checkpoints, exports, run folders, the train command) -> ``evaluate``
 (the paper's metrics, baselines, tables, pictures, deployment, experiments) -> ``bench``
-(benchmark, roofline floors, profiles). ``cli_style`` and ``layers`` (the shared network
-building blocks of ``predict`` and ``rl``) sit below them all.
+(benchmark, roofline floors, profiles). ``cli_style``, ``layers`` (the shared network
+building blocks of ``predict`` and ``rl``) and ``methods`` (the tracker methods: what each
+reads) sit below them all.
 """
 
 __version__ = "0.1.0"

@@ -78,6 +78,7 @@ from rspt_jax.bench.bench_stages import (BRAX_STAGE, PREDICTOR_STAGE, SAMPLES_UN
                                          time_stage, time_train_stage)
 from rspt_jax.bench.floors import _si, floor_basis, floor_sps, measure_rates
 from rspt_jax.cli_style import UsageError, check_choices, parse
+from rspt_jax.predict import PREDICTORS
 from rspt_jax.rl.config import TrainConfig
 from rspt_jax.sim.camera import CASTERS, CameraConfig, resolve_caster
 from rspt_jax.sim.env import EnvConfig
@@ -118,7 +119,7 @@ def _print_row(tag: str, row: dict) -> None:
 
 PROG = "python -m rspt_jax.bench.bench"
 _CHOICES = {"stages": list(STAGES) + list(TRAIN_STAGES) + [PREDICTOR_STAGE, BRAX_STAGE],
-            "casters": list(CASTERS), "predictor": ["mdn", "kf", "regression"]}
+            "casters": list(CASTERS), "predictor": list(PREDICTORS)}
 
 
 def parse_args(argv=None) -> BenchArgs:
@@ -211,7 +212,7 @@ def main(argv=None) -> int:
             for kind in args.predictor:
                 pcfg = dataclasses.replace(TrainConfig().predictor, kind=kind)
                 jobs = [("forward", n) for n in args.num_envs]
-                jobs += [("update", b) for b in args.predictor_batch] if kind != "kf" else []
+                jobs += [("update", b) for b in args.predictor_batch] if PREDICTORS[kind].trainable else []
                 for mode, b in jobs:
                     name = f"pred/{kind[:3]}/{'fwd' if mode == 'forward' else 'upd'}"
                     tag = f"{name:<12} {b:>6} {'-':>5} {'-':>5} {'-':>3}"

@@ -20,7 +20,7 @@ from rspt_jax.bench.floors import (FWD_BWD_FACTOR, Work, _timed_repeats, env_sta
                                    gridmap_bytes_per_step, physics_bytes_per_step, ppo_flops_per_step,
                                    predictor_update_flops_per_step, ray_ops_per_step, ray_primitive_count)
 from rspt_jax.perception import gridmap, pipeline
-from rspt_jax.predict import PredictionBatch, PredictorTrainState, make_optimizer, make_predictor, make_update
+from rspt_jax.predict import PREDICTORS, PredictionBatch, PredictorTrainState, make_optimizer, make_predictor, make_update
 from rspt_jax.rl.brax_env import BraxTrackingEnv, train_brax_ppo
 from rspt_jax.rl.config import TrainConfig, learn_shards, validate
 from rspt_jax.rl.loop import jit_on_devices, make_train_parts, observe
@@ -226,7 +226,7 @@ def train_stage_work(stage: str, cfg: TrainConfig, facts: dict, nets: dict) -> l
     learn = ppo_flops_per_step(nets["tracker"], cfg.tracker_ppo.num_epochs)
     if cfg.adversarial:
         learn += ppo_flops_per_step(nets["target"], cfg.target_ppo.num_epochs)
-    if cfg.predictor.kind != "kf":
+    if PREDICTORS[cfg.predictor.kind].trainable:
         learn += predictor_update_flops_per_step(nets["predictor"], cfg.predictor_batch, cfg.steps_per_update)
     return env_stage_work(stage, facts["physics_bytes"], facts["ray_ops"], facts["grid_bytes"], net, learn)
 

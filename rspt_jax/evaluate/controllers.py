@@ -115,12 +115,8 @@ def _policy(sys: loop.System, sample: bool):
 
 
 def _policy_reaches(c: config.TrainConfig) -> dict:
-    # depth reaches a policy through localisation (unless gt_target), the map, the
-    # map-based predictors and a policy image with a depth channel (every kind but "seg"); pose
-    # noise through Vis_t's last position, the history and the map frames (not an image-only policy)
-    image_depth = c.image is not None and c.image.kind != "seg"
-    depth = (c.use_vis and not c.gt_target) or c.use_map or (c.use_pred and c.predictor.kind != "kf") or image_depth
-    return {"depth": bool(depth), "pose": bool(c.use_vis or c.use_map or c.use_pred)}
+    # what the method and its predictor read (rspt_jax/methods.py, rspt_jax/predict/registry.py)
+    return c.noise_reaches
 
 
 def _rule(sys: loop.System, sample: bool):

@@ -35,6 +35,7 @@ from rspt_jax.evaluate.evaluate import (
     write_tables,
 )
 from rspt_jax.evaluate.viz import plot_sr, render_gifs
+from rspt_jax.methods import METHODS
 from rspt_jax.rl import config
 from rspt_jax.runs import checkpoint as ckpt
 from rspt_jax.runs import policy_export as pe
@@ -53,7 +54,7 @@ class EvalArgs:
       checkpoint: run directories written by train.py (runs/<name>) or their policy/ exports; one
         table row each (a multi-seed run: one row per seed).
       method: baselines 'rule' (VT+Rule) and/or 'planner' (VT+Planner) without --checkpoint; with a
-        checkpoint an optional check of the run's method (rspt, vist, vist_rs, vist_pt).
+        checkpoint an optional check of the run's method (one of ``rspt_jax.methods.METHODS``).
       families: family names or paths of family .toml files (default: the six unseen).
       protocol: evaluation protocol (rspt_jax.evaluate.protocols), open_v1 or cluttered_v2: the
         family files, the target and the detector.
@@ -174,7 +175,7 @@ def load_methods(ns) -> list[Method]:
         raise UsageError(f"--episode-length must be >= 1, got {ns.episode_length}")
     if ns.noise_table and (ns.depth_noise or ns.pose_noise):
         raise UsageError("--noise-table runs all four noise rows: drop --depth-noise / --pose-noise")
-    bad = [m for m in ns.method if m not in BASELINES + config.METHODS]
+    bad = [m for m in ns.method if m not in BASELINES + tuple(METHODS)]
     if bad:
         raise UsageError(f"unknown --method {bad[0]!r}: use rule or planner (baselines), or omit it with --checkpoint")
     if not ns.checkpoint and not ns.method:

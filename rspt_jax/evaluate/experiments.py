@@ -59,6 +59,7 @@ from rspt_jax.cli_style import UsageError, check_choices, parse
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import protocols
 from rspt_jax.evaluate.evaluate import family_label
+from rspt_jax.methods import METHODS
 from rspt_jax.runs import checkpoint as ckpt
 from rspt_jax.runs import seeds
 from rspt_jax.sim import scenes
@@ -105,18 +106,12 @@ class Row:
         return f"{self.run or self.baseline}" + "_depth" * self.depth_noise + "_pose" * self.pose_noise
 
 
-#: trained runs: train.py flags (besides --num-seeds / --name / --runs-dir and the scale flags)
+#: trained runs: train.py flags (besides --num-seeds / --name / --runs-dir and the scale flags): one
+#: run per registered method (rspt_jax/methods.py), named as it, and the paper's two RSPT variants
 RUNS: dict[str, tuple[str, ...]] = {
-    "vist": ("--method", "vist"),
-    "vist_rs": ("--method", "vist_rs"),
-    "vist_pt": ("--method", "vist_pt"),
+    **{name: ("--method", name) for name in METHODS},
     "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
-    "rspt": ("--method", "rspt"),
     "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
-    "seg_vt": ("--method", "seg_vt"),
-    "e2e": ("--method", "e2e"),
-    "object_mask": ("--method", "object_mask"),
-    "target_mask": ("--method", "target_mask"),
 }
 
 ROWS: tuple[Row, ...] = (

@@ -40,6 +40,7 @@ from rspt_jax.cli_style import UsageError, parse
 from rspt_jax.evaluate import viz
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import (
+    PREDICTORS,
     PredictionBatch,
     PredictorConfig,
     cut_windows,
@@ -55,7 +56,7 @@ from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig, TrackingEnv
 
 UNSEEN_FAMILIES = scenes.UNSEEN_FAMILIES
-METHODS = ("mdn", "kf", "regression")
+METHODS = tuple(PREDICTORS)  # every registered predictor (rspt_jax/predict/registry.py)
 METRICS = ("nll", "ade", "fde", "min_ade", "min_fde")
 NUM_SAMPLES = 5
 
@@ -303,7 +304,7 @@ def plot_frames(path: str, windows: PredictionBatch, params_mdn, cfg: Experiment
 
 # ----------------------------------------------------------------------------- driver
 def markdown_tables(results: dict[str, Any], families) -> str:
-    names = {"mdn": "MDN-RNN", "kf": "KF (const. vel.)", "regression": "Regression"}
+    names = {m: PREDICTORS[m].label for m in METHODS}
     lines = ["| method | NLL | ADE | FDE | minADE_5 | minFDE_5 |", "|---|---|---|---|---|---|"]
     for m in METHODS:
         a = results["average"][m]
@@ -339,9 +340,10 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     train_w, train_stats = rollout(cfg.train_family, k_train_roll)
     if train_w.future.shape[0] == 0:
         raise RuntimeError("no training windows kept: more steps or envs needed")
-    params = {"kf": {}}
+    params = {m: {} for m in METHODS if not PREDICTORS[m].trainable}
     train_hist = {}
-    for kind, k in zip(("mdn", "regression"), jax.random.split(k_fit)):
+    trained = [m for m in METHODS if PREDICTORS[m].trainable]
+    for kind, k in zip(trained, jax.random.split(k_fit, len(trained))):
         t0 = time.time()
         params[kind], train_hist[kind] = train_predictor(cfg, kind, train_w, k, log=log)
         train_hist[kind + "_seconds"] = round(time.time() - t0, 1)

@@ -33,9 +33,8 @@ import jax
 import jax.numpy as jnp
 
 from rspt_jax.layers import MapEncoder, SeqEncoder, check_conv_impl
+from rspt_jax.predict import registry
 from rspt_jax.predict.gmm import GMM
-
-KINDS = ("mdn", "kf", "regression")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,9 +42,10 @@ class PredictorConfig:
     """Configuration of the trajectory predictor and of its supervised training.
 
     Attributes:
-        kind: "mdn" (MDN-RNN, the paper's PT), "kf" (constant-velocity Kalman filter, the
-            paper's RSPT(KF)) or "regression" (encoders + decoder, one fixed-std component;
-            the paper's "simple regression").
+        kind: a registered predictor (:mod:`rspt_jax.predict.registry`): "mdn" (MDN-RNN, the
+            paper's PT), "kf" (constant-velocity Kalman filter, the paper's RSPT(KF)) or
+            "regression" (encoders + decoder, one fixed-std component; the paper's "simple
+            regression").
         history_len: H, past positions fed to the predictor. Default 10 (docs/design.md; the paper
             leaves it open).
         future_len: F, predicted future steps. Default 10 (docs/design.md).
@@ -107,8 +107,7 @@ class PredictorConfig:
     conv_impl: str = "lax"
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        registry.get(self.kind)  # a registered kind (rspt_jax/predict/registry.py)
         check_conv_impl(self.conv_impl)
 
 

@@ -1,5 +1,5 @@
-"""What defines a training run: :class:`TrainConfig` (saved beside every checkpoint), the method
-names, the default config and its validation.
+"""What defines a training run: :class:`TrainConfig` (saved beside every checkpoint), the default
+config and its validation. What a method reads is its entry in :mod:`rspt_jax.methods`.
 
 Training (:mod:`rspt_jax.rl.loop`), the run folders (:mod:`rspt_jax.runs`) and evaluation
 (:mod:`rspt_jax.evaluate`) import this module; it imports no training program.
@@ -8,20 +8,17 @@ Training (:mod:`rspt_jax.rl.loop`), the run folders (:mod:`rspt_jax.runs`) and e
 from __future__ import annotations
 
 import dataclasses
+from typing import Annotated
 
+import tyro
+
+from rspt_jax import methods
 from rspt_jax.perception import pipeline as perception
-from rspt_jax.predict import PredictorConfig
+from rspt_jax.predict import PREDICTORS, PredictorConfig
 from rspt_jax.rl import ppo
 from rspt_jax.rl.networks import TargetNetConfig, TrackerNetConfig
 from rspt_jax.sensing import sensing
 from rspt_jax.sim.env import EnvConfig
-
-METHODS = ("vist", "vist_rs", "vist_pt", "rspt", "seg_vt", "e2e", "object_mask", "target_mask")
-#: the image-based methods: the kind of policy image each one sees (``sensing.ImageConfig``)
-IMAGE_METHODS = {"seg_vt": "seg", "e2e": "depth_target", "object_mask": "object_mask",
-                 "target_mask": "target_mask"}
-#: the methods whose tracker does not read Vis_t (image only)
-NO_VIS_METHODS = ("e2e", "object_mask", "target_mask")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,13 +32,10 @@ class TrainConfig:
       tracker_ppo / target_ppo: PPO constants of each agent.
       tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are derived
         from ``method`` in ``__post_init__``, not flags).
-      method: "vist" | "vist_rs" | "vist_pt" | "rspt" (paper ablations), or a comparison method on a
-        policy image (``TrackerObs.image``): "seg_vt" (Seg+VT+RL: semantic segmentation + Vis_t),
-        "e2e" (the end-to-end baseline in the spirit of AD-VAT+ / TS: a CNN-LSTM over the last
-        ``image_frames`` depth + target-mask images, no Vis_t, map or predictor), "object_mask" /
-        "target_mask" (paper Table 3: depth + instance labels of all objects / the target mask, no
-        Vis_t). The derived switches are the properties below (``use_map``, ``use_pred``,
-        ``use_vis``, ``image``).
+      method: a registered method (:mod:`rspt_jax.methods`: the paper's ablations "vist", "vist_rs",
+        "vist_pt", "rspt", and the comparison methods on a policy image, ``TrackerObs.image``:
+        "seg_vt", "e2e", "object_mask", "target_mask"); its entry says what the tracker reads. The
+        derived switches are the properties below (``use_map``, ``use_pred``, ``use_vis``, ``image``).
       gt_target: tracker sees the ground-truth target position ("RSPT with GT").
       gt_occlusion: with ``gt_target``, the true position only while the target is visible (at
         least one of its pixels in the hit-id image); hidden behind an obstacle it is not found,
@@ -68,7 +62,7 @@ class TrainConfig:
     target_ppo: ppo.PPOConfig = ppo.PPOConfig()
     tracker_net: TrackerNetConfig = TrackerNetConfig()
     target_net: TargetNetConfig = TargetNetConfig()
-    method: str = "rspt"
+    method: Annotated[str, tyro.conf.arg(help=methods.method_help())] = "rspt"
     gt_target: bool = False
     gt_occlusion: bool = False
     adversarial: bool = True
@@ -90,24 +84,36 @@ class TrainConfig:
             object.__setattr__(self, "tracker_net", dataclasses.replace(self.tracker_net, **derived))
 
     @property
+    def spec(self) -> methods.MethodSpec:
+        """What the method reads (:mod:`rspt_jax.methods`); an unregistered name reads Vis_t only
+        (:func:`validate` refuses it)."""
+        return methods.METHODS.get(self.method) or methods.MethodSpec(self.method, self.method)
+
+    @property
     def use_vis(self) -> bool:
-        return self.method not in NO_VIS_METHODS
+        return self.spec.vis
 
     @property
     def image(self) -> sensing.ImageConfig | None:
         """The policy image of an image method (None for the others)."""
-        if self.method not in IMAGE_METHODS:
+        spec = self.spec
+        if not spec.image:
             return None
-        return sensing.ImageConfig(kind=IMAGE_METHODS[self.method], size=self.image_size,
-                                   frames=self.image_frames if self.method == "e2e" else 1)
+        return sensing.ImageConfig(kind=spec.image, size=self.image_size,
+                                   frames=self.image_frames if spec.image_frames else 1)
 
     @property
     def use_map(self) -> bool:
-        return self.method in ("vist_rs", "rspt")
+        return self.spec.map
 
     @property
     def use_pred(self) -> bool:
-        return self.method in ("vist_pt", "rspt")
+        return self.spec.pred
+
+    @property
+    def noise_reaches(self) -> dict[str, bool]:
+        """Which evaluation noise (depth, pose) reaches a trained tracker of this config."""
+        return self.spec.noise_reaches(self.gt_target, PREDICTORS[self.predictor.kind].reads_map)
 
     @property
     def steps_per_update(self) -> int:
@@ -138,8 +144,7 @@ def learn_shards(cfg: TrainConfig, num_devices: int) -> int:
 
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     """Raises ValueError with a message that says what to change (before any compile)."""
-    if cfg.method not in METHODS:
-        raise ValueError(f"--method must be one of {METHODS}, got {cfg.method!r}")
+    methods.get(cfg.method)  # a registered method, else ValueError
     if cfg.adversarial and cfg.env.target_mode != "policy":
         raise ValueError("adversarial training needs env.target_mode='policy'; pass --no-adversarial "
                          "to train against a scripted target")
@@ -149,7 +154,7 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     if cfg.num_envs < 1 or cfg.rollout_steps < 1:
         raise ValueError("--num-envs and --rollout-steps must be positive")
     cam = cfg.env.camera
-    if cfg.method in IMAGE_METHODS and (cam.height % cfg.image_size or cam.width % cfg.image_size):
+    if cfg.spec.image and (cam.height % cfg.image_size or cam.width % cfg.image_size):
         raise ValueError(f"--image-size {cfg.image_size} must divide the camera's {cam.height} x {cam.width} "
                          "(--env.camera.height / --env.camera.width)")
     if cfg.num_seeds < 1:
@@ -169,7 +174,7 @@ def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     for name, p in (("tracker", cfg.tracker_ppo), ("target", cfg.target_ppo)):
         if share % p.num_minibatches:
             raise ValueError(f"{what} is not divisible by --{name}-ppo.num-minibatches {p.num_minibatches}")
-    if cfg.predictor.kind != "kf" and cfg.use_pred and cfg.predictor_batch % blocks:
+    if PREDICTORS[cfg.predictor.kind].trainable and cfg.use_pred and cfg.predictor_batch % blocks:
         raise ValueError(f"--predictor-batch {cfg.predictor_batch} does not split over the {blocks} devices: "
                          f"use a multiple of {blocks}")
     if cfg.predictor_batch > cfg.steps_per_update:

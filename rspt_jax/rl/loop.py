@@ -33,6 +33,7 @@ from flax.training.train_state import TrainState
 
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import (
+    PREDICTORS,
     init_train_state,
     make_predictor,
     make_update,
@@ -231,9 +232,10 @@ def make_train_parts(cfg: TrainConfig, shards: int = 1) -> dict:
                               mask=1.0 - rec.truncated.astype(jnp.float32))
 
     def predictor_step(pred_state, rec: StepRecord, key):
-        # nothing to learn for the Kalman filter, nor for a tracker that never reads the prediction
+        # nothing to learn for a predictor without parameters (the Kalman filter), nor for a tracker
+        # that never reads the prediction
         # (VisT, VisT+RS, the image methods): their rollouts then need not keep the predictor's maps
-        if cfg.predictor.kind == "kf" or not cfg.use_pred:
+        if not PREDICTORS[cfg.predictor.kind].trainable or not cfg.use_pred:
             return pred_state, {}
         done = rec.terminated | rec.truncated
         # with several devices each block of envs gives its share of the windows (as PPO's minibatches)

@@ -15,13 +15,17 @@ import numpy as np
 import pytest
 
 from rspt_jax.evaluate import eval_cli
-from rspt_jax.rl.config import IMAGE_METHODS, TrainConfig
+from rspt_jax.methods import METHODS
+from rspt_jax.rl.config import TrainConfig
 from rspt_jax.rl.loop import build_system
 from rspt_jax.rl.networks import TrackerNetConfig
 from rspt_jax.runs import checkpoint as ckpt
 from rspt_jax.runs import policy_export
 from rspt_jax.runs.train_cli import main as train_main
 from rspt_jax.sensing import sensing
+
+#: the image-based methods: the kind of policy image each one reads
+IMAGE_METHODS = {m.name: m.image for m in METHODS.values() if m.image}
 
 TINY = ["--small", "--num-envs", "4", "--rollout-steps", "8", "--predictor-batch", "8", "--env.camera.height", "16",
         "--env.camera.width", "16", "--image-size", "8", "--predictor.kind", "kf",

@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from rspt_jax.methods import METHODS
 from rspt_jax.predict import GMM, as_features
-from rspt_jax.rl.config import METHODS
 from rspt_jax.rl.loop import build_system
 from rspt_jax.rl.networks import TrackerObs
 from rspt_jax.runs import checkpoint as ckpt

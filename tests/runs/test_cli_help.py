@@ -9,7 +9,8 @@ import re
 
 import pytest
 
-from rspt_jax.rl.config import METHODS, TrainConfig
+from rspt_jax.methods import METHODS
+from rspt_jax.rl.config import TrainConfig
 from rspt_jax.runs import checkpoint as ckpt
 from rspt_jax.runs import cli
 from rspt_jax.runs import config_codec as codec
