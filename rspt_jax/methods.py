@@ -31,6 +31,7 @@ class MethodSpec:
         ``rspt_jax.sensing.sensing.IMAGE_KINDS``), "" for none.
       image_depth: that image has a depth channel (depth noise reaches it; "seg" has none).
       image_frames: the image stacks the last ``TrainConfig.image_frames`` frames (else one frame).
+      box: reads the video tracker's box in image space (``TrackerObs.box``: centre, size, found).
     """
 
     name: str
@@ -41,6 +42,7 @@ class MethodSpec:
     image: str = ""
     image_depth: bool = False
     image_frames: bool = False
+    box: bool = False
 
     def noise_reaches(self, gt_target: bool, predictor_reads_map: bool) -> dict[str, bool]:
         """Which evaluation noise reaches a policy of this method. Depth noise: through localisation
@@ -59,7 +61,7 @@ def register(spec: MethodSpec) -> MethodSpec:
     """Adds (or replaces) the method ``spec.name``; returns ``spec``."""
     if spec.image_frames and not spec.image:
         raise ValueError(f"method {spec.name!r}: image_frames needs an image kind")
-    if not (spec.vis or spec.map or spec.pred or spec.image):
+    if not (spec.vis or spec.map or spec.pred or spec.image or spec.box):
         raise ValueError(f"method {spec.name!r} reads nothing")
     METHODS[spec.name] = spec
     return spec
@@ -76,7 +78,8 @@ def method_help() -> str:
     """The ``--method`` help text: every registered method with what it reads."""
 
     def reads(m: MethodSpec) -> str:
-        parts = [p for p, on in (("Vis_t", m.vis), ("map", m.map), ("prediction", m.pred)) if on]
+        parts = [p for p, on in (("Vis_t", m.vis), ("map", m.map), ("prediction", m.pred), ("image-space box", m.box))
+                 if on]
         if m.image:
             parts.append(f"{m.image} image" + (" (frame stack)" if m.image_frames else ""))
         return " + ".join(parts)
@@ -89,8 +92,17 @@ register(MethodSpec("vist", "VisT"))
 register(MethodSpec("vist_rs", "VisT+RS", map=True))
 register(MethodSpec("vist_pt", "VisT+PT", pred=True))
 register(MethodSpec("rspt", "RSPT", map=True, pred=True))
-register(MethodSpec("seg_vt", "Seg+VT+RL", image="seg"))
-register(MethodSpec("e2e", "end-to-end (AD-VAT+ / TS)", vis=False, image="depth_target", image_depth=True,
+# VT+RL: "the video tracker's output in image space" (the box of the current frame) to an RL
+# controller; VisT is the 3-D visibility state instead (the paper reports them apart)
+register(MethodSpec("vt_rl", "VT+RL", vis=False, box=True))
+# Seg+VT+RL: Hong et al.'s segmentation mask and depth, with the video tracker's Vis_t
+register(MethodSpec("seg_vt", "Seg+VT+RL", image="seg", image_depth=True))
+# AD-VAT: "a CNN-LSTM network ... end-to-end" on the camera's frames (here RGB-D: the colour of
+# the episode's look and depth), trained against the adversarial target (its row trains it in the
+# empty flexible room; AD-VAT+ fine-tunes it with obstacles)
+register(MethodSpec("advat", "AD-VAT", vis=False, image="rgbd", image_depth=True, image_frames=True))
+# the same CNN-LSTM on grounded images (depth + the true target mask), not a paper row
+register(MethodSpec("e2e", "end-to-end on depth + target mask", vis=False, image="depth_target", image_depth=True,
                     image_frames=True))
 register(MethodSpec("object_mask", "Object Mask", vis=False, image="object_mask", image_depth=True))
 register(MethodSpec("target_mask", "Target Mask", vis=False, image="target_mask", image_depth=True))

@@ -110,11 +110,16 @@ class Row:
         return f"{self.run or self.baseline}" + "_depth" * self.depth_noise + "_pose" * self.pose_noise
 
 
+#: the empty training room of AD-VAT's first stage
+EMPTY_ROOM = os.path.join(scenes.FAMILIES_DIR, "curriculum", "flexible_room_empty.toml")
+
 #: trained runs: train.py flags (besides --num-seeds / --name / --runs-dir and the scale flags): one
 #: run per registered method (rspt_jax/methods.py), named as it, and the paper's RSPT variants
 RUNS: dict[str, tuple[str, ...]] = {
     **{name: ("--method", name) for name in METHODS},
     "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
+    # AD-VAT's first stage: the empty training room (its appearance randomised as the full room's)
+    "advat": ("--method", "advat", "--env.family", EMPTY_ROOM),
     # trained under the detector cluttered_v2 evaluates with (rspt_jax.evaluate.protocols)
     "rspt_dimp": ("--method", "rspt", "--perception.localize.detector.noise-enabled",
                   "--perception.localize.detector.center-sigma-px", "1.0",
@@ -128,8 +133,12 @@ ROWS: tuple[Row, ...] = (
     Row("table1", "VT+Rule", baseline="rule"),
     Row("table1", "VT+Planner", baseline="planner"),
     Row("table1", "Seg+VT+RL", run="seg_vt"),
-    Row("table1", "AD-VAT+ / TS (end-to-end)", run="e2e"),
-    Row("table1", "VT+RL (VisT)", run="vist"),
+    Row("table1", "AD-VAT", run="advat"),
+    Row("table1", "AD-VAT+", missing="needs train.py --init-from (the two-stage curriculum: AD-VAT's run "
+        "fine-tuned in flexible_room)"),
+    Row("table1", "TS", missing="needs a teacher-student trainer (a teacher trained by RL on the grid map and "
+        "relative poses, an RGB-D student imitating its actions)"),
+    Row("table1", "VT+RL", run="vt_rl"),
     Row("table1", "RSPT", run="rspt"),
     # Table 1's RSPT is trained with the perfect detector (the paper's does not say otherwise);
     # this row is RSPT trained under the DiMP-like detector that cluttered_v2 evaluates with

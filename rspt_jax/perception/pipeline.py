@@ -78,6 +78,8 @@ class Percept:
       pose_est: (3,) float32 the pose estimate used.
       image: (S, S, C) uint8 the policy image of the image-based methods (filled in by
         ``rspt_jax.sensing.sensing.perceive``; None for every other method; ``TrackerObs.image``).
+      box: (5,) float32 the video tracker's box in image space for VT+RL (filled in by
+        ``perceive`` when the sensor asks for it; ``TrackerObs.box``), else None.
     """
 
     local_map: jax.Array
@@ -87,6 +89,7 @@ class Percept:
     found: jax.Array
     pose_est: jax.Array
     image: jax.Array | None = None
+    box: jax.Array | None = None
 
 
 def init(cfg: PerceptionConfig, pose: jax.Array) -> PerceptionState:

@@ -78,7 +78,7 @@ class TrainConfig:
     def __post_init__(self):
         # the tracker's inputs follow the method (a saved or passed tracker_net.use_map is overridden)
         image = self.image
-        derived = {"use_map": self.use_map, "use_pred": self.use_pred, "use_vis": self.use_vis,
+        derived = {"use_map": self.use_map, "use_pred": self.use_pred, "use_vis": self.use_vis, "use_box": self.spec.box,
                    "image_kind": image.kind if image else "", "image_frames": image.frames if image else 1}
         if any(getattr(self.tracker_net, k) != v for k, v in derived.items()):
             object.__setattr__(self, "tracker_net", dataclasses.replace(self.tracker_net, **derived))

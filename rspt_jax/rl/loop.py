@@ -136,7 +136,7 @@ class System:
     def sensor(self) -> sensing.Sensor:
         """The sensing environment of the run: its env, perception config and ``gt_target``."""
         return sensing.Sensor(env=self.env, perception=self.cfg.perception, gt_target=self.cfg.gt_target,
-                              gt_occlusion=self.cfg.gt_occlusion, image=self.cfg.image)
+                              gt_occlusion=self.cfg.gt_occlusion, image=self.cfg.image, box=self.cfg.spec.box)
 
 
 def build_system(cfg: TrainConfig) -> System:

@@ -109,6 +109,8 @@ class TrackerNetConfig:
         per-tap matmuls); the same function (rspt_jax/layers.py).
       use_vis: feed Vis_t to the MLP (default True; False for the image-only methods; set from
         ``TrainConfig.method``).
+      use_box: feed the video tracker's image-space box (``TrackerObs.box``; VT+RL; set from the
+        method).
       image_kind: the policy image read (``TrackerObs.image``; a kind of ``sensing.IMAGE_KINDS``),
         "" = none (default; set from ``TrainConfig.method``).
       image_frames: frames stacked in the image (> 1: an LSTM over them; set from the method).
@@ -129,6 +131,7 @@ class TrackerNetConfig:
     conv_dtype: str = "float32"
     conv_impl: str = "lax"
     use_vis: Suppress[bool] = True
+    use_box: Suppress[bool] = False
     image_kind: Suppress[str] = ""
     image_frames: Suppress[int] = 1
     image_conv_features: Sequence[int] = (16, 32, 32)
@@ -236,6 +239,8 @@ class TrackerNet(nn.Module):
         if cfg.use_vis:
             vis = _flat(obs.vis, 1).astype(jnp.float32)
             feats.append(jnp.concatenate([vis[:, :4], vis[:, 4:5] / cfg.c_inv_scale], axis=-1))
+        if cfg.use_box:
+            feats.append(_flat(obs.box, 1).astype(jnp.float32))
         if cfg.image_kind:
             img = decode_image(_flat(obs.image, 3), cfg.image_kind)
             feats.append(ImageEncoder(cfg.image_conv_features, cfg.image_features, cfg.image_frames,

@@ -51,12 +51,17 @@ class TrackerObs:
         oldest first (zeros before the episode's first frame). Depth is uint8-quantised
         z-depth, ``round(255 d / max_range)`` with ``max_range`` = the camera's 10 m (0.04 m a
         step; 255 also where nothing is hit).
+      box: (..., 5) float32, the video tracker's output in image space (VT+RL):
+        ``[u, v, w, h, found]`` with the box centre (u, v) in [-1, 1] (0 = image centre, u right,
+        v down), its width and height as fractions of the image's, found in {0, 1} (all zeros
+        when not found); ``None`` for every other method.
     """
 
     vis: jax.Array
     local_map: jax.Array | None
     pred: jax.Array | None
     image: jax.Array | None = None
+    box: jax.Array | None = None
 
 
 @flax.struct.dataclass

@@ -39,7 +39,7 @@ from rspt_jax.sim.scenes import NUM_WALLS
 
 __all__ = ["IMAGE_KINDS", "KIND_CHANNELS", "SEG_CLASSES", "TARGET_LABEL", "ImageConfig", "Observation", "SenseState",
            "Sensor", "TargetObs",
-           "TrackerObs", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
+           "TrackerObs", "box_features", "estimated_target_world", "gt_detection", "image_channels", "init_memory", "observe",
            "perceive", "perceive_batch", "policy_image", "reset", "reset_where", "start", "step"]
 
 #: the policy image kinds (``TrackerObs.image``; see :class:`ImageConfig`)
@@ -103,6 +103,8 @@ class Sensor:
         is in the hit-id image (``--gt-occlusion``; see :func:`gt_detection`).
       image: the policy image the percept carries (``Percept.image``, then ``TrackerObs.image``),
         or None (default: no image is built, stored or read).
+      box: the percept carries the detector's box in image space (``Percept.box``, then
+        ``TrackerObs.box``; VT+RL's input, :func:`box_features`).
     """
 
     env: TrackingEnv
@@ -110,6 +112,7 @@ class Sensor:
     gt_target: bool = False
     gt_occlusion: bool = False
     image: ImageConfig | None = None
+    box: bool = False
 
 
 @struct.dataclass
@@ -208,6 +211,15 @@ def policy_image(sensor: Sensor, depth: jax.Array, hit_id: jax.Array, env_state:
     return jnp.stack([d, second], -1)
 
 
+def box_features(detection, width: int, height: int) -> jax.Array:
+    """(5,) ``[u, v, w, h, found]`` of a detector box (one env; ``TrackerObs.box``): centre in
+    [-1, 1] of the image (u right, v down), size as fractions of the image, zeros when not found."""
+    u0, v0, u1, v1 = (detection.bbox[i] for i in range(4))
+    feats = jnp.stack([(u0 + u1) / width - 1.0, (v0 + v1) / height - 1.0, (u1 - u0) / width, (v1 - v0) / height,
+                       jnp.ones(())])
+    return jnp.where(detection.found, feats, 0.0).astype(jnp.float32)
+
+
 def _empty_frames(cfg: ImageConfig) -> jax.Array:
     return jnp.zeros((cfg.size, cfg.size, cfg.channels), jnp.uint8)
 
@@ -227,7 +239,11 @@ def perceive(sensor: Sensor, p_state: perception.PerceptionState, env_state: Env
                                  env.target_geom_id) if sensor.gt_target else None
         new, percept, *frame_det = perception.step(sensor.perception, env.K, env.target_geom_id, p_state, key,
                                                    depth, hit_id, env_state.data.qpos[0:3], detection=detection,
-                                                   keep_detection=keep_frame)
+                                                   keep_detection=keep_frame or sensor.box)
+        if sensor.box:
+            cam = env.cfg.camera
+            percept = percept.replace(box=box_features(frame_det[0], cam.width, cam.height))
+            frame_det = frame_det if keep_frame else []
     if sensor.image is not None:
         with jax.named_scope("perception"):
             # the noisy depth perception.step saw (the same draw; XLA computes it once)
@@ -335,7 +351,8 @@ def observe(predictor, predictor_params, percept: perception.Percept, env_state:
       predictor_params: its parameters.
       percept: (N,) percepts. env_state: (N,) env states (the target's ground truth).
       use_map: the tracker observes the map (else ``TrackerObs.local_map`` is None).
-    ``TrackerObs.image`` is the percept's policy image (None unless the sensor builds one).
+    ``TrackerObs.image`` / ``box`` are the percept's policy image / image-space box (None unless
+    the sensor builds them).
     """
     pred = None
     if predictor is not None:
@@ -343,7 +360,7 @@ def observe(predictor, predictor_params, percept: perception.Percept, env_state:
             gmm = predictor.predict(predictor_params, percept.local_map, percept.history, percept.history_mask)
             pred = jax.lax.stop_gradient(as_features(gmm))
     tracker = TrackerObs(vis=percept.vis, local_map=percept.local_map if use_map else None, pred=pred,
-                         image=percept.image)
+                         image=percept.image, box=percept.box)
     with jax.named_scope("ground_truth"):
         tq, gq = env_state.data.qpos[:, 0:3], env_state.data.qpos[:, 3:6]
         rel = jnp.concatenate([jax.vmap(groundtruth.relative_pose)(gq, tq),

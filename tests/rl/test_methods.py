@@ -91,3 +91,35 @@ def test_noise_reaches_what_each_method_reads():
     assert reach == {"seg_vt": {"depth": True, "pose": True}, "e2e": {"depth": True, "pose": False},
                      "object_mask": {"depth": True, "pose": False}, "target_mask": {"depth": True, "pose": False}}
     assert controllers.get("policy").reaches(TrainConfig()) == {"depth": True, "pose": True}  # rspt as before
+
+
+def test_vt_rl_reads_the_image_space_box_and_trains(tmp_path, capsys):
+    """VT+RL: the video tracker's box of the current frame in image space (centre, size, found),
+    not VisT's 3-D visibility state; the box is the detector's, found exactly when the percept is."""
+    rc = train_main([*TINY, "--no-adversarial", "--env.target-mode", "navigate", "--method", "vt_rl",
+                     "--max-updates", "2", "--checkpoint-every", "1", "--runs-dir", str(tmp_path), "--name", "vt",
+                     "--no-progress"])
+    assert rc == 0, capsys.readouterr().err[-3000:]
+    cfg, first = ckpt.restore(str(tmp_path / "vt"), step=1)
+    assert cfg.tracker_net.use_box and not cfg.tracker_net.use_vis and cfg.image is None
+    box = np.asarray(first.percept.box)
+    found = np.asarray(first.percept.found)
+    assert box.shape == (4, 5) and found.any()
+    np.testing.assert_array_equal(box[:, 4], found.astype(np.float32))
+    assert (np.abs(box[:, :2]) <= 1).all() and (box[:, 2:4] >= 0).all() and (box[:, 2:4] <= 1).all()
+    assert not box[~found].any()
+    _, params, _ = policy_export.load_policy(str(tmp_path / "vt"), check=True)
+    dense = params["tracker"]["params"]["head"]["Dense_0"]["kernel"]
+    assert dense.shape[0] == 5  # the MLP reads the box alone
+
+
+def test_box_features_against_hand_computed_boxes():
+    from rspt_jax.perception.localize import Detection
+
+    det = Detection(bbox=np.array([8.0, 4.0, 24.0, 12.0], np.float32), found=np.bool_(True), count=np.int32(50))
+    got = np.asarray(sensing.box_features(det, 32, 16))
+    np.testing.assert_allclose(got, [0.0, 0.0, 0.5, 0.5, 1.0], atol=1e-7)
+    det = Detection(bbox=np.array([0.0, 0.0, 4.0, 16.0], np.float32), found=np.bool_(True), count=np.int32(5))
+    np.testing.assert_allclose(np.asarray(sensing.box_features(det, 32, 16)), [-0.875, 0.0, 0.125, 1.0, 1.0], atol=1e-7)
+    lost = Detection(bbox=np.array([8.0, 4.0, 24.0, 12.0], np.float32), found=np.bool_(False), count=np.int32(0))
+    assert not np.asarray(sensing.box_features(lost, 32, 16)).any()
