@@ -3,11 +3,11 @@
 jaxpr with how many times its body runs per update, by stage.
 
 Why: on a GPU each iteration of a device loop outside a CUDA-graph command buffer is a host
-round trip (the predicate goes to the host, which then launches the body's kernels). The
-2026-12-15 H200 profile of the update counted 26 k small copies (``memcpy32_post``), 96 k
+round trip (the predicate goes to the host, which then launches the body's kernels). An
+H200 profile of the update (docs/bench/profiles/) counted 26 k small copies (``memcpy32_post``), 96 k
 kernels and a wall time 125 ms above the kernel time; this says which loops make them.
 
-    PYTHONPATH=.variants/<name> python docs/gpu/loops.py --num-envs 8192 --json out.json
+    PYTHONPATH=$PWD python docs/gpu/loops.py --num-envs 8192 --json out.json
 
 The update's only ``while`` loops are MJX's constraint solver's, counted at its bound
 ``opt.iterations`` (the scene's arena.xml).

@@ -7,7 +7,7 @@ cost a dense pass of its own, or does XLA fuse it into the map update that reads
 Compiles five programs of N envs (not run): ``perceive`` (perceive_batch of the old memories),
 ``reset+perceive`` (the same after ``reset_where(done, init_memory(...), old)``: zero-filled
 grids), ``lazyreset+perceive`` (after ``init_memory(..., reuse=old)``: the grids cleared lazily,
-as ``sensing.step`` does since d2a28be), ``step`` (sensing.step with auto-reset) and
+as ``sensing.step`` does), ``step`` (sensing.step with auto-reset) and
 ``step_noreset`` (auto_reset=False).
 """
 

@@ -197,7 +197,8 @@ def _grid_from_legacy(restored: dict) -> dict:
 
 def _restore_state(mgr, step: int, saveable: dict) -> dict:
     """The saved state of ``step`` in ``saveable``'s layout; a checkpoint written before the grid's
-    episode stamps (rspt_jax before d2a28be) is read in its layout and converted. Raises the
+    episode stamps (``grid.n_obs`` frame counts instead of ``grid.stamp`` / ``grid.epoch``) is read
+    in its layout and converted. Raises the
     current layout's error if neither fits."""
     import orbax.checkpoint as ocp
 

@@ -2,7 +2,7 @@
 and the detector's box of it (``keep_frame``), and VT+Rule and the trace read them, instead of
 rendering again or running the detector a second time.
 
-The recorded results below were taken before the second render was removed (commit 07c9596,
+The recorded results below were taken from the evaluation that rendered each frame twice (on a
 2-core CPU): the rule's episodes under the DiMP-like detector of ``cluttered_v2`` (its key
 must be the one the pipeline used) and the first two episodes' whole trace are unchanged.
 """

@@ -18,7 +18,8 @@ K = cm.intrinsics(64, 64, 90.0)
 
 
 def _dense_update(logodds, n_obs, depth, pose, k, cfg, exclude):
-    """The previous ``gridmap.update_map`` (commit 67be06f), on (logodds, n_obs)."""
+    """The dense reference of ``gridmap.update_map``: every cell of the whole grid updated each
+    frame, on (logodds, n_obs) with a zero-filled reset."""
     h, w = depth.shape
     size = cfg.world_cells * cfg.world_cells
     rays = cm.pixel_rays(k, h, w)
