@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# One device call (H100, 2026-12-13, session 3): the bench figures owed by issues #7 and #4.
+# One device call: the stage benchmark (physics, depth with both casters, perception), the
+# predictor's samples/s and the whole update with both casters (BENCHMARKS.md's stage tables).
 # Run from the repository root on the GPU machine after the wheel install; writes to $OUT.
 export PYTHONUNBUFFERED=1
 B="python -m rspt_jax.bench.bench"

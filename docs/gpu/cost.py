@@ -2,7 +2,7 @@
 memory of the compiled program (``jit(update).lower(runner).compile()``'s ``cost_analysis()``
 and ``memory_analysis()``), on whatever backend JAX sees (the CPU where no GPU is lent).
 
-    PYTHONPATH=.variants/<name> python docs/gpu/cost.py --num-envs 2048 --json out.json
+    PYTHONPATH=$PWD python docs/gpu/cost.py --num-envs 2048 --json out.json
 
 XLA's ``cost_analysis()`` counts every loop body once (a scan of 100 matmuls counts as one), so
 its FLOPs and bytes compare only versions with the same loops; ``traffic`` (where the code has
@@ -10,8 +10,8 @@ its FLOPs and bytes compare only versions with the same loops; ``traffic`` (wher
 run, by stage, and the collectives of a sharded update (``--devices N``: N forced CPU devices,
 the env batch sharded as train.py does).
 
-Works with any version of the code that has ``rspt_jax.rl.loop.make_train_parts``, so a
-snapshot of each commit (docs/gpu/variants.sh --make) can be compared with the same script.
+Works with any checkout of the code that has ``rspt_jax.rl.loop.make_train_parts`` (point
+``PYTHONPATH`` at it), so two versions can be compared with the same script.
 """
 
 import argparse

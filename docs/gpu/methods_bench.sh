@@ -2,7 +2,6 @@
 # One device call: the training update's env steps/s and peak device memory of RSPT and of the four
 # comparison methods on the policy image (seg_vt, e2e, object_mask, target_mask), one process each.
 # Run from the repository root after the wheel install; writes $OUT/bench_<method>.json and .log.
-# Not run yet (no GPU could be started in the session that wrote it, 2026-12-15).
 #   NUM_ENVS=8192 METHODS="rspt e2e" bash docs/gpu/methods_bench.sh
 export PYTHONUNBUFFERED=1
 NUM_ENVS=${NUM_ENVS:-8192}

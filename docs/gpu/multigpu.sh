@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # Issue #15: the sharded training loop on the 2 GPUs of one host against one of them, same call.
 # Run from the repository root of a 2-GPU machine (kind nvidia-h100-x2 or nvidia-h200-x2) after
-# the wheel install; carry [".whl"]. Not run yet: no multi-GPU kind has been lent (written
-# 2026-12-15). Each row is a separate process under `timeout`; JSON and logs land in $OUT as they
+# the wheel install; carry [".whl"]. Each row is a separate process under `timeout`; JSON and logs land in $OUT as they
 # finish.
 #   PART=a bash docs/gpu/multigpu.sh   # 2048 envs per GPU: 1 GPU x 2048, 2 GPUs x 2048 (4096 in all),
 #                                      # then train.py --num-envs 4096 on both GPUs, resumed on one

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One device call (H100, 2026-12-13, session 3): a 24 M-step RSPT run at 2048 envs, the
+# One device call: a 24 M-step RSPT run at 2048 envs, the
 # 50-episode baselines on the six unseen families beside it, then the trained policy's
 # 50-episode table (one process per family, so that their compiles run in parallel).
 # Run from the repository root after the wheel install; writes $OUT/results.tgz.
