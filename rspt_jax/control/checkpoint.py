@@ -12,6 +12,10 @@ Layout of a run directory::
         state/   the RunnerState arrays (StandardSave)
         config/  the TrainConfig as json (so a checkpoint alone rebuilds the run)
         meta/    {"update": int, "env_steps": float}
+        digest.json  the sha256 of every file above, written last (``runfiles.write_digest``)
+    runs/<name>/checkpoints/<step>.damaged/  a checkpoint that failed its digest, set aside by the
+                                     resume that fell back to an earlier one
+    runs/<name>/run_options.json     train.py's run options, kept on --resume (``cli.KEPT_RUN_OPTIONS``)
     runs/<name>/policy/              the trained networks alone, rewritten at every save (MBs, not
         config.json                  the GBs of the runner's world grids): what eval.py and the
         params.msgpack               deployment API need, and what comes back from a remote GPU
@@ -24,6 +28,9 @@ of ``runs/<name>/policy/`` (see ``policy_export.export_policies``).
 
 :func:`restore` rebuilds the config from the checkpoint and restores into an abstract template
 (``jax.eval_shape`` of ``init``, nothing is computed), so evaluation needs only the run dir.
+It checks the checkpoint's digest first: a checkpoint whose files do not match is skipped (one
+line names the file) for the newest one that verifies; if none does, CheckpointError. A
+checkpoint written before digests loads with one line saying it cannot be verified.
 
 PRNG keys may be raw ``uint32`` arrays (``jax_default_prng_impl=rbg`` or ``PRNGKey``) or typed
 key arrays (``jax.random.key``); typed keys are stored as their ``key_data``.
@@ -34,6 +41,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -42,16 +50,22 @@ import numpy as np
 from rspt_jax.control import seeds
 from rspt_jax.control.config_codec import config_from_dict, config_to_dict, save_config
 from rspt_jax.control.loop import RunnerState, TrainConfig
-from rspt_jax.control.runfiles import CKPT_DIR, CONFIG_FILE, CheckpointError, one_line
+from rspt_jax.control.runfiles import (CKPT_DIR, CONFIG_FILE, CheckpointError, digest_problem, has_digest, one_line,
+                                       unverified_line, write_cause, write_digest)
 
 MAX_TO_KEEP = 3
 
 
 def load_config(run_dir: str) -> TrainConfig:
     """The config of a run: from its latest checkpoint, else from ``config.json``."""
+    if not os.path.exists(run_dir):
+        raise CheckpointError(f"{run_dir} does not exist: pass the directory train.py created, e.g. --resume runs/<name>")
     mgr = _manager(run_dir, create=False) if os.path.isdir(_ckpt_dir(run_dir)) else None
     try:
-        step = mgr.latest_step() if mgr is not None else None
+        # the newest checkpoint whose config verifies (an unverifiable one counts: nothing to check)
+        step = next((s for s in sorted(mgr.all_steps(), reverse=True)
+                     if not has_digest(_step_dir(run_dir, s)) or digest_problem(_step_dir(run_dir, s), "config") is None),
+                    None) if mgr is not None else None
         if step is not None:
             try:
                 import orbax.checkpoint as ocp
@@ -205,6 +219,28 @@ def _ckpt_dir(run_dir: str) -> str:
     return os.path.abspath(os.path.join(run_dir, CKPT_DIR))
 
 
+def _step_dir(run_dir: str, step: int) -> str:
+    return os.path.join(_ckpt_dir(run_dir), str(step))
+
+
+DAMAGED_MARK = ".damaged"  # checkpoints/<step>.damaged: set aside by a resume (orbax lists no such step)
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class SaveError(RuntimeError):
+    """A checkpoint could not be written (full disk, no permission ...); its partial files are removed.
+
+    Attributes: ``step`` the update being saved, ``cause`` why (a few words, ``runfiles.write_cause``),
+    ``saved`` whether the checkpoint itself is complete (only the files written after it failed)."""
+
+    def __init__(self, step: int, cause: str, saved: bool):
+        super().__init__(f"could not save update {step} ({cause})")
+        self.step, self.cause, self.saved = step, cause, saved
+
+
 def _manager(run_dir: str, create: bool = True):
     import orbax.checkpoint as ocp
 
@@ -236,12 +272,21 @@ class Checkpointer:
     behind, and every save also rewrites ``config.json`` (so the folder's config is always the
     one of its latest checkpoint, also after a resume with overrides)."""
 
-    def __init__(self, run_dir: str, cfg: TrainConfig):
+    def __init__(self, run_dir: str, cfg: TrainConfig, resumed_at: int | None = None):
         self.run_dir = run_dir
         self.cfg = cfg
         if jax.process_index() == 0:
             remove_unfinished_saves(run_dir)
         self._mgr = _manager(run_dir)
+        if resumed_at is not None and jax.process_index() == 0:
+            # checkpoints after the restored one failed their digest (restore fell back past them):
+            # set aside, so the updates trained again are saved in their place
+            for s in [s for s in self._mgr.all_steps() if s > resumed_at]:
+                d = _step_dir(run_dir, s)
+                os.replace(d, d + DAMAGED_MARK if not os.path.exists(d + DAMAGED_MARK) else f"{d}{DAMAGED_MARK}-{os.getpid()}")
+                _say(f"set {d} aside as {os.path.basename(d)}{DAMAGED_MARK} (it failed its digest; update {s} is "
+                     "trained again); delete it once you no longer need it")
+            self._mgr.reload()
 
     def save(self, runner: RunnerState) -> int:
         """Saves ``runner`` under its update count; returns that step."""
@@ -251,24 +296,46 @@ class Checkpointer:
         if step in (self._mgr.all_steps() or []):
             return step
         meta = {"update": step, "env_steps": seeds.counter(runner.env_steps)}
-        self._mgr.save(step, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(_to_saveable(runner)),
-            config=ocp.args.JsonSave(config_to_dict(self.cfg)),
-            meta=ocp.args.JsonSave(meta)), force=True)
-        self._mgr.wait_until_finished()
-        if jax.process_index() == 0:
-            from rspt_jax.control.policy_export import export_policies
+        saved = False
+        try:
+            self._mgr.save(step, args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_to_saveable(runner)),
+                config=ocp.args.JsonSave(config_to_dict(self.cfg)),
+                meta=ocp.args.JsonSave(meta)), force=True)
+            self._mgr.wait_until_finished()
+            if jax.process_index() == 0:
+                from rspt_jax.control.policy_export import export_policies
 
-            save_config(self.run_dir, self.cfg)
-            export_policies(self.run_dir, self.cfg, runner)
+                write_digest(_step_dir(self.run_dir, step))  # last: a checkpoint with a digest is complete
+                saved = True
+                save_config(self.run_dir, self.cfg)
+                export_policies(self.run_dir, self.cfg, runner)
+        except Exception as e:  # noqa: BLE001 - a full disk, no permission ...: remove what is partial
+            if jax.process_index() == 0:
+                self._remove_partial(step, saved)
+            raise SaveError(step, write_cause(e), saved) from e
         return step
+
+    def _remove_partial(self, step: int, saved: bool) -> None:
+        import shutil
+
+        remove_unfinished_saves(self.run_dir)
+        d = _step_dir(self.run_dir, step)
+        if not saved and os.path.isdir(d):
+            shutil.rmtree(d, ignore_errors=True)
+        try:
+            self._mgr.reload()
+        except Exception:  # noqa: BLE001 - the run stops anyway
+            pass
 
     def latest_step(self) -> int | None:
         return self._mgr.latest_step()
 
     def close(self) -> None:
-        self._mgr.wait_until_finished()
-        self._mgr.close()
+        try:
+            self._mgr.wait_until_finished()
+        finally:
+            self._mgr.close()
 
 
 def latest_step(run_dir: str) -> int | None:
@@ -280,6 +347,55 @@ def latest_step(run_dir: str) -> int | None:
         return mgr.latest_step()
     finally:
         mgr.close()
+
+
+def _short(e: BaseException) -> str:
+    """An orbax / TensorStore error in one line, without the TensorStore spec it appends."""
+    return one_line(RuntimeError(str(e).split("See full TensorStore details")[0].rstrip(" .")), 300) \
+        .removeprefix("RuntimeError: ")
+
+
+def _quiet_closed_loop() -> None:
+    """After a failed read, TensorStore's callbacks of the reads still under way call into orbax's
+    closed event loop: each prints a "RuntimeError: Event loop is closed" traceback (hundreds) through
+    ``sys.unraisablehook``. Those alone are dropped; every other unraisable error is reported as before."""
+    previous = sys.unraisablehook
+    if getattr(previous, "_rspt_quiet", False):
+        return
+
+    def hook(args):
+        if isinstance(args.exc_value, RuntimeError) and str(args.exc_value) == "Event loop is closed":
+            return
+        previous(args)
+
+    hook._rspt_quiet = True
+    sys.unraisablehook = hook
+
+
+def _verified_step(run_dir: str, steps: list[int], step: int | None) -> int:
+    """``step`` (default: the newest of ``steps``) if its files match its digest; else, without a
+    ``step`` asked for, the newest that does (one line says which file failed and which update is
+    restored instead). A checkpoint without a digest is taken with one line saying so.
+
+    Raises CheckpointError when the asked-for step, or every step, fails its digest."""
+    bad = []
+    for s in ([step] if step is not None else sorted(steps, reverse=True)):
+        d = _step_dir(run_dir, s)
+        if not has_digest(d):
+            _say(unverified_line(f"checkpoint {d}"))
+            problem = None
+        else:
+            problem = digest_problem(d)
+        if problem is None:
+            if bad:
+                _say(f"checkpoint {'; '.join(bad)}: falling back to update {s}, the newest checkpoint that verifies")
+            return s
+        bad.append(f"{d} is damaged ({problem})")
+    if step is not None:
+        raise CheckpointError(f"checkpoint {bad[0]}: restore another update (saved: {steps}) or start a new run "
+                              "without --resume")
+    raise CheckpointError(f"no checkpoint of {run_dir} verifies: {'; '.join(bad)}. Copy the run again from where "
+                          "it trained, or start a new run without --resume")
 
 
 def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = None,
@@ -295,7 +411,8 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
         for one seed; default: built here); only traced with ``jax.eval_shape``.
 
     Raises:
-      CheckpointError: no checkpoint, an unreadable one, or one that does not fit ``cfg``.
+      CheckpointError: no checkpoint, an unreadable one, one that does not fit ``cfg``, or none
+        that matches its digest (``step`` given: that one does not).
     """
     import orbax.checkpoint as ocp
 
@@ -309,11 +426,10 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
         if not steps:
             raise CheckpointError(f"{_ckpt_dir(run_dir)} holds no complete checkpoint (the run stopped before "
                                   "its first save?): start a new run without --resume")
-        if step is None:
-            step = steps[-1]
-        elif step not in steps:
+        if step is not None and step not in steps:
             raise CheckpointError(f"no checkpoint of update {step} in {run_dir}; saved updates: {steps}")
-        where = os.path.join(_ckpt_dir(run_dir), str(step))
+        step = _verified_step(run_dir, steps, step)
+        where = _step_dir(run_dir, step)
         if cfg is None:
             try:
                 saved = mgr.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))
@@ -328,11 +444,12 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
         if init is None:
             _, init, _ = seeds.make_seeded_train(cfg)
         abstract = jax.eval_shape(init, seeds.init_keys(cfg))
+        _quiet_closed_loop()
         try:
             restored = _restore_state(mgr, step, _abstract_saveable(abstract))
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(
-                f"checkpoint {where} could not be restored ({type(e).__name__}: {str(e)[:500]}). If the config "
+                f"checkpoint {where} could not be restored ({_short(e)}). If the config "
                 "changed array shapes (--num-envs, --num-seeds, camera, network sizes, method), resume with the saved config; "
                 "if an older rspt_jax wrote it (its state's layout differs), resume with that version; "
                 f"if the files are damaged, delete that directory to fall back to an earlier one (saved: {steps}) "

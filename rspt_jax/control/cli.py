@@ -12,6 +12,9 @@ Every config field is a flag; nested configs use dotted prefixes::
 
 ``--small`` and ``--resume`` replace the *defaults* (the preset, or the saved config); other flags
 still override them, e.g. ``--resume runs/x --total-env-steps 1e8`` trains a finished run longer.
+``--resume`` also keeps the run options of :data:`KEPT_RUN_OPTIONS` (checkpoint cadence, logging,
+devices; ``runs/<name>/run_options.json``) unless they are given again, so ``--resume runs/x``
+alone continues the run as it was started.
 
 Bad values fail before anything is compiled, with one line that says what to change (exit 2).
 """
@@ -39,7 +42,7 @@ from rspt_jax.sim.env import resolve_slots
 
 @dataclasses.dataclass(frozen=True)
 class RunArgs:
-    """Run options (not part of the saved config)."""
+    """Run options (not part of the saved config; those of KEPT_RUN_OPTIONS continue on --resume)."""
 
     name: str | None = None
     """run name; the run lives in RUNS_DIR/NAME (default: method-family-sSEED-YYYYmmdd-HHMMSS)."""
@@ -48,15 +51,53 @@ class RunArgs:
     resume: str | None = None
     """a run directory (runs/<name>) to continue from its latest checkpoint, with its saved config."""
     checkpoint_every: int = 50
-    """save a checkpoint every N updates (also on Ctrl-C and at the end; the last 3 are kept)."""
+    """save a checkpoint every N updates (also on Ctrl-C and at the end; the last 3 are kept; kept on --resume)."""
     log_every: int = 1
-    """write TensorBoard / CSV metrics every N updates."""
+    """write TensorBoard / CSV metrics every N updates (kept on --resume)."""
     max_updates: int | None = None
     """stop after this many updates in this invocation (a checkpoint is saved; --resume continues)."""
     no_progress: bool = False
-    """no progress bar (print one line every --log-every updates instead)."""
+    """no progress bar (print one line every --log-every updates instead; kept on --resume)."""
+    devices: int | None = None
+    """shard the env batch over the first N devices (default: all; a resumed run keeps the number it trained on)."""
     small: bool = False
     """CPU-sized preset: 8 envs x 16 steps, 32x32 camera, 2,048 env steps = 16 updates (flags still override)."""
+
+
+# the run options a resumed run continues with, unless its command line gives them again
+KEPT_RUN_OPTIONS = ("checkpoint_every", "log_every", "no_progress", "devices")
+
+
+def save_run_options(run_dir: str, run: RunArgs) -> None:
+    """Writes the kept run options of ``run`` to ``run_dir/run_options.json`` (atomically)."""
+    import json
+
+    from rspt_jax.control.runfiles import RUN_OPTIONS_FILE, atomic_write
+
+    os.makedirs(run_dir, exist_ok=True)
+    atomic_write(os.path.join(run_dir, RUN_OPTIONS_FILE),
+                 json.dumps({k: getattr(run, k) for k in KEPT_RUN_OPTIONS}, indent=2).encode())
+
+
+def load_run_options(run_dir: str) -> dict:
+    """The kept run options of a run (``{}`` for a run saved before they were kept, or an unreadable file)."""
+    import json
+
+    from rspt_jax.control.runfiles import RUN_OPTIONS_FILE
+
+    try:
+        with open(os.path.join(run_dir, RUN_OPTIONS_FILE)) as f:
+            saved = json.load(f)
+    except (OSError, ValueError):
+        return {}
+    defaults = RunArgs()
+    out = {}
+    for k in KEPT_RUN_OPTIONS:  # only values of the field's type (a hand-edited file cannot break parsing)
+        v = saved.get(k) if isinstance(saved, dict) else None
+        want = bool if isinstance(getattr(defaults, k), bool) else int
+        if isinstance(v, want) and (want is bool or not isinstance(v, bool)):
+            out[k] = v
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,7 +206,9 @@ def check_values(cfg: TrainConfig) -> None:
 def check(cfg: TrainConfig, run: RunArgs, num_devices: int) -> None:
     """All checks that can run before compiling. Raises ValueError with what to change."""
     check_values(cfg)
-    validate(cfg, num_devices)
+    if run.devices is not None and not 1 <= run.devices <= num_devices:
+        raise ValueError(f"--devices must be in [1, {num_devices}] (the devices here), got {run.devices}")
+    validate(cfg, num_devices if run.devices is None else run.devices)
     # unknown / broken scene family -> FamilyError (a ValueError) naming file and field
     scenes.load_family(cfg.env.family, resolve_slots(cfg.env))
     if cfg.env.camera.height < 1 or cfg.env.camera.width < 1:
@@ -215,12 +258,31 @@ def parse(argv: list[str] | None = None, prog: str = "train.py") -> tuple[TrainC
             default_cfg = load_config(known.resume)
         except CheckpointError as e:
             raise UsageError(str(e)) from e
+        default_run = RunArgs(**load_run_options(known.resume))
     elif known.small:
         default_cfg = small_config()
     else:
         default_cfg = TrainConfig()
-    args = cli_style.parse(Args, argv, prog, __doc__.split("\n\n")[0], default=Args(train=default_cfg))
+    if known.resume is None:
+        default_run = RunArgs()
+    args = cli_style.parse(Args, argv, prog, __doc__.split("\n\n")[0], default=Args(train=default_cfg, run=default_run))
     return args.train, args.run
+
+
+def placed(run: RunArgs, num_devices: int, say=print) -> RunArgs:
+    """``run`` with ``devices`` set to the number of devices the run uses here: the one asked for
+    (a resumed run: the one it trained on), else all. A resumed run that trained on more devices than
+    there are here goes on with all of them, and one that trained on fewer keeps its number; each
+    says so in one line (more devices: more learning blocks, other minibatches)."""
+    n = num_devices if run.devices is None else run.devices
+    if run.resume is not None and n > num_devices:
+        say(f"note: {run.resume} trained on {n} devices, {num_devices} here: resuming on {num_devices} (each device "
+            f"learns from its own envs: other minibatches than on {n}); --devices N chooses")
+        n = num_devices
+    elif run.resume is not None and n < num_devices:
+        say(f"note: resuming {run.resume} on {n} of the {num_devices} devices here (the run's --devices); --devices "
+            f"{num_devices} uses them all")
+    return dataclasses.replace(run, devices=n)
 
 
 def resolve_run_dir(cfg: TrainConfig, run: RunArgs) -> str:

@@ -3,7 +3,8 @@ checkpoint's GBs of world grids), what ``eval.py --checkpoint`` and the deployme
 
 ``runs/<name>/policy/`` (one seed) or ``runs/<name>/seed<s>/policy/`` (each seed of a multi-seed
 run) holds ``params.msgpack`` (parameters of the three networks, the update count and the config
-as json, in one atomic file) and the copies ``config.json`` / ``meta.json`` for people. Written at
+as json, in one atomic file), the copies ``config.json`` / ``meta.json`` for people and
+``digest.json`` (their sha256, written last; checked on load). Written at
 every checkpoint (:class:`rspt_jax.control.checkpoint.Checkpointer`) and by
 ``python -m rspt_jax.control.export runs/<name>``; read by :func:`load_policy` / :func:`load_trained`.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import sys
 
 import jax
 import numpy as np
@@ -21,8 +23,9 @@ from rspt_jax.control import seeds
 from rspt_jax.control.checkpoint import latest_step, load_config, restore
 from rspt_jax.control.config_codec import config_from_dict, config_to_dict
 from rspt_jax.control.loop import RunnerState, TrainConfig
-from rspt_jax.control.runfiles import (CONFIG_FILE, META_FILE, PARAMS_FILE, POLICY_DIR, POLICY_PARTS,
-                                       CheckpointError, atomic_write, one_line)
+from rspt_jax.control.runfiles import (CONFIG_FILE, DIGEST_FILE, META_FILE, PARAMS_FILE, POLICY_DIR, POLICY_PARTS,
+                                       CheckpointError, atomic_write, digest_problem, has_digest, one_line,
+                                       unverified_line, write_digest)
 
 
 def export_policy(out_dir: str, cfg: TrainConfig, runner: RunnerState) -> str:
@@ -42,9 +45,12 @@ def export_policy(out_dir: str, cfg: TrainConfig, runner: RunnerState) -> str:
     blob = {k: serialization.to_state_dict(jax.device_get(getattr(runner, k).params)) for k in POLICY_PARTS}
     blob["meta"] = meta
     blob["config_json"] = config
+    if os.path.exists(os.path.join(out_dir, DIGEST_FILE)):  # the old one does not describe the new files
+        os.remove(os.path.join(out_dir, DIGEST_FILE))
     atomic_write(os.path.join(out_dir, PARAMS_FILE), serialization.msgpack_serialize(blob))
     atomic_write(os.path.join(out_dir, CONFIG_FILE), config.encode())
     atomic_write(os.path.join(out_dir, META_FILE), json.dumps(meta).encode())
+    write_digest(out_dir, [PARAMS_FILE, CONFIG_FILE, META_FILE])  # last
     return out_dir
 
 
@@ -141,6 +147,14 @@ def load_policy(path: str, check: bool = False) -> tuple[TrainConfig, dict, dict
                               "pass a run directory train.py has saved, or export one with "
                               "python -m rspt_jax.control.export runs/<name>")
     run_dir = run_dir_of(d) if os.path.basename(os.path.abspath(d)) == POLICY_DIR else None
+    again = (f"python -m rspt_jax.control.export {run_dir}" if run_dir
+             else "python -m rspt_jax.control.export runs/<name> --out DIR")
+    if not has_digest(d):
+        print(unverified_line(f"policy export {d}"), file=sys.stderr, flush=True)
+    else:
+        problem = digest_problem(d, extra_ok=True)
+        if problem is not None:
+            raise CheckpointError(f"policy export {d} is damaged: {problem}; write it again from a checkpoint ({again})")
     try:
         with open(os.path.join(d, PARAMS_FILE), "rb") as f:
             blob = serialization.msgpack_restore(f.read())
@@ -152,8 +166,6 @@ def load_policy(path: str, check: bool = False) -> tuple[TrainConfig, dict, dict
     except CheckpointError:
         raise
     except Exception as e:  # noqa: BLE001
-        again = (f"python -m rspt_jax.control.export {run_dir}" if run_dir
-                 else "python -m rspt_jax.control.export runs/<name> --out DIR")
         raise CheckpointError(f"policy export {d} is corrupt ({one_line(e)}): delete it and write it again "
                               f"from a checkpoint ({again})") from e
     params = {k: blob[k] for k in POLICY_PARTS}
@@ -188,9 +200,10 @@ def load_trained(path: str) -> tuple[TrainConfig, dict, int]:
     if policy_dir(path) is not None:
         try:
             cfg, params, meta = load_policy(path, check=True)
-        except CheckpointError:
+        except CheckpointError as e:
             if latest is None:
                 raise
+            print(f"{e}; loading the networks from the run's latest checkpoint instead", file=sys.stderr, flush=True)
         else:
             if latest is None or meta["update"] == latest:
                 return cfg, params, meta["update"]

@@ -65,14 +65,27 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
     enable_compilation_cache()
 
     from rspt_jax.control import cli
+    from rspt_jax.control.runfiles import CKPT_DIR, check_writable, write_cause
 
     try:
         cfg, run = cli.parse(argv, prog=prog)
+        notes: list[str] = []
+        run = cli.placed(run, jax.device_count(), say=notes.append)
         cli.check(cfg, run, jax.device_count())
         run_dir = cli.resolve_run_dir(cfg, run)
     except ValueError as e:  # includes FamilyError and UsageError
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
+    try:  # before anything compiles: a folder that cannot be written fails now, not at the first save
+        for d in (run_dir, os.path.join(run_dir, CKPT_DIR)) if run.resume is not None else (run_dir,):
+            check_writable(d)
+    except OSError as e:
+        print(f"{prog}: error: cannot write to {d} ({write_cause(e)}): make it writable"
+              + (", then resume" if run.resume is not None else " or pass another --runs-dir")
+              + " (nothing was changed)", file=sys.stderr)
+        return 2
+    for line in notes:
+        print(line, file=sys.stderr)
     return train(cfg, run, run_dir, prog)
 
 
@@ -147,9 +160,19 @@ def _mean_over_seeds(per_seed: list[dict]) -> dict:
     return {k: sum(m[k] for m in per_seed) / len(per_seed) for k in per_seed[0]}
 
 
-def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved, prog: str = "train.py") -> str:
+def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved, prog: str = "train.py",
+                       resumed: bool = False) -> str:
     lower = (f"--tracker-ppo.learning-rate {cfg.tracker_ppo.learning_rate / 3:.2g} "
              f"--target-ppo.learning-rate {cfg.target_ppo.learning_rate / 3:.2g}")
+    if resumed and last_saved is not None:  # the first update after the restore: suspect the restored bytes
+        from rspt_jax.control.runfiles import has_digest
+
+        where = f"{run_dir}/checkpoints/{last_saved}"
+        how = ("its files match their digest, so they are as saved" if has_digest(where)
+               else "it has no digest, so its bytes cannot be verified")
+        return (f"{prog}: non-finite values at update {u} ({what}), the first update after resuming from {where}: "
+                f"that checkpoint may be damaged ({how}). Move it aside to resume from the one before it, or "
+                f"resume it with a lower learning rate: {_resume_command(prog, run_dir)} {lower}")
     if last_saved is None:
         return (f"{prog}: non-finite values at update {u} ({what}) before the first checkpoint; nothing was "
                 f"saved. Start a new run under another --name with a lower learning rate, e.g. {lower}")
@@ -163,7 +186,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     from tqdm import tqdm
 
     from rspt_jax.control import checkpoint as ckpt
-    from rspt_jax.control import guards, seeds
+    from rspt_jax.control import cli, guards, seeds
     from rspt_jax.control.config_codec import save_config
     from rspt_jax.control.loop import jit_on_devices, learn_shards
     from rspt_jax.control.runlog import RunLog
@@ -172,10 +195,12 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     resuming = run.resume is not None
     resume_hint = _resume_command(prog, run_dir)
     runner = saver = log = bar = done = last_saved = metrics = per_seed = None
+    failed = False  # a write failed: closing the files must not raise over its message
+    devices = jax.devices()[:run.devices] if run.devices else jax.devices()
     with Interrupts() as stop:
         try:
             # one block of envs per device where the env batch is sharded (loop.make_train_parts)
-            shards = learn_shards(cfg, jax.device_count())
+            shards = learn_shards(cfg, len(devices))
             _, init, update = seeds.make_seeded_train(cfg, shards)
             try:
                 runner = initial_state(cfg, run_dir, resuming, init)
@@ -184,7 +209,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
                 return 2
             if resuming:
                 print(f"resumed {run_dir} at update {int(seeds.counter(runner.update))}")
-            runner, step_fn = jit_on_devices(update, runner, shards=shards)  # sharded over several local devices
+            runner, step_fn = jit_on_devices(update, runner, devices, shards=shards)  # sharded over several devices
 
             start = int(seeds.counter(runner.update))
             end = cfg.num_updates if run.max_updates is None else min(cfg.num_updates, start + run.max_updates)
@@ -198,8 +223,9 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
             if lead:
                 if not resuming:  # a resume's config.json is rewritten with its first checkpoint
                     save_config(run_dir, cfg)
+                cli.save_run_options(run_dir, run)  # what a plain --resume continues with
                 log = RunLog(run_dir, start, seeds.seed_folders(run_dir, cfg))
-            saver = ckpt.Checkpointer(run_dir, cfg)
+            saver = ckpt.Checkpointer(run_dir, cfg, resumed_at=start if resuming else None)
             last_saved = saver.latest_step()
 
             def save(r) -> int:
@@ -231,7 +257,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
                 bad = sorted({k for m in per_seed for k in guards.nonfinite_metrics(m)})
                 if bad or not finite:
                     print("\n" + _nonfinite_message(i + 1, ", ".join(bad) if bad else "parameters", cfg, run_dir,
-                                                    last_saved, prog), file=sys.stderr)
+                                                    last_saved, prog, resumed=resuming and i == start), file=sys.stderr)
                     return 4
                 now = time.perf_counter()
                 sps = cfg.num_seeds * cfg.steps_per_update / max(now - t_prev, 1e-9)  # summed over seeds
@@ -262,19 +288,33 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
             alive = runner is not None and saver is not None and \
                 not any(getattr(x, "is_deleted", lambda: False)() for x in jax.tree_util.tree_leaves(runner))
             if alive and done is not None and done[0] == int(seeds.counter(runner.update)) > (last_saved or 0):
-                if log is not None and log.last_update < done[0]:
-                    log.write(*done)
-                last_saved = save(runner)
+                try:
+                    if log is not None and log.last_update < done[0]:
+                        log.write(*done)
+                    last_saved = save(runner)
+                except (ckpt.SaveError, OSError) as e:
+                    if not isinstance(e, ckpt.SaveError) and not _is_write_failure(e):
+                        raise
+                    failed = True
+                    print("\n" + _write_failed_message(e, run_dir, last_saved, prog), file=sys.stderr)
+                    return 2
             print(f"\ninterrupted; resume with: {resume_hint}" if last_saved is not None
                   else "\ninterrupted before the first checkpoint; start again (nothing to resume)", file=sys.stderr)
             return 130
+        except (ckpt.SaveError, OSError) as e:  # a full disk, a folder made read-only while training ...
+            if not isinstance(e, ckpt.SaveError) and not _is_write_failure(e):
+                raise
+            failed = True
+            print("\n" + _write_failed_message(e, run_dir, last_saved, prog), file=sys.stderr)
+            return 2
         finally:
-            if bar is not None:
-                bar.close()
-            if saver is not None:
-                saver.close()
-            if log is not None:
-                log.close()
+            for part in (bar, saver, log):
+                if part is not None:
+                    try:
+                        part.close()
+                    except Exception:  # noqa: BLE001 - after a failed write the files may not close either
+                        if not failed:
+                            raise
     if lead:
         print(f"done: {end} updates, {int(seeds.counter(runner.env_steps))} env steps"
               + (f" per seed ({cfg.num_seeds} seeds)" if cfg.num_seeds > 1 else "") + f"; run dir {run_dir}")
@@ -282,6 +322,33 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
             with open(os.path.join(folder, "last_metrics.json"), "w") as f:
                 json.dump(m, f, indent=2)
     return 0
+
+
+def _write_failed_message(e: BaseException, run_dir: str, last_saved, prog: str = "train.py") -> str:
+    """One line for a save or log write that failed: the cause, the last good checkpoint, how to resume."""
+    from rspt_jax.control.checkpoint import SaveError
+    from rspt_jax.control.runfiles import write_cause
+
+    if isinstance(e, SaveError):
+        if e.saved:  # the checkpoint is complete; what failed is written again by the next save
+            what = (f"update {e.step} is saved, but its policy export or config.json could not be written to "
+                    f"{run_dir} ({e.cause})")
+            last_saved = e.step
+        else:
+            what = f"could not save update {e.step} in {run_dir} ({e.cause}); the partial save was removed"
+    else:
+        what = f"could not write to {run_dir} ({write_cause(e)}{': ' + e.filename if getattr(e, 'filename', None) else ''})"
+    if last_saved is None:
+        return f"{prog}: error: {what}. No checkpoint was saved yet: start again once the folder can be written"
+    return (f"{prog}: error: {what}. Last good checkpoint: {run_dir}/checkpoints/{last_saved}; once the folder can be "
+            f"written, resume with: {_resume_command(prog, run_dir)}")
+
+
+def _is_write_failure(e: OSError) -> bool:
+    """A full disk, a quota, or a file or folder that may not be written."""
+    import errno
+
+    return e.errno in (errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS)
 
 
 def _last(run_dir: str, step, prog: str = "train.py") -> str:

@@ -199,10 +199,15 @@ def load_methods(ns) -> list[Method]:
                 cfg = ckpt.load_config(run_dir)
             elif pe.policy_dir(run_dir) is not None:
                 cfg = pe.load_policy(run_dir)[0]
+            elif any(os.path.isfile(os.path.join(d, runfiles.META_FILE))
+                     for d in (run_dir, os.path.join(run_dir, runfiles.POLICY_DIR))):
+                raise UsageError(f"{run_dir} is a policy export without its {runfiles.PARAMS_FILE}: copy the folder "
+                                 "again from where it was trained, or write it from the run's checkpoints "
+                                 "(python -m rspt_jax.control.export runs/<name>)")
             else:
                 raise UsageError(f"{run_dir} holds no saved checkpoint (no {runfiles.CKPT_DIR}/<step> or "
-                                 f"{runfiles.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
-                                 "another run directory")
+                                 f"{runfiles.POLICY_DIR}/): pass a run directory train.py has saved (runs/<name>; a run "
+                                 "stopped before its first save has nothing to evaluate)")
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
                                  "drop --method or pass a checkpoint of that method")
@@ -240,6 +245,10 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     protocol = ns.protocol
     name += "" if protocol == protocols.DEFAULT else "_" + protocol
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
+    for fam in ns.families:  # a protocol's own family files are evaluated under that protocol
+        own = protocols.of_family(fam).name
+        if own != protocol:
+            log(f"note: {fam} is a family file of protocol {own}: it is evaluated under {own}, not {protocol}")
     table: dict = {}
     all_results: dict = {}
     by_label: dict = {}

@@ -217,11 +217,19 @@ def load_family(name_or_path: str, slots: dict[str, int] | None = None) -> Famil
         raise FamilyError(
             f"scene family {name_or_path!r}: no file {path}. Known families: "
             f"{', '.join(available_families())}; or pass the path of a .toml file.")
+    if os.path.isdir(path):
+        raise FamilyError(f"scene family {name_or_path!r}: {path} is a folder, not a family file: pass the path of "
+                          "one .toml file in it, or a family name")
     try:
         with open(path, "rb") as f:
             raw = tomllib.load(f)
     except tomllib.TOMLDecodeError as e:
         raise FamilyError(f"{path}: not valid TOML ({e})") from e
+    except UnicodeDecodeError as e:
+        raise FamilyError(f"{path}: not a text file (byte {e.start} is not UTF-8): a family is a TOML file "
+                          "(see scenes/families/*.toml)") from None
+    except OSError as e:
+        raise FamilyError(f"{path}: cannot be read ({e.strerror or type(e).__name__})") from None
     fam = _parse_family(raw, path)
     _validate(fam, slots)
     return fam
@@ -336,8 +344,9 @@ def _parse_group(g: dict, path: str, where: str) -> Group:
 
 def _parse_family(raw: dict, path: str) -> Family:
     if not raw:
-        raise FamilyError(f"{path}: the file is empty: a family needs [arena], [spawn] and [[groups]] tables "
-                          "(see scenes/families/*.toml)")
+        raise FamilyError(f"{path}: the file is empty: a family needs [[groups]] tables (or allow_empty = true for "
+                          "an empty room); [arena] and [spawn] are optional (without [arena]: a walled 26 x 26 m "
+                          "room); see scenes/families/*.toml")
     _check_keys(raw, _TOP_KEYS, path, "")
     arena = raw.get("arena", {})
     _check_keys(arena, _ARENA_KEYS, path, "arena")
