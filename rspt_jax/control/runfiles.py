@@ -106,7 +106,7 @@ def digest_problem(folder: str, under: str | None = None, extra_ok: bool = False
             return f"{p} is missing"
         try:
             if _sha256(p) != want[name]:
-                return f"{p} does not match its digest (damaged)"
+                return f"{p} does not match its digest"
         except OSError as e:
             return f"{p} cannot be read ({one_line(e, 120)})"
     if not extra_ok:

@@ -235,6 +235,17 @@ def load_methods(ns) -> list[Method]:
     return methods
 
 
+def protocol_notes(protocol: str, families: Sequence[str]) -> list[str]:
+    """One line for each family file that belongs to another protocol than ``--protocol``: a
+    protocol's own files are evaluated under it (``protocols.of_family``), whatever was asked."""
+    out = []
+    for fam in families:
+        own = protocols.of_family(fam).name
+        if own != protocol:
+            out.append(f"note: {fam} is a family file of protocol {own}: it is evaluated under {own}, not {protocol}")
+    return out
+
+
 def run(ns, methods: Sequence[Method], log=print) -> dict:
     """Evaluates, prints the table(s) and writes the outputs; returns the table."""
     out = ns.out or (os.path.join(run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
@@ -245,10 +256,8 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     protocol = ns.protocol
     name += "" if protocol == protocols.DEFAULT else "_" + protocol
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
-    for fam in ns.families:  # a protocol's own family files are evaluated under that protocol
-        own = protocols.of_family(fam).name
-        if own != protocol:
-            log(f"note: {fam} is a family file of protocol {own}: it is evaluated under {own}, not {protocol}")
+    for line in protocol_notes(protocol, ns.families):
+        log(line)
     table: dict = {}
     all_results: dict = {}
     by_label: dict = {}

@@ -1,0 +1,390 @@
+"""Nothing trained on damaged bytes, nothing forgotten on resume, one clear line when a save fails.
+
+Each test stands for one finding of a probe with damaged files and failing disks: a flipped bit or
+random bytes in a checkpoint or a policy export (the digests), a truncated checkpoint, run options
+forgotten on ``--resume`` (the second ``kill -9``), a save into a full disk or a folder that may not
+be written, and folders or binary files given as scene families.
+
+train.py runs on tiny_config() (== tests/control/test_checkpoint.tiny_config(), the flags
+TINY_FLAGS spell it): with the persistent compilation cache every run here loads the update that
+test_checkpoint.py / test_train_loop.py compiled, instead of compiling it again.
+"""
+
+import errno
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from rspt_jax.control import checkpoint as ckpt
+from rspt_jax.control import policy_export as pe
+from rspt_jax.control import runfiles
+from rspt_jax.control.runfiles import CheckpointError
+
+REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+TINY_FLAGS = ["--method", "vist", "--no-adversarial", "--env.target-mode", "navigate",
+              "--env.camera.height", "16", "--env.camera.width", "16", "--predictor.kind", "kf",
+              "--num-envs", "32", "--rollout-steps", "16", "--predictor-batch", "16",
+              *[x for a in ("tracker", "target")
+                for k, v in (("learning-rate", "1e-3"), ("num-epochs", "4"), ("num-minibatches", "4"))
+                for x in (f"--{a}-ppo.{k}", v)]]
+
+
+def _main():
+    from rspt_jax.control import train_cli
+
+    return train_cli.main
+
+
+def _saved(run_dir):
+    return sorted(int(d) for d in os.listdir(os.path.join(run_dir, "checkpoints")) if d.isdigit())
+
+
+def _errors(err: str, prog: str = "train.py") -> list[str]:
+    return [ln for ln in err.splitlines() if ln.startswith(f"{prog}: error:")]
+
+
+def _biggest_file(folder) -> str:
+    files = [os.path.join(r, n) for r, _, ns in os.walk(folder) for n in ns]
+    return max(files, key=os.path.getsize)
+
+
+def _params(run_dir, part="tracker"):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(pe.load_policy(str(run_dir))[1][part])]
+
+
+@pytest.fixture(scope="module")
+def base_run(tmp_path_factory):
+    """A train.py run with checkpoints 2 and 4 (and its export of update 4); tests copy it."""
+    d = tmp_path_factory.mktemp("integrity")
+    assert _main()(TINY_FLAGS + ["--runs-dir", str(d), "--name", "base", "--checkpoint-every", "2",
+                                 "--max-updates", "4", "--no-progress"]) == 0
+    run_dir = d / "base"
+    assert _saved(run_dir) == [2, 4]
+    return run_dir
+
+
+def _copy(base_run, tmp_path, name="run"):
+    dst = tmp_path / name
+    shutil.copytree(base_run, dst)
+    return dst
+
+
+# ----------------------------------------------------------------------------- finding 1: digests
+def test_every_checkpoint_and_export_has_a_digest_written_last(base_run):
+    for step in (2, 4):
+        d = os.path.join(base_run, "checkpoints", str(step))
+        assert runfiles.has_digest(d) and runfiles.digest_problem(d) is None
+    assert runfiles.has_digest(base_run / "policy") and runfiles.digest_problem(str(base_run / "policy")) is None
+
+
+def test_bit_flip_in_a_checkpoint_falls_back_to_the_one_that_verifies(base_run, tmp_path, capsys):
+    """One flipped bit in checkpoint 4's state: restore names the file and takes update 2; the resume
+    sets 4 aside, trains 3 and 4 again and ends with the parameters of the undamaged run."""
+    run_dir = _copy(base_run, tmp_path)
+    victim = _biggest_file(run_dir / "checkpoints" / "4" / "state")
+    data = bytearray(open(victim, "rb").read())
+    data[len(data) // 2] ^= 0x10
+    open(victim, "wb").write(data)
+
+    _, state = ckpt.restore(str(run_dir))
+    err = capsys.readouterr().err
+    assert int(state.update) == 2, "restored the damaged checkpoint"
+    assert victim in err and "falling back to update 2" in err, err
+
+    assert _main()(["--resume", str(run_dir), "--max-updates", "2"]) == 0
+    err = capsys.readouterr().err
+    assert err.count(victim) == 1 and "4.damaged" in err, err
+    assert _saved(run_dir) == [2, 4] and os.path.isdir(run_dir / "checkpoints" / "4.damaged")
+    assert runfiles.digest_problem(str(run_dir / "checkpoints" / "4")) is None
+    for a, b in zip(_params(run_dir), _params(base_run)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_random_bytes_in_every_checkpoint_refuse_with_one_line(base_run, tmp_path, capsys):
+    """4 KB of random bytes in both checkpoints: nothing to fall back to, so --resume refuses (rc 2)
+    with one line naming the damaged files (it restored and blamed the learning rate, rc 4)."""
+    run_dir = _copy(base_run, tmp_path)
+    rng = np.random.default_rng(0)
+    victims = []
+    for step in (2, 4):
+        victim = _biggest_file(run_dir / "checkpoints" / str(step) / "state")
+        data = bytearray(open(victim, "rb").read())
+        data[100:100 + 4096] = rng.bytes(4096)[: max(0, len(data) - 100)]
+        open(victim, "wb").write(data)
+        victims.append(victim)
+    assert _main()(["--resume", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    lines = _errors(err)
+    assert len(lines) == 1 and "no checkpoint of" in lines[0] and "verifies" in lines[0], err
+    assert all(v in lines[0] for v in victims), lines[0]
+    assert "Traceback" not in err and "learning-rate" not in err
+
+
+def test_truncated_checkpoint_falls_back(base_run, tmp_path, capsys):
+    run_dir = _copy(base_run, tmp_path)
+    victim = _biggest_file(run_dir / "checkpoints" / "4" / "state")
+    with open(victim, "r+b") as f:
+        f.truncate(1000)
+    _, state = ckpt.restore(str(run_dir))
+    assert int(state.update) == 2 and victim in capsys.readouterr().err
+    with pytest.raises(CheckpointError, match=r"checkpoint .*/4 is damaged .*does not match its digest"):
+        ckpt.restore(str(run_dir), step=4)
+
+
+def test_truncated_checkpoint_without_digest_is_one_line(base_run, tmp_path):
+    """A checkpoint of an older rspt_jax (no digest) with a truncated manifest: the resume says it
+    cannot be verified and why it cannot be restored, in two lines (there were ~400 lines of asyncio
+    "Event loop is closed" tracebacks and a TensorStore spec)."""
+    run_dir = _copy(base_run, tmp_path)
+    for step in (2, 4):
+        os.remove(run_dir / "checkpoints" / str(step) / runfiles.DIGEST_FILE)
+    with open(run_dir / "checkpoints" / "4" / "state" / "manifest.ocdbt", "r+b") as f:
+        f.truncate(50)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", RSPT_NO_JAX_CACHE="1")
+    out = subprocess.run([sys.executable, os.path.join(REPO, "train.py"), "--resume", str(run_dir)],
+                         capture_output=True, text=True, timeout=300, cwd=REPO, env=env)
+    assert out.returncode == 2, out.stderr[-3000:]
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 2, out.stderr[-3000:]
+    assert "cannot be verified" in lines[0] and lines[1].startswith("train.py: error: checkpoint")
+    assert "could not be restored" in lines[1] and "TensorStore" not in lines[1]
+
+
+def test_checkpoints_and_exports_without_digest_load_with_one_line(base_run, tmp_path, capsys):
+    run_dir = _copy(base_run, tmp_path)
+    for d in (run_dir / "checkpoints" / "4", run_dir / "policy"):
+        os.remove(d / runfiles.DIGEST_FILE)
+    _, state = ckpt.restore(str(run_dir))
+    err = capsys.readouterr().err
+    assert int(state.update) == 4 and err.count("cannot be verified") == 1, err
+    assert pe.load_policy(str(run_dir))[2]["update"] == 4
+    err = capsys.readouterr().err
+    assert err.count("cannot be verified") == 1 and "policy" in err, err
+
+
+def test_damaged_policy_export_is_refused_or_replaced_by_the_checkpoint(base_run, tmp_path, capsys):
+    """64 random bytes in params.msgpack: a bare export is refused with one line naming the file (it
+    evaluated with weights at 1e33 and NaN); in a run directory the checkpoint is loaded instead, saying so."""
+    from rspt_jax.evaluate import eval_cli
+
+    run_dir = _copy(base_run, tmp_path)
+    params = run_dir / "policy" / runfiles.PARAMS_FILE
+    data = bytearray(params.read_bytes())
+    data[len(data) // 2: len(data) // 2 + 64] = np.random.default_rng(1).bytes(64)
+    params.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match=r"policy export .* is damaged: .*params\.msgpack does not match"):
+        pe.load_policy(str(run_dir))
+    _, got, update = pe.load_trained(str(run_dir))
+    err = capsys.readouterr().err
+    assert update == 4 and "loading the networks from the run's latest checkpoint instead" in err, err
+    for a, b in zip(jax.tree_util.tree_leaves(got["tracker"]), _params(base_run)):
+        np.testing.assert_array_equal(np.asarray(a), b)
+
+    bare = tmp_path / "bare"
+    shutil.copytree(run_dir / "policy", bare)
+    assert eval_cli.main(["--checkpoint", str(bare), "--families", "garage", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert len(_errors(err, "eval.py")) == 1 and "params.msgpack does not match its digest" in err, err
+
+
+def test_nonfinite_right_after_a_resume_suspects_the_checkpoint(base_run, tmp_path, capsys, monkeypatch):
+    from rspt_jax.control import guards
+
+    run_dir = _copy(base_run, tmp_path)
+    monkeypatch.setattr(guards, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
+    assert _main()(["--resume", str(run_dir)]) == 4
+    err = capsys.readouterr().err
+    assert "the first update after resuming from" in err and "may be damaged" in err, err
+    assert f"--resume {run_dir}" in err and "checkpoints/4" in err
+
+
+# ----------------------------------------------------------------------------- finding 2: run options
+def _run_until(cmd, line_prefix, env, deadline_s=400):
+    """Runs ``cmd`` until it prints a line starting with ``line_prefix``, then kills it with SIGKILL;
+    returns the lines seen."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO, env=env)
+    seen, t0 = [], time.time()
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if line.startswith(line_prefix):
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+            assert time.time() - t0 < deadline_s, "".join(seen[-30:])
+    finally:
+        proc.kill()
+        proc.wait()
+    return seen
+
+
+def test_second_kill_9_loses_at_most_one_cadence(tmp_path, capsys):
+    """--checkpoint-every 2, killed at update 3, resumed with --resume alone (it fell back to every 50
+    updates and a progress bar), killed again at update 7: the second resume starts from update 6."""
+    run_dir = tmp_path / "k"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir,
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
+    train = [sys.executable, os.path.join(REPO, "train.py")]
+    seen = _run_until(train + TINY_FLAGS + ["--runs-dir", str(tmp_path), "--name", "k", "--checkpoint-every", "2",
+                                            "--no-progress"], "update 3/", env)
+    assert _saved(run_dir) == [2], "".join(seen[-20:])
+    # the run options of the killed run, with --max-updates (never kept) as the only flag
+    seen = _run_until(train + ["--resume", str(run_dir), "--max-updates", "6"], "update 7/", env)
+    assert any(ln.startswith("resumed") and "update 2" in ln for ln in seen), "".join(seen[-20:])
+    assert any(ln.startswith("update 7/") for ln in seen), "".join(seen[-20:])
+    assert _saved(run_dir)[-1] == 6, (_saved(run_dir), "".join(seen[-20:]))
+    assert _main()(["--resume", str(run_dir), "--max-updates", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "resumed" in out and "at update 6" in out and "update 7/" in out, out
+
+
+def test_run_options_are_kept_unless_given(tmp_path):
+    from rspt_jax.control import cli
+
+    run = cli.RunArgs(checkpoint_every=4, log_every=3, no_progress=True, devices=1)
+    cli.save_run_options(str(tmp_path), run)
+    # parse() needs a run directory with a config for --resume
+    from rspt_jax.control.config_codec import save_config
+    from rspt_jax.control.cli import small_config
+
+    save_config(str(tmp_path), small_config())
+    _, got = cli.parse(["--resume", str(tmp_path)])
+    assert (got.checkpoint_every, got.log_every, got.no_progress, got.devices) == (4, 3, True, 1)
+    _, got = cli.parse(["--resume", str(tmp_path), "--checkpoint-every", "7", "--max-updates", "2"])
+    assert (got.checkpoint_every, got.log_every, got.max_updates) == (7, 3, 2)
+    # a fresh run does not read them
+    _, fresh = cli.parse(["--small"])
+    assert fresh.checkpoint_every == 50 and fresh.devices is None
+
+
+# ----------------------------------------------------------------------------- finding 3: failed saves
+@pytest.mark.parametrize("code, cause", [(errno.ENOSPC, "no space left"), (errno.EACCES, "no permission")])
+def test_a_failed_save_is_one_line_and_leaves_no_partial_save(tmp_path, capsys, monkeypatch, code, cause):
+    """The writer fails at the checkpoint of update 4 (a full disk, a folder made read-only) after
+    leaving a partial save: rc 2, one line with the cause, the last good checkpoint and the resume
+    command; the partial save is gone (it was a traceback of 66 to 1,480 lines, rc 1)."""
+    import orbax.checkpoint as ocp
+
+    real_save = ocp.CheckpointManager.save
+
+    def failing_save(self, step, *a, **k):
+        if step < 4:
+            return real_save(self, step, *a, **k)
+        part = os.path.join(str(self.directory), f"{step}.orbax-checkpoint-tmp-1765000000", "state")
+        os.makedirs(part)
+        open(os.path.join(part, "half"), "wb").write(b"\0" * 100)
+        raise OSError(code, os.strerror(code))
+
+    monkeypatch.setattr(ocp.CheckpointManager, "save", failing_save)
+    run_dir = tmp_path / "f"
+    rc = _main()(TINY_FLAGS + ["--runs-dir", str(tmp_path), "--name", "f", "--checkpoint-every", "2",
+                               "--max-updates", "6", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2, err[-3000:]
+    lines = _errors(err)
+    assert len(lines) == 1 and "Traceback" not in err, err[-3000:]
+    assert cause in lines[0] and f"{run_dir}/checkpoints/2" in lines[0] and f"--resume {run_dir}" in lines[0], lines[0]
+    assert sorted(os.listdir(run_dir / "checkpoints")) == ["2"]
+    assert runfiles.digest_problem(str(run_dir / "checkpoints" / "2")) is None
+
+
+# Runs a command with the permission bits binding root too: root's CAP_DAC_OVERRIDE and
+# CAP_DAC_READ_SEARCH dropped from the bounding set, then exec (exit 77 where that is not allowed).
+_NO_ROOT_OVERRIDE = """import ctypes, os, sys
+if os.geteuid() == 0:
+    libc = ctypes.CDLL(None, use_errno=True)
+    if any(libc.prctl(24, cap, 0, 0, 0) != 0 for cap in (1, 2)):  # PR_CAPBSET_DROP
+        sys.exit(77)
+os.execv(sys.executable, [sys.executable] + sys.argv[1:])
+"""
+
+
+def test_a_read_only_run_folder_is_refused_before_compiling(base_run, tmp_path):
+    """A --runs-dir and a run folder that may not be written: one line, rc 2, before anything
+    compiles (a PermissionError traceback after 7 s). train.py runs without root's override of
+    permission bits."""
+    ro_runs = tmp_path / "runs"
+    shutil.copytree(base_run, ro_runs / "base")
+    for root, dirs, files in os.walk(ro_runs):
+        for n in files:
+            os.chmod(os.path.join(root, n), 0o444)
+        for n in dirs:
+            os.chmod(os.path.join(root, n), 0o555)
+    os.chmod(ro_runs, 0o555)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", RSPT_NO_JAX_CACHE="1")
+    try:
+        for args in (TINY_FLAGS + ["--runs-dir", str(ro_runs), "--name", "new"], ["--resume", str(ro_runs / "base")]):
+            t0 = time.time()
+            out = subprocess.run([sys.executable, "-c", _NO_ROOT_OVERRIDE, os.path.join(REPO, "train.py"), *args],
+                                 capture_output=True, text=True, timeout=300, cwd=REPO, env=env)
+            if out.returncode == 77:
+                pytest.skip("root cannot give up its override of permission bits here (no CAP_SETPCAP)")
+            assert out.returncode == 2, out.stderr[-3000:]
+            lines = out.stderr.strip().splitlines()
+            assert len(lines) == 1 and "cannot write to" in lines[0], out.stderr[-3000:]
+            assert "no permission" in lines[0] or "read-only" in lines[0], lines[0]
+            assert "compiling" not in out.stderr and time.time() - t0 < 120
+    finally:
+        for root, dirs, _ in os.walk(ro_runs):
+            os.chmod(root, 0o755)
+            for n in dirs:
+                os.chmod(os.path.join(root, n), 0o755)
+
+
+# ----------------------------------------------------------------------------- findings 4, 5: bad files
+def test_folders_and_binary_files_as_scene_families_are_one_line(tmp_path, capsys):
+    from rspt_jax.evaluate import eval_cli
+    from rspt_jax.sim import scenes
+
+    folder = tmp_path / "fams"
+    folder.mkdir()
+    binary = tmp_path / "blob.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    for path, what in ((folder, "is a folder, not a family file"), (binary, "not a text file")):
+        with pytest.raises(scenes.FamilyError, match=what):
+            scenes.load_family(str(path))
+        assert eval_cli.main(["--method", "rule", "--families", str(path), "--episodes", "1"]) == 2
+        err = capsys.readouterr().err
+        assert len(_errors(err, "eval.py")) == 1 and what in err and "Traceback" not in err, err
+        assert _main()(["--small", "--env.family", str(path), "--runs-dir", str(tmp_path / "runs")]) == 2
+        err = capsys.readouterr().err
+        assert len(_errors(err)) == 1 and what in err and "Traceback" not in err, err
+    assert not (tmp_path / "runs").exists()
+
+
+# ----------------------------------------------------------------------------- finding 6: wording
+def test_messages_say_what_is_wrong(tmp_path, capsys):
+    from rspt_jax.control import cli
+    from rspt_jax.evaluate import eval_cli, protocols
+    from rspt_jax.sim import scenes
+
+    # a nonexistent folder does not exist (it was "not a run directory")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        ckpt.load_config(str(tmp_path / "nowhere"))
+    with pytest.raises(ValueError, match="does not exist"):
+        cli.parse(["--resume", str(tmp_path / "nowhere")])
+    # an export without its params file: no train.py --resume advice (it cannot work there)
+    export = tmp_path / "export"
+    shutil.copytree(os.path.join(REPO, "docs", "runs", "gpu_rspt", "policy"), export)
+    os.remove(export / runfiles.PARAMS_FILE)
+    assert eval_cli.main(["--checkpoint", str(export), "--families", "garage"]) == 2
+    err = capsys.readouterr().err
+    assert "without its params.msgpack" in err and "--resume" not in err, err
+    # an empty family file: [arena] is optional, and what it then is
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    with pytest.raises(scenes.FamilyError, match=r"\[arena\] and \[spawn\] are optional .*26 x 26 m"):
+        scenes.load_family(str(empty))
+    # a cluttered_v2 file asked for under open_v1 is evaluated under cluttered_v2, and says so
+    garage = protocols.family_path("cluttered_v2", "garage")
+    notes = eval_cli.protocol_notes("open_v1", [garage, "garage"])
+    assert notes == [f"note: {garage} is a family file of protocol cluttered_v2: it is evaluated under "
+                     "cluttered_v2, not open_v1"]
+    assert eval_cli.protocol_notes("cluttered_v2", [garage]) == []
