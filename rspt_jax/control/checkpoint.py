@@ -57,15 +57,18 @@ MAX_TO_KEEP = 3
 
 
 def load_config(run_dir: str) -> TrainConfig:
-    """The config of a run: from its latest checkpoint, else from ``config.json``."""
+    """The config of a run: from its latest checkpoint whose config matches its digest, else from ``config.json``."""
     if not os.path.exists(run_dir):
-        raise CheckpointError(f"{run_dir} does not exist: pass the directory train.py created, e.g. --resume runs/<name>")
+        raise CheckpointError(f"{run_dir} does not exist: pass the directory train.py created, "
+                              "e.g. --resume runs/<name>")
     mgr = _manager(run_dir, create=False) if os.path.isdir(_ckpt_dir(run_dir)) else None
     try:
         # the newest checkpoint whose config verifies (an unverifiable one counts: nothing to check)
-        step = next((s for s in sorted(mgr.all_steps(), reverse=True)
-                     if not has_digest(_step_dir(run_dir, s)) or digest_problem(_step_dir(run_dir, s), "config") is None),
-                    None) if mgr is not None else None
+        def config_ok(s):
+            return not has_digest(_step_dir(run_dir, s)) or digest_problem(_step_dir(run_dir, s), "config") is None
+
+        step = next((s for s in sorted(mgr.all_steps(), reverse=True) if config_ok(s)), None) \
+            if mgr is not None else None
         if step is not None:
             try:
                 import orbax.checkpoint as ocp
@@ -283,7 +286,8 @@ class Checkpointer:
             # set aside, so the updates trained again are saved in their place
             for s in [s for s in self._mgr.all_steps() if s > resumed_at]:
                 d = _step_dir(run_dir, s)
-                os.replace(d, d + DAMAGED_MARK if not os.path.exists(d + DAMAGED_MARK) else f"{d}{DAMAGED_MARK}-{os.getpid()}")
+                aside = d + DAMAGED_MARK if not os.path.exists(d + DAMAGED_MARK) else f"{d}{DAMAGED_MARK}-{os.getpid()}"
+                os.replace(d, aside)
                 _say(f"set {d} aside as {os.path.basename(d)}{DAMAGED_MARK} (it failed its digest; update {s} is "
                      "trained again); delete it once you no longer need it")
             self._mgr.reload()

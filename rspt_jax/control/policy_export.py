@@ -154,7 +154,8 @@ def load_policy(path: str, check: bool = False) -> tuple[TrainConfig, dict, dict
     else:
         problem = digest_problem(d, extra_ok=True)
         if problem is not None:
-            raise CheckpointError(f"policy export {d} is damaged: {problem}; write it again from a checkpoint ({again})")
+            raise CheckpointError(f"policy export {d} is corrupt ({problem}): write it again from a checkpoint "
+                                  f"({again})")
     try:
         with open(os.path.join(d, PARAMS_FILE), "rb") as f:
             blob = serialization.msgpack_restore(f.read())

@@ -337,7 +337,8 @@ def _write_failed_message(e: BaseException, run_dir: str, last_saved, prog: str 
         else:
             what = f"could not save update {e.step} in {run_dir} ({e.cause}); the partial save was removed"
     else:
-        what = f"could not write to {run_dir} ({write_cause(e)}{': ' + e.filename if getattr(e, 'filename', None) else ''})"
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        what = f"could not write to {run_dir} ({write_cause(e)}{where})"
     if last_saved is None:
         return f"{prog}: error: {what}. No checkpoint was saved yet: start again once the folder can be written"
     return (f"{prog}: error: {what}. Last good checkpoint: {run_dir}/checkpoints/{last_saved}; once the folder can be "

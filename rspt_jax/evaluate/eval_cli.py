@@ -206,8 +206,8 @@ def load_methods(ns) -> list[Method]:
                                  "(python -m rspt_jax.control.export runs/<name>)")
             else:
                 raise UsageError(f"{run_dir} holds no saved checkpoint (no {runfiles.CKPT_DIR}/<step> or "
-                                 f"{runfiles.POLICY_DIR}/): pass a run directory train.py has saved (runs/<name>; a run "
-                                 "stopped before its first save has nothing to evaluate)")
+                                 f"{runfiles.POLICY_DIR}/): pass a run directory train.py has saved (runs/<name>; "
+                                 "a run stopped before its first save has nothing to evaluate)")
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
                                  "drop --method or pass a checkpoint of that method")

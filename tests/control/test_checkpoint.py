@@ -163,7 +163,7 @@ def test_resume_is_identical(trained, tmp_path):
 def test_missing_checkpoint_message(tmp_path):
     with pytest.raises(ckpt.CheckpointError, match="no checkpoints in .*start a new run without --resume"):
         ckpt.restore(str(tmp_path / "nowhere"))
-    with pytest.raises(ckpt.CheckpointError, match="not a run directory"):
+    with pytest.raises(ckpt.CheckpointError, match="does not exist"):
         ckpt.load_config(str(tmp_path / "nowhere"))
 
 
@@ -242,7 +242,7 @@ def _main():
     (["--method", "rsptt"], "--method must be one of"),
     (["--adversarial", "--env.target-mode", "navigate"], "--no-adversarial"),
     (["--small", "--predictor-batch", "1000"], "--predictor-batch 1000 exceeds"),
-    (["--resume", "/nonexistent/run"], "not a run directory"),
+    (["--resume", "/nonexistent/run"], "does not exist"),
     (["--checkpoint-every", "0"], "--checkpoint-every"),
     # values that were a traceback or were accepted (each: one line naming the flag)
     (["--tracker-ppo.num-minibatches", "0"], "--tracker-ppo.num-minibatches must be >= 1, got 0"),
@@ -455,7 +455,7 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
     monkeypatch.setattr(guards, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
     assert mod.main(["--resume", str(run_dir), "--total-env-steps", "99999999", "--no-progress"]) == 4
     err = capsys.readouterr().err
-    assert "Resume from the last good checkpoint" in err and f"--resume {run_dir}" in err, err
+    assert "may be damaged" in err and f"--resume {run_dir}" in err, err  # the first update after the resume
     assert (run_dir / "config.json").read_bytes() == config and _saved(run_dir) == [2]
     assert mod.main(flags + ["--name", "nan"]) == 4
     err = capsys.readouterr().err

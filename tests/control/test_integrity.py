@@ -145,7 +145,7 @@ def test_truncated_checkpoint_without_digest_is_one_line(base_run, tmp_path):
     "Event loop is closed" tracebacks and a TensorStore spec)."""
     run_dir = _copy(base_run, tmp_path)
     for step in (2, 4):
-        os.remove(run_dir / "checkpoints" / str(step) / runfiles.DIGEST_FILE)
+        (run_dir / "checkpoints" / str(step) / "digest.json").unlink(missing_ok=True)  # as an older rspt_jax wrote
     with open(run_dir / "checkpoints" / "4" / "state" / "manifest.ocdbt", "r+b") as f:
         f.truncate(50)
     env = dict(os.environ, JAX_PLATFORMS="cpu", RSPT_NO_JAX_CACHE="1")
@@ -180,7 +180,7 @@ def test_damaged_policy_export_is_refused_or_replaced_by_the_checkpoint(base_run
     data = bytearray(params.read_bytes())
     data[len(data) // 2: len(data) // 2 + 64] = np.random.default_rng(1).bytes(64)
     params.write_bytes(bytes(data))
-    with pytest.raises(CheckpointError, match=r"policy export .* is damaged: .*params\.msgpack does not match"):
+    with pytest.raises(CheckpointError, match=r"policy export .* is corrupt \(.*params\.msgpack does not match"):
         pe.load_policy(str(run_dir))
     _, got, update = pe.load_trained(str(run_dir))
     err = capsys.readouterr().err
