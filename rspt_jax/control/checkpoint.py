@@ -233,6 +233,31 @@ def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+class _HeldErrors:
+    """Holds back the error records of orbax's logger (absl) from creation to :meth:`close`, which
+    emits them (``emit``) or drops them (the save failed and says why itself)."""
+
+    def __init__(self):
+        import logging
+
+        self.records: list = []
+        self.logger = logging.getLogger("absl")
+        self.logger.addFilter(self._hold)
+
+    def _hold(self, record) -> bool:
+        import logging
+
+        if record.levelno >= logging.ERROR:
+            self.records.append(record)
+            return False
+        return True
+
+    def close(self, emit: bool) -> None:
+        self.logger.removeFilter(self._hold)
+        for r in self.records if emit else ():
+            self.logger.handle(r)
+
+
 class SaveError(RuntimeError):
     """A checkpoint could not be written (full disk, no permission ...); its partial files are removed.
 
@@ -301,6 +326,7 @@ class Checkpointer:
             return step
         meta = {"update": step, "env_steps": seeds.counter(runner.env_steps)}
         saved = False
+        held = _HeldErrors()  # a failing write: orbax logs each thread's traceback; SaveError says it in one line
         try:
             self._mgr.save(step, args=ocp.args.Composite(
                 state=ocp.args.StandardSave(_to_saveable(runner)),
@@ -315,9 +341,11 @@ class Checkpointer:
                 save_config(self.run_dir, self.cfg)
                 export_policies(self.run_dir, self.cfg, runner)
         except Exception as e:  # noqa: BLE001 - a full disk, no permission ...: remove what is partial
+            held.close(emit=False)
             if jax.process_index() == 0:
                 self._remove_partial(step, saved)
             raise SaveError(step, write_cause(e), saved) from e
+        held.close(emit=True)
         return step
 
     def _remove_partial(self, step: int, saved: bool) -> None:

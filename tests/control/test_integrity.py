@@ -295,6 +295,29 @@ def test_a_failed_save_is_one_line_and_leaves_no_partial_save(tmp_path, capsys, 
     assert runfiles.digest_problem(str(run_dir / "checkpoints" / "2")) is None
 
 
+def test_a_full_disk_is_one_line(base_run, tmp_path, capsys):
+    """A real full disk (a tmpfs with room for the run but not its next checkpoint): the save of
+    update 6 fails with one line (orbax's logged thread tracebacks held back), rc 2, checkpoints 2
+    and 4 intact. Skipped where tmpfs cannot be mounted."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    used = sum(os.path.getsize(os.path.join(r, n)) for r, _, ns in os.walk(base_run) for n in ns)
+    size_k = used // 1024 + 1024  # ~1 MB free: less than one checkpoint of tiny_config
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_k}k", "tmpfs", str(disk)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        shutil.copytree(base_run, disk / "run")
+        assert _main()(["--resume", str(disk / "run"), "--max-updates", "3"]) == 2
+        err = capsys.readouterr().err
+        lines = _errors(err)
+        assert len(lines) == 1 and "Traceback" not in err and "ERROR:absl" not in err, err[-3000:]
+        assert "no space left" in lines[0] and "checkpoints/4" in lines[0], lines[0]
+        assert sorted(os.listdir(disk / "run" / "checkpoints")) == ["2", "4"]
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True)
+
+
 # Runs a command with the permission bits binding root too: root's CAP_DAC_OVERRIDE and
 # CAP_DAC_READ_SEARCH dropped from the bounding set, then exec (exit 77 where that is not allowed).
 _NO_ROOT_OVERRIDE = """import ctypes, os, sys
