@@ -404,6 +404,12 @@ def _quiet_closed_loop() -> None:
     sys.unraisablehook = hook
 
 
+def _unretrieved(record) -> bool:
+    """A logging filter: False for asyncio's "... exception was never retrieved" records (with the
+    traceback of each TensorStore read a failed restore left behind)."""
+    return "exception was never retrieved" not in str(record.msg)
+
+
 def _verified_step(run_dir: str, steps: list[int], step: int | None) -> int:
     """``step`` (default: the newest of ``steps``) if its files match its digest; else, without a
     ``step`` asked for, the newest that does (one line says which file failed and which update is
@@ -477,8 +483,12 @@ def restore(run_dir: str, cfg: TrainConfig | None = None, step: int | None = Non
             _, init, _ = seeds.make_seeded_train(cfg)
         abstract = jax.eval_shape(init, seeds.init_keys(cfg))
         _quiet_closed_loop()
+        import logging
+
+        logging.getLogger("asyncio").addFilter(_unretrieved)  # kept if the restore fails: its reads end later
         try:
             restored = _restore_state(mgr, step, _abstract_saveable(abstract))
+            logging.getLogger("asyncio").removeFilter(_unretrieved)
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(
                 f"checkpoint {where} could not be restored ({_short(e)}). If the config "
