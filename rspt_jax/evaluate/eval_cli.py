@@ -197,10 +197,15 @@ def load_methods(ns) -> list[Method]:
                 cfg = ckpt.load_config(run_dir)
             elif pe.policy_dir(run_dir) is not None:
                 cfg = pe.load_policy(run_dir)[0]
+            elif any(os.path.isfile(os.path.join(d, runfiles.META_FILE))
+                     for d in (run_dir, os.path.join(run_dir, runfiles.POLICY_DIR))):
+                raise UsageError(f"{run_dir} is a policy export without its {runfiles.PARAMS_FILE}: copy the folder "
+                                 "again from where it was trained, or write it from the run's checkpoints "
+                                 "(python -m rspt_jax.runs.export runs/<name>)")
             else:
                 raise UsageError(f"{run_dir} holds no saved checkpoint (no {runfiles.CKPT_DIR}/<step> or "
-                                 f"{runfiles.POLICY_DIR}/): train it first (python train.py --resume {run_dir}) or pass "
-                                 "another run directory")
+                                 f"{runfiles.POLICY_DIR}/): pass a run directory train.py has saved (runs/<name>; "
+                                 "a run stopped before its first save has nothing to evaluate)")
             if ns.method and cfg.method not in ns.method:
                 raise UsageError(f"{run_dir} was trained with method {cfg.method!r}, not {'/'.join(ns.method)}: "
                                  "drop --method or pass a checkpoint of that method")
@@ -228,6 +233,17 @@ def load_methods(ns) -> list[Method]:
     return methods
 
 
+def protocol_notes(protocol: str, families: Sequence[str]) -> list[str]:
+    """One line for each family file that belongs to another protocol than ``--protocol``: a
+    protocol's own files are evaluated under it (``protocols.of_family``), whatever was asked."""
+    out = []
+    for fam in families:
+        own = protocols.of_family(fam).name
+        if own != protocol:
+            out.append(f"note: {fam} is a family file of protocol {own}: it is evaluated under {own}, not {protocol}")
+    return out
+
+
 def run(ns, methods: Sequence[Method], log=print) -> dict:
     """Evaluates, prints the table(s) and writes the outputs; returns the table."""
     out = ns.out or (os.path.join(run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
@@ -238,6 +254,8 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     protocol = ns.protocol
     name += "" if protocol == protocols.DEFAULT else "_" + protocol
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
+    for line in protocol_notes(protocol, ns.families):
+        log(line)
     table: dict = {}
     all_results: dict = {}
     by_label: dict = {}

@@ -162,7 +162,7 @@ def test_resume_is_identical(trained, tmp_path):
 def test_missing_checkpoint_message(tmp_path):
     with pytest.raises(ckpt.CheckpointError, match="no checkpoints in .*start a new run without --resume"):
         ckpt.restore(str(tmp_path / "nowhere"))
-    with pytest.raises(ckpt.CheckpointError, match="not a run directory"):
+    with pytest.raises(ckpt.CheckpointError, match="does not exist"):
         ckpt.load_config(str(tmp_path / "nowhere"))
 
 
@@ -181,6 +181,9 @@ def test_corrupt_checkpoint_message(trained, tmp_path):
         for f in files:
             with open(os.path.join(root, f), "wb") as fh:
                 fh.write(b"garbage")
+    with pytest.raises(ckpt.CheckpointError, match=r"checkpoints/1 is damaged .*does not match its digest"):
+        ckpt.restore(run_dir, cfg=cfg, init=init)
+    os.remove(os.path.join(run_dir, "checkpoints", "1", runfiles.DIGEST_FILE))  # as an older rspt_jax wrote it
     with pytest.raises(ckpt.CheckpointError, match=r"could not be restored.*delete that directory"):
         ckpt.restore(run_dir, cfg=cfg, init=init)
     # a removed config item: the checkpoint is reported corrupt too
@@ -241,7 +244,7 @@ def _main():
     (["--method", "rsptt"], "--method must be one of"),
     (["--adversarial", "--env.target-mode", "navigate"], "--no-adversarial"),
     (["--small", "--predictor-batch", "1000"], "--predictor-batch 1000 exceeds"),
-    (["--resume", "/nonexistent/run"], "not a run directory"),
+    (["--resume", "/nonexistent/run"], "does not exist"),
     (["--checkpoint-every", "0"], "--checkpoint-every"),
     # values that were a traceback or were accepted (each: one line naming the flag)
     (["--tracker-ppo.num-minibatches", "0"], "--tracker-ppo.num-minibatches must be >= 1, got 0"),
@@ -454,7 +457,7 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
     monkeypatch.setattr(guards, "nonfinite_metrics", lambda m: ["tracker/total_loss"])
     assert mod.main(["--resume", str(run_dir), "--total-env-steps", "99999999", "--no-progress"]) == 4
     err = capsys.readouterr().err
-    assert "Resume from the last good checkpoint" in err and f"--resume {run_dir}" in err, err
+    assert "may be damaged" in err and f"--resume {run_dir}" in err, err  # the first update after the resume
     assert (run_dir / "config.json").read_bytes() == config and _saved(run_dir) == [2]
     assert mod.main(flags + ["--name", "nan"]) == 4
     err = capsys.readouterr().err
