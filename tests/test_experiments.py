@@ -99,7 +99,7 @@ def test_rows_are_unique_and_shared_cells_are_the_same_evaluation():
     keys = [r.key for r in X.ROWS]
     assert len(keys) == len(set(keys))
     rspt = {r.table: r.evaluates for r in X.ROWS if r.run == "rspt" and not (r.depth_noise or r.pose_noise)}
-    assert set(rspt) == {"table1", "table2", "table4"} and len(set(rspt.values())) == 1
+    assert set(rspt) == {"table1", "table2", "table3", "table4"} and len(set(rspt.values())) == 1
     assert all(r.run in X.RUNS for r in X.ROWS if r.run)
     assert all(r.table in X.TABLES for r in X.ROWS)
     assert {r.label for r in X.ROWS if r.table == "table2"} == {"VisT", "VisT+RS", "VisT+PT", "RSPT(KF)", "RSPT"}

@@ -152,6 +152,7 @@ ROWS: tuple[Row, ...] = (
     Row("table3", "Target Mask", run="target_mask"),
     # the true relative position while the target is visible (--gt-occlusion: hidden, not found)
     Row("table3", "RSPT with GT", run="rspt_gt"),
+    Row("table3", "RSPT (Ours)", run="rspt"),
     Row("table4", "RSPT (clean)", run="rspt"),
     Row("table4", "RSPT (depth noise)", run="rspt", depth_noise=True),
     Row("table4", "RSPT (pose noise)", run="rspt", pose_noise=True),

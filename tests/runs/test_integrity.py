@@ -182,7 +182,7 @@ def test_damaged_policy_export_is_refused_or_replaced_by_the_checkpoint(base_run
     params.write_bytes(bytes(data))
     with pytest.raises(CheckpointError, match=r"policy export .* is corrupt \(.*params\.msgpack does not match"):
         pe.load_policy(str(run_dir))
-    _, got, update = pe.load_trained(str(run_dir))
+    _, got, update = ckpt.load_trained(str(run_dir))
     err = capsys.readouterr().err
     assert update == 4 and "loading the networks from the run's latest checkpoint instead" in err, err
     for a, b in zip(jax.tree_util.tree_leaves(got["tracker"]), _params(base_run)):
