@@ -17,7 +17,7 @@ from rspt_jax.runs import config_codec as codec
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 DERIVED = ("--tracker-net.use-map", "--tracker-net.use-pred", "--tracker-net.num-actions",
-           "--target-net.num-actions", "--tracker-net.use-vis", "--tracker-net.image-kind",
+           "--target-net.num-actions", "--tracker-net.use-vis", "--tracker-net.use-box", "--tracker-net.image-kind",
            "--tracker-net.image-frames")
 
 
