@@ -68,7 +68,6 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
     import jax
 
     # Recompiling the update takes minutes: keep compiled programs across runs
-
     enable_compilation_cache()
 
     try:
