@@ -262,9 +262,8 @@ def _detection_sensors():
     }
 
 
-# the detection the localisation used (dimp) and the detector run on the noise-free frame
-# (strict_depth_noise: the localisation's box, from the noisy depth, differs; gt_occlusion: the
-# pipeline localises nothing). A jittering detector that does not read depth gives the same box from
+# the detection the localisation used (dimp; strict_depth_noise: the detector reads the noise-free
+# frame, which the strong depth noise would change; gt_occlusion: the pipeline localises nothing). A jittering detector that does not read depth gives the same box from
 # noisy and clean depth, so such a case could not tell the two paths apart; it is not run.
 @pytest.mark.parametrize("name", ["dimp", "strict_depth_noise", "gt_occlusion"])
 def test_kept_detection_is_the_frames_detection_bit_for_bit(name):
@@ -293,8 +292,10 @@ def test_kept_detection_is_the_frames_detection_bit_for_bit(name):
     assert kept.any(), "the target is never detected: the comparison shows nothing"
     if name == "strict_depth_noise":
         assert (noisy_found != kept).any(), "the depth noise never changes the detection: nothing is shown"
-    if name != "gt_occlusion":  # the percept is localised from the detector's box on its (noisy) depth
-        assert not (found & ~noisy_found).any()
+    if name != "gt_occlusion":  # the percept is localised from the detector's box of the frame
+        assert not (found & ~kept).any()
+    if name == "strict_depth_noise":  # the depth noise does not reach the detector (an RGB tracker)
+        assert (found != noisy_found).any()
 
 
 def test_without_keep_frame_nothing_is_kept():

@@ -295,13 +295,19 @@ def ct(k: jax.Array, depth: jax.Array, bbox: jax.Array, cfg: LocalizeConfig) -> 
 
 def localize(key: jax.Array, k: jax.Array, depth: jax.Array, hit_id: jax.Array,
              target_geom_id: int | jax.Array, cfg: LocalizeConfig,
-             source: BBoxSource = mask_bbox_source) -> tuple[jax.Array, jax.Array, Detection]:
+             source: BBoxSource = mask_bbox_source,
+             detector_depth: jax.Array | None = None) -> tuple[jax.Array, jax.Array, Detection]:
     """Detect and localise the target in one frame.
+
+    ``detector_depth``: the image the box source reads (default ``depth``). The detector stands
+    for a video tracker on the RGB image (paper: DiMP), which depth-sensor noise does not reach:
+    the perception stage passes the noise-free frame here and the noisy depth as ``depth``,
+    which CT reads.
 
     Returns:
         ``(p01 (2,), found () bool, detection)``; ``p01`` is zeros when not found.
     """
-    det = source(key, depth, hit_id, target_geom_id, cfg.detector)
+    det = source(key, depth if detector_depth is None else detector_depth, hit_id, target_geom_id, cfg.detector)
     p, ok = ct(k, depth, det.bbox, cfg)
     found = det.found & ok
     return jnp.where(found, p, 0.0), found, det

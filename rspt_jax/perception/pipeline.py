@@ -3,7 +3,8 @@
 Per env and per control step (paper Fig. 2, left half):
 1. noise models (each a switch): ICL-NUIM depth noise on the depth image, Gaussian pose
    noise on the tracker pose (the pose estimate feeds the map and all frame changes);
-2. target localisation: bbox of the target pixels (detector noise optional), CT(K, D, B)
+2. target localisation: bbox of the target pixels (detector noise optional; the detector,
+   a video tracker on RGB, reads the noise-free frame), CT(K, D, B) on the noisy depth
    to the target's relative position, visibility state Vis_t = [P01, P1_last, C_inv];
 3. structure reconstruction: log-odds scatter of the depth points into the world grid,
    then the tracker-centric map M0_t (40 x 40 x 2);
@@ -128,16 +129,19 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
       keep_detection: also return ``frame_detection`` (static), the detector's
         :class:`~rspt_jax.perception.localize.Detection` of the noise-free frame (``depth`` as
         given) with this step's detector key: evaluation's VT+Rule and traces read it. It is the
-        detection the localisation used, unless ``detection`` replaces the localisation or depth
-        noise reaches the detector (``localize.source_reads_depth``); then the detector runs on
-        the noise-free frame too. False: nothing of it is traced.
+        detection the localisation used (the detector always reads the noise-free frame; depth
+        noise reaches only CT's depth, the map and the history), unless ``detection`` replaces
+        the localisation; then the detector runs on the frame too. False: nothing of it is traced.
     """
     _, k_pose, k_det = jax.random.split(key, 3)
     frame_depth = depth
     depth = noisy_depth(cfg, key, depth)
     pose_est = noise.noisy_pose(k_pose, pose, cfg.pose_noise)
     if detection is None:
-        p01, found, det = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize)
+        # the box from the noise-free frame (a video tracker on RGB: depth noise does not reach
+        # it), its position from the noisy depth (CT)
+        p01, found, det = localize.localize(k_det, K, depth, hit_id, target_geom_id, cfg.localize,
+                                            detector_depth=frame_depth)
         if target_box is None:
             target_box = (det.bbox, det.found)
     else:
@@ -158,8 +162,8 @@ def step(cfg: PerceptionConfig, K, target_geom_id: int, state: PerceptionState, 
                       history_mask=hist_mask, found=found, pose_est=pose_est)
     if not keep_detection:
         return new, percept
-    if detection is None and not (cfg.depth_noise.enabled and localize.source_reads_depth(cfg.localize.detector)):
-        frame_det = det  # the detector saw what the noise-free frame shows
+    if detection is None:
+        frame_det = det  # the detector saw the noise-free frame
     else:
         frame_det = localize.mask_bbox_source(k_det, frame_depth, hit_id, target_geom_id, cfg.localize.detector)
     return new, percept, frame_det
