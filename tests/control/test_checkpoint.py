@@ -336,7 +336,7 @@ def _saved(run_dir):
 
 def test_folders_without_checkpoints_are_never_reused(tmp_path, capsys):
     """A copied policy export or a run killed before its first save: --name and --resume are refused
-    and nothing in the folder changes (it used to restart at update 0 over the export)."""
+    and nothing in the folder changes (no restart at update 0 over the export)."""
     main = _main()
     export = tmp_path / "gpu_rspt"
     shutil.copytree(os.path.join(REPO, "docs", "runs", "gpu_rspt"), export)
@@ -430,7 +430,7 @@ def test_kill_9_drill(trained, tmp_path):
 
 
 def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, capsys, monkeypatch):
-    """Ctrl-C during initialisation stops before training (it used to be swallowed); a double Ctrl-C
+    """Ctrl-C during initialisation stops before training (not swallowed); a double Ctrl-C
     after an update saves that update with its metrics row; NaNs tell a fresh run to start again and a
     resumed one to resume; a rejected resume (or one that stops before saving) keeps config.json."""
     import signal
@@ -500,7 +500,7 @@ def test_interrupts_and_nonfinite_keep_the_folder_consistent(trained, tmp_path, 
 
 
 def test_a_checkpoint_from_before_the_grid_stamps_restores_with_the_same_maps(tmp_path, trained):
-    """Checkpoints written before the grid map's episode stamps (d2a28be) hold ``grid.n_obs``
+    """Checkpoints written before the grid map's episode stamps hold ``grid.n_obs``
     (uint8 frame counts) instead of ``grid.stamp`` / ``grid.epoch``: they restore, every cell
     observed where it was (``n_obs > 0``) with its log-odds, in episode 0."""
     import jax.numpy as jnp

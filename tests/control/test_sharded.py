@@ -65,8 +65,8 @@ rs, sharded_step = jit_on_devices(update, init(jax.random.PRNGKey(0)), shards=2)
 sh = rs.env.data.qpos.sharding
 kept = []
 r2, m2 = run(rs, keep=kept, step=sharded_step)
-# one program: the update hands the runner back at the shardings it took (it used to return some
-# leaves replicated, and the second update compiled again)
+# one program: the update hands the runner back at the shardings it took (a leaf handed back
+# replicated would make the second update compile again)
 assert sharded_step._cache_size() == 1, sharded_step._cache_size()
 t2 = time.time()
 print(f"unsharded {t1-t:.0f}s sharded {t2-t1:.0f}s", file=sys.stderr)

@@ -1,6 +1,6 @@
 """The paper's table numbers, as its LaTeX source numbers them (its tables in order: 1 baselines,
-2 ablations, 3 ground-truth inputs, 4 noisy inputs, 5 real world); the code once called Table 1
-"Table 2" and Table 4 "Table 5"."""
+2 ablations, 3 ground-truth inputs, 4 noisy inputs, 5 real world), not
+by an order of their own."""
 
 import os
 import subprocess

@@ -39,7 +39,7 @@ def test_stage_of_takes_the_outermost_known_scope():
     assert profile.stage_of("jit(update)/while/cond") == profile.OTHER
     assert profile.stage_of(None) == profile.OTHER
     # scopes opened inside a vmapped / differentiated function carry the transformation's name
-    # (op_names of the 2026-12-15 H200 profile of the update)
+    # (op_names as a GPU profile of the update names them)
     assert profile.stage_of("jit(update)/while/body/eval_jaxpr/vmap(render)/reduce") == "render"
     assert profile.stage_of("jit(update)/while/body/eval_jaxpr/vmap(perception)/jit(clip)/min") == "perception"
     assert profile.stage_of("jit(update)/while/transpose(jvp(predict))/add") == "predict"

@@ -2,15 +2,16 @@
 and the detector's box of it (``keep_frame``), and VT+Rule and the trace read them, instead of
 rendering again or running the detector a second time.
 
-The recorded results below were taken before the second render was removed (commit 07c9596,
-2-core CPU): the rule's episodes under the DiMP-like detector of ``cluttered_v2`` (its key
-must be the one the pipeline used) and the first two episodes' whole trace are unchanged.
+The recorded results below were taken while evaluation still rendered each frame twice: the
+rule's episodes under the DiMP-like detector of ``cluttered_v2`` (its key must be the one the
+pipeline used) and the first two episodes' whole trace are unchanged, to float tolerance.
 """
 
-import hashlib
+import dataclasses
 
 import jax
 import numpy as np
+import pytest
 
 from rspt_jax.control import loop
 from rspt_jax.evaluate import evaluate as E
@@ -53,16 +54,64 @@ def test_each_frame_is_detected_once(monkeypatch):
     assert _traced(monkeypatch, localize, "mask_bbox", "rule", record=0) == 2
 
 
+# Episode returns of the three episodes (40 steps, r0 in [-1, 1] each) as recorded. XLA's CPU code
+# differs between processors (vector widths, FMA contraction), so the same program's float32 results
+# differ in the last bits: seen 4 ulp (1.7e-7 relative) on the third return. rtol 1e-5 is ~60 times
+# that; one step of the 40 decided differently (another frame, a stale detection) moves a return by
+# the step's reward, ~1e-2 and more, i.e. >= 4e-4 relative.
+RECORDED_RETURNS = [25.168764114379883, 28.670795440673828, 23.966821670532227]
+RETURN_RTOL = 1e-5
+
+# The trace as recorded, one fingerprint per leaf (see _fingerprint): [rms, 4 projections].
+RECORDED_TRACE = {
+    "tracker_pose": [4.697665, 6.264607, 10.82012, -3.459508, -2.665509],
+    "target_pose": [5.680615, 7.839179, 14.48534, -2.383709, -5.008774],
+    "local_map": [0.4694799, -0.2521815, 0.846116, -0.4765673, 0.009342327],
+    "history": [1.769384, 0.05447724, -2.984513, 1.151372, 1.451298],
+    "history_mask": [0.8824681, -0.2819575, 0.6071632, -1.091617, -0.4891056],
+    "target_est": [2.02384, -1.289709, -1.845436, -2.203174, 1.783602],
+    "found": [0.9354143, 0.9149336, -0.9752229, -1.38451, -1.05622],
+    "bbox": [16.15914, -8.149105, -0.2475887, -18.57909, -2.877312],
+    "det_found": [0.9354143, 0.9149336, -0.9752229, -1.38451, -1.05622],
+    "action": [3.582946, 5.732309, -3.02708, -3.890417, -4.596966],
+    "reward": [0.6921666, 0.5254798, -0.5312891, -0.5358104, -0.5191809],
+    "done": [0.1581139, 0.2293588, -0.4006981, -0.4750097, -0.0273839],
+    "density": [0, 0, 0, 0, 0],
+    "depth": [2.329884, -2.166635, -2.171498, -0.9747518, 2.082989],
+    "hit_id": [20.36172, 3.874756, -7.315497, -2.719301, 24.24637],
+}
+# Tolerance of the projections, as a fraction of the leaf's rms. Continuous leaves (poses, the
+# history, estimates, rewards) differ between processors by float32 rounding carried over 40 steps,
+# ~1e-6 of their rms: 1e-4 keeps a 100-fold margin, while a step's move (0.15 m of a ~5 m rms pose)
+# or any changed decision (an action or a found flag: one of 80 entries off by 1 or more moves a
+# projection by ~1 / sqrt(80) = 0.1, >= 3e-2 of the rms) is far outside it. Pixel leaves may also see a ray that grazes an edge hit the other
+# object (one pixel's id and depth jump, the box edge moves by a pixel, a map cell changes): 1e-2
+# of the rms absorbs a few such pixels (one is ~ jump / sqrt(81920) = 2e-3 of the rms of depth) and
+# still catches a frame of another step (a step moves the tracker ~0.15 m: ~3e-2 of the rms or more
+# in each of the 4 projections).
+PIXEL_LEAVES = {"depth": 1e-2, "hit_id": 1e-2, "bbox": 1e-2, "local_map": 1e-2}
+TRACE_TOL = 1e-4
+
+
+def _fingerprint(x, k: int = 4) -> np.ndarray:
+    """[rms, k fixed random projections / sqrt(n)] of a leaf: each projection moves by the rms of
+    a change of the leaf (in expectation over the fixed weights), whatever entries it touches."""
+    x = np.asarray(x, np.float64).ravel()
+    w = np.random.default_rng(0).standard_normal((k, x.size))
+    return np.concatenate([[np.sqrt(np.mean(x * x))], w @ x / np.sqrt(x.size)])
+
+
 def test_rule_results_equal_those_recorded_before():
     res = E.evaluate_family(E.baseline("rule", CFG), protocols.family_path("cluttered_v2", "garden"), 3, 4,
                             record=2)
-    assert [float(x).hex() for x in np.asarray(res.stats.reward)] == [
-        "0x1.92b3420000000p+4", "0x1.cabb940000000p+4", "0x1.7f781a0000000p+4"]
+    np.testing.assert_allclose(np.asarray(res.stats.reward, np.float64), RECORDED_RETURNS, rtol=RETURN_RTOL, atol=0)
     assert np.asarray(res.stats.length).tolist() == [40, 40, 40]
-    h = hashlib.sha256()
-    for leaf in jax.tree_util.tree_leaves(res.trace):
-        h.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
-    assert h.hexdigest() == "401ab6063bf005b616b610706fbc21db938d47dfbd9aa3e4c4b79c8d9ea233f0"
+    assert [f.name for f in dataclasses.fields(res.trace)] == list(RECORDED_TRACE)
+    for name, want in RECORDED_TRACE.items():
+        got = _fingerprint(getattr(res.trace, name))
+        tol = PIXEL_LEAVES.get(name, TRACE_TOL)
+        assert got[0] == pytest.approx(want[0], rel=TRACE_TOL, abs=1e-12), name
+        np.testing.assert_allclose(got[1:], want[1:], rtol=0, atol=tol * want[0] + 1e-12, err_msg=name)
 
 
 def test_viz_rollout_is_the_evaluation_rollout(monkeypatch, tmp_path):

@@ -18,7 +18,8 @@ K = cm.intrinsics(64, 64, 90.0)
 
 
 def _dense_update(logodds, n_obs, depth, pose, k, cfg, exclude):
-    """The previous ``gridmap.update_map`` (commit 67be06f), on (logodds, n_obs)."""
+    """The dense update the windowed one replaced (every cell of the grid, each frame), on
+    (logodds, n_obs)."""
     h, w = depth.shape
     size = cfg.world_cells * cfg.world_cells
     rays = cm.pixel_rays(k, h, w)
