@@ -55,10 +55,11 @@ def test_each_frame_is_detected_once(monkeypatch):
 
 
 # Episode returns of the three episodes (40 steps, r0 in [-1, 1] each) as recorded. XLA's CPU code
-# differs between processors (vector widths, FMA contraction), so the same program's float32 results
-# differ in the last bits: seen 4 ulp (1.7e-7 relative) on the third return. rtol 1e-5 is ~60 times
-# that; one step of the 40 decided differently (another frame, a stale detection) moves a return by
-# the step's reward, ~1e-2 and more, i.e. >= 4e-4 relative.
+# differs between processors (vector widths, FMA contraction), so the same program's float32
+# results differ in the last bits: seen 4 ulp (3e-7 relative) on another machine's third return,
+# and up to 2.4e-7 relative with XLA_FLAGS=--xla_cpu_max_isa=SSE4_2 here. rtol 1e-5 is ~30 times
+# that; one step of the 40 decided differently (another frame, a stale detection) moves a return
+# by the step's reward, ~1e-2 and more, i.e. >= 4e-4 relative.
 RECORDED_RETURNS = [25.168764114379883, 28.670795440673828, 23.966821670532227]
 RETURN_RTOL = 1e-5
 
@@ -81,14 +82,14 @@ RECORDED_TRACE = {
     "hit_id": [20.36172, 3.874756, -7.315497, -2.719301, 24.24637],
 }
 # Tolerance of the projections, as a fraction of the leaf's rms. Continuous leaves (poses, the
-# history, estimates, rewards) differ between processors by float32 rounding carried over 40 steps,
-# ~1e-6 of their rms: 1e-4 keeps a 100-fold margin, while a step's move (0.15 m of a ~5 m rms pose)
-# or any changed decision (an action or a found flag: one of 80 entries off by 1 or more moves a
-# projection by ~1 / sqrt(80) = 0.1, >= 3e-2 of the rms) is far outside it. Pixel leaves may also see a ray that grazes an edge hit the other
-# object (one pixel's id and depth jump, the box edge moves by a pixel, a map cell changes): 1e-2
-# of the rms absorbs a few such pixels (one is ~ jump / sqrt(81920) = 2e-3 of the rms of depth) and
-# still catches a frame of another step (a step moves the tracker ~0.15 m: ~3e-2 of the rms or more
-# in each of the 4 projections).
+# history, estimates, rewards) differ between processors by float32 rounding carried over 40
+# steps, ~1e-6 of their rms (SSE4.2 code against AVX: <= 7.5e-7): 1e-4 keeps a 100-fold margin.
+# Pixel leaves may also see a ray that grazes an edge hit the other object (a pixel's id and depth
+# jump, a box edge moves by a pixel, a map cell flips; SSE4.2 code changed 4 of the map's 256,000
+# cells by up to 0.14, 7e-4 of its rms): 1e-2 absorbs a few such pixels (one depth jump of 5 m is
+# 5 / sqrt(81920) = 2e-3 of the rms of depth in a projection). A real change is far outside both:
+# the trace shifted by one step moves the projections by 0.1 (poses, boxes) to 1 (frames) of the
+# rms, one changed action or found flag of the 80 by ~1 / sqrt(80), 3e-2 to 2e-1 of the rms.
 PIXEL_LEAVES = {"depth": 1e-2, "hit_id": 1e-2, "bbox": 1e-2, "local_map": 1e-2}
 TRACE_TOL = 1e-4
 
