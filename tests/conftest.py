@@ -10,3 +10,32 @@ _CACHE = os.environ.get("RSPT_JAX_CACHE", os.path.join(os.path.dirname(__file__)
 jax.config.update("jax_compilation_cache_dir", os.path.abspath(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+# The files that take longest (compiling and training, measured with an empty compilation cache),
+# longest first. ``--dist loadfile`` hands whole files to the workers in collection order once
+# xdist's own reorder (by number of tests per file, which queued the few-test, long files last)
+# is off: the long files start at once and the many short ones fill the ends of both workers.
+# test_train_loop goes a file ahead of test_seeds and test_checkpoint, which load its compiled
+# update from the persistent cache.
+LONGEST_FIRST = [
+    "tests/control/test_methods.py",
+    "tests/control/test_rspt.py",
+    "tests/evaluate/test_evaluate.py",
+    "tests/control/test_sharded.py",
+    "tests/control/test_train_loop.py",
+    "tests/test_experiments.py",
+    "tests/control/test_seeds.py",
+    "tests/evaluate/test_render_once.py",
+    "tests/control/test_checkpoint.py",
+    "tests/evaluate/test_deploy.py",
+]
+
+
+def pytest_configure(config):
+    if hasattr(config.option, "loadscopereorder"):  # pytest-xdist's --no-loadscope-reorder
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {path: i for i, path in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))  # stable: the rest as collected
