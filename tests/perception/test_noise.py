@@ -51,8 +51,12 @@ def test_pixel_shift_never_blends_with_no_hit():
     depth = np.zeros((64, 64), np.float32)
     depth[:, 32:] = 4.0
     out = np.asarray(_shift(jax.random.key(2), jnp.asarray(depth), 0.8, "bilinear"))
-    assert set(np.unique(out)) <= {0.0, 4.0}
-    assert (out[:, 36:] == 4.0).mean() > 0.99 and (out[:, :28] == 0.0).all()
+    # a pixel is no hit (exactly 0) or the hits' 4 m blended with weights summing to 1, which float32
+    # rounds to 4 m within a few ulp (3.9999998 with SSE4.2 code): 1e-5 relative. A no-hit neighbour
+    # blended in with any weight above 1e-5 pulls the value below that (half a weight: 2 m).
+    hit = out != 0.0
+    np.testing.assert_allclose(out[hit], 4.0, rtol=1e-5, atol=0)
+    assert np.isclose(out[:, 36:], 4.0, rtol=1e-5, atol=0).mean() > 0.99 and (out[:, :28] == 0.0).all()
 
 
 def test_disparity_noise_std_and_quantisation():
