@@ -11,7 +11,7 @@ jax.config.update("jax_compilation_cache_dir", os.path.abspath(_CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
-# The files that take longest (compiling and training, measured with an empty compilation cache),
+# The files that take longest (compiling and training, as seen in a run with an empty compilation cache),
 # longest first. ``--dist loadfile`` hands whole files to the workers in collection order once
 # xdist's own reorder (by number of tests per file, which queued the few-test, long files last)
 # is off: the long files start at once and the many short ones fill the ends of both workers.
