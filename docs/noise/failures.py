@@ -31,8 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from rspt_jax import sensing
-from rspt_jax.control import loop, ppo
+from rspt_jax.sensing import sensing
+from rspt_jax.rl import loop, ppo
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import metrics as M
 from rspt_jax.evaluate import protocols
