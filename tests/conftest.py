@@ -18,15 +18,16 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 # test_train_loop goes a file ahead of test_seeds and test_checkpoint, which load its compiled
 # update from the persistent cache.
 LONGEST_FIRST = [
-    "tests/control/test_methods.py",
-    "tests/control/test_rspt.py",
+    "tests/rl/test_methods.py",
+    "tests/rl/test_rspt.py",
     "tests/evaluate/test_evaluate.py",
-    "tests/control/test_sharded.py",
-    "tests/control/test_train_loop.py",
+    "tests/rl/test_sharded.py",
+    "tests/rl/test_train_loop.py",
     "tests/test_experiments.py",
-    "tests/control/test_seeds.py",
+    "tests/runs/test_seeds.py",
     "tests/evaluate/test_render_once.py",
-    "tests/control/test_checkpoint.py",
+    "tests/runs/test_checkpoint.py",
+    "tests/runs/test_integrity.py",
     "tests/evaluate/test_deploy.py",
 ]
 
