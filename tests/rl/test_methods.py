@@ -89,8 +89,11 @@ def test_noise_reaches_what_each_method_reads():
 
     reach = {m: controllers.get("policy").reaches(TrainConfig(method=m)) for m in IMAGE_METHODS}
     assert reach == {"seg_vt": {"depth": True, "pose": True}, "e2e": {"depth": True, "pose": False},
+                     "advat": {"depth": True, "pose": False},
                      "object_mask": {"depth": True, "pose": False}, "target_mask": {"depth": True, "pose": False}}
     assert controllers.get("policy").reaches(TrainConfig()) == {"depth": True, "pose": True}  # rspt as before
+    # VT+RL's box comes from the detector, which reads the noise-free frame, in image space
+    assert controllers.get("policy").reaches(TrainConfig(method="vt_rl")) == {"depth": False, "pose": False}
 
 
 def test_vt_rl_reads_the_image_space_box_and_trains(tmp_path, capsys):

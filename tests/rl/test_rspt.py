@@ -67,7 +67,7 @@ def test_small_rspt_run_trains_every_part(tmp_path, capsys):
 # ----------------------------------------------------------------------------- method -> inputs
 READS = {"vist": {"vis"}, "vist_rs": {"vis", "local_map"}, "vist_pt": {"vis", "pred"},
          "rspt": {"vis", "local_map", "pred"}, "seg_vt": {"vis", "image"}, "e2e": {"image"},
-         "object_mask": {"image"}, "target_mask": {"image"}}
+         "object_mask": {"image"}, "target_mask": {"image"}, "vt_rl": {"box"}, "advat": {"image"}}
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +86,8 @@ def test_each_method_reads_exactly_its_inputs(tracker_nets):
     rng = np.random.default_rng(0)
     obs = TrackerObs(vis=jnp.asarray(rng.normal(size=(2, 5)), jnp.float32),
                      local_map=jnp.asarray(rng.uniform(size=(2, 40, 40, 2)), jnp.float32),
-                     pred=jnp.asarray(rng.normal(size=(2, cfg.future_len, 5 * cfg.num_components)), jnp.float32))
+                     pred=jnp.asarray(rng.normal(size=(2, cfg.future_len, 5 * cfg.num_components)), jnp.float32),
+                     box=jnp.asarray(rng.uniform(0.1, 1.0, size=(2, 5)), jnp.float32))
     for method, net in tracker_nets.items():
         image = dataclasses.replace(base, method=method).image
         shape = (2, 32, 32, image.channels if image else 2)
@@ -95,7 +96,7 @@ def test_each_method_reads_exactly_its_inputs(tracker_nets):
         params = net.init(jax.random.key(0, impl="rbg"), obs)
         apply = jax.jit(net.apply)  # one compile, five calls: faster than eager on the CPU
         logits, _ = apply(params, obs)
-        for field in ("vis", "local_map", "pred", "image"):
+        for field in ("vis", "local_map", "pred", "image", "box"):
             zeroed = obs.replace(**{field: jnp.zeros_like(getattr(obs, field))})
             moved = not np.allclose(apply(params, zeroed)[0], logits, atol=1e-7)
             assert moved == (field in READS[method]), (method, field, moved)
