@@ -274,3 +274,29 @@ class _Fake:
 
     def __init__(self, n):
         self.stats = type("S", (), {"reward": np.zeros(n), "length": np.full(n, 3), "success": np.zeros(n, bool)})()
+
+
+def test_advat_plus_starts_from_advat_once_advat_is_done(tmp_path, monkeypatch):
+    """AD-VAT+ is AD-VAT's run fine-tuned with obstacles: its train.py command starts from that
+    run's folder (--init-from), and it is not started before AD-VAT is done."""
+    plan = X.Plan(out=str(tmp_path), seeds=3, episodes=2, families=("garage",), tables=("table1",))
+    cmd = X.train_command(plan, "advat_plus", "new")
+    assert cmd[cmd.index("--init-from") + 1] == X.run_dir(plan.out, "advat")
+    assert "--env.family" not in cmd and cmd[cmd.index("--method") + 1] == "advat"
+    assert "--env.family" in X.train_command(plan, "advat", "new")  # the first stage: the empty room
+    states = {r: "new" for r in X.RUNS}
+    monkeypatch.setattr(X, "run_state", lambda out, run: states[run])
+    started = []
+
+    def run_cmd(cmd, timeout):
+        run = cmd[cmd.index("--name") + 1]
+        started.append(run)
+        states[run] = "partial" if run == "advat" else "done"
+        return 0
+
+    rep = X.drive(plan, run_cmd, lambda *a: None, log=lambda *_: None)
+    assert "advat" in started and "advat_plus" not in started and "train advat_plus (after advat)" in rep["left"]
+    states["advat"] = "done"
+    started.clear()
+    X.drive(plan, run_cmd, lambda *a: None, log=lambda *_: None)
+    assert started == ["advat_plus"]

@@ -120,6 +120,9 @@ RUNS: dict[str, tuple[str, ...]] = {
     "rspt_kf": ("--method", "rspt", "--predictor.kind", "kf"),
     # AD-VAT's first stage: the empty training room (its appearance randomised as the full room's)
     "advat": ("--method", "advat", "--env.family", EMPTY_ROOM),
+    # AD-VAT+: the second stage of the curriculum, AD-VAT's networks fine-tuned with obstacles
+    # ("{advat}": that run's folder in the experiment, filled in by train_command)
+    "advat_plus": ("--method", "advat", "--init-from", "{advat}"),
     # trained under the detector cluttered_v2 evaluates with (rspt_jax.evaluate.protocols)
     "rspt_dimp": ("--method", "rspt", "--perception.localize.detector.noise-enabled",
                   "--perception.localize.detector.center-sigma-px", "1.0",
@@ -129,13 +132,15 @@ RUNS: dict[str, tuple[str, ...]] = {
     "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
 }
 
+#: runs that start from another run's networks, and that run
+RUN_NEEDS = {"advat_plus": "advat"}
+
 ROWS: tuple[Row, ...] = (
     Row("table1", "VT+Rule", baseline="rule"),
     Row("table1", "VT+Planner", baseline="planner"),
     Row("table1", "Seg+VT+RL", run="seg_vt"),
     Row("table1", "AD-VAT", run="advat"),
-    Row("table1", "AD-VAT+", missing="needs train.py --init-from (the two-stage curriculum: AD-VAT's run "
-        "fine-tuned in flexible_room)"),
+    Row("table1", "AD-VAT+", run="advat_plus"),
     Row("table1", "TS", missing="needs a teacher-student trainer (a teacher trained by RL on the grid map and "
         "relative poses, an RGB-D student imitating its actions)"),
     Row("table1", "VT+RL", run="vt_rl"),
@@ -488,7 +493,8 @@ def train_command(plan: Plan, run: str, state: str) -> list:
     common = ["--no-progress", "--log-every", "10"]
     if state == "partial":
         return base + ["--resume", run_dir(plan.out, run)] + common
-    return base + list(RUNS[run]) + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
+    flags = [f.format(**{r: run_dir(plan.out, r) for r in RUNS}) if "{" in f else f for f in RUNS[run]]
+    return base + flags + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
                                      "--total-env-steps", str(plan.total_env_steps), "--name", run,
                                      "--runs-dir", os.path.join(plan.out, "runs")] + list(plan.train_extra) + common
 
@@ -514,6 +520,10 @@ def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None
     for run in plan.runs():
         state = run_state(plan.out, run)
         if state == "done":
+            continue
+        need = RUN_NEEDS.get(run)
+        if need is not None and run_state(plan.out, need) != "done":
+            report["left"].append(f"train {run} (after {need})")
             continue
         if not plan.train:
             report["left"].append(f"train {run} ({state}; --no-train)")

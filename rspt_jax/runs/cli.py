@@ -63,6 +63,10 @@ class RunArgs:
     """no progress bar (print one line every --log-every updates instead; kept on --resume)."""
     devices: int | None = None
     """shard the env batch over the first N devices (default: all; a resumed run keeps the number it trained on)."""
+    init_from: str | None = None
+    """a trained run (or policy export) whose networks a fresh run starts from, with fresh optimisers
+    (the two-stage curriculum: AD-VAT+ is AD-VAT's run fine-tuned with obstacles); several seeds:
+    seed s starts from that run's seed s. Ignored by --resume (the checkpoint holds the networks)."""
     small: bool = False
     """CPU-sized preset: 8 envs x 16 steps, 32x32 camera, 2,048 env steps = 16 updates (flags still override)."""
 

@@ -134,15 +134,48 @@ class Interrupts:
         return False
 
 
-def initial_state(cfg, run_dir: str, resuming: bool, init):
-    """The runner to start from: restored from the run's latest checkpoint, or fresh from the seed.
-    Both are placed alike (``checkpoint.restore`` returns arrays as ``init`` makes them), so a resumed
-    run reuses the fresh run's compiled update."""
+def initial_state(cfg, run_dir: str, resuming: bool, init, init_from: str | None = None):
+    """The runner to start from: restored from the run's latest checkpoint, or fresh from the seed
+    (with ``init_from``: its networks replaced by that run's, :func:`networks_from`). Both are placed
+    alike (``checkpoint.restore`` returns arrays as ``init`` makes them), so a resumed run reuses the
+    fresh run's compiled update."""
     import jax
 
     if resuming:
         return ckpt.restore(run_dir, cfg=cfg, init=init)[1]
-    return jax.jit(init)(seeds.init_keys(cfg))
+    runner = jax.jit(init)(seeds.init_keys(cfg))
+    return runner if init_from is None else networks_from(cfg, runner, init_from)
+
+
+def networks_from(cfg, runner, path: str):
+    """``runner`` with the tracker's, target's and predictor's parameters of the trained run at
+    ``path`` (its optimisers, envs and counters stay fresh). Several seeds: seed ``s`` from
+    ``path/seed<s>`` when ``path`` trained several seeds, else every seed from ``path``.
+
+    Raises:
+      CheckpointError: nothing loadable at ``path``, or networks of other shapes."""
+    import jax
+    import jax.numpy as jnp
+
+    folders = [path]
+    if cfg.num_seeds > 1:
+        per_seed = [os.path.join(path, seeds.SEED_DIR.format(s)) for s in seeds.seed_values(cfg)]
+        folders = per_seed if all(os.path.isdir(f) for f in per_seed) else [path] * cfg.num_seeds
+    loaded = [ckpt.load_trained(f)[1] for f in folders]
+    params = loaded[0] if cfg.num_seeds == 1 else jax.tree_util.tree_map(lambda *x: jnp.stack(x), *loaded)
+    parts = {}
+    for part in ("tracker", "target", "predictor"):
+        state = getattr(runner, part)
+        want = jax.tree_util.tree_map(lambda a: (a.shape, a.dtype), state.params)
+        got = jax.tree_util.tree_map(lambda a: (tuple(a.shape), a.dtype), params[part])
+        if jax.tree_util.tree_structure(want) != jax.tree_util.tree_structure(got) or jax.tree_util.tree_leaves(
+                want) != jax.tree_util.tree_leaves(got):
+            raise ckpt.CheckpointError(f"--init-from {path}: its {part} network does not fit this run's config "
+                                       "(another method, camera or network size); start from a run of the same "
+                                       "method and sizes")
+        parts[part] = state.replace(params=jax.tree_util.tree_map(
+            lambda new, old: jnp.asarray(new, old.dtype), params[part], state.params))
+    return runner.replace(**parts)
 
 
 def _rows(cfg, runner, per_seed: list[dict], sps: float, u: int) -> list[dict]:
@@ -195,7 +228,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
             shards = learn_shards(cfg, len(devices))
             _, init, update = seeds.make_seeded_train(cfg, shards)
             try:
-                runner = initial_state(cfg, run_dir, resuming, init)
+                runner = initial_state(cfg, run_dir, resuming, init, run.init_from)
             except ckpt.CheckpointError as e:
                 print(f"{prog}: error: {e}", file=sys.stderr)
                 return 2
