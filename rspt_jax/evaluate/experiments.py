@@ -125,10 +125,9 @@ RUNS: dict[str, tuple[str, ...]] = {
     "advat_plus": ("--method", "advat", "--init-from", "{advat}"),
     # trained under the detector cluttered_v2 evaluates with (rspt_jax.evaluate.protocols)
     "rspt_dimp": ("--method", "rspt", "--perception.localize.detector.noise-enabled",
-                  "--perception.localize.detector.center-sigma-px", "1.0",
-                  "--perception.localize.detector.scale-sigma", "0.1",
-                  "--perception.localize.detector.miss-rate", "0.05",
-                  "--perception.localize.detector.min-visible-fraction", "0.35"),
+                  *(x for f in ("center_sigma_px", "scale_sigma", "miss_rate", "min_visible_fraction")
+                    for x in (f"--perception.localize.detector.{f.replace('_', '-')}",
+                              str(getattr(protocols.CLUTTERED_DETECTOR, f))))),
     "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
 }
 
@@ -196,8 +195,10 @@ def bootstrap_stats(per_family: dict[str, np.ndarray], picks: dict[str, np.ndarr
         if x.shape[1] != picks[fam].shape[1]:
             raise ValueError(f"{fam}: {x.shape[1]} episodes where the other rows have {picks[fam].shape[1]}; "
                              "every row of one experiment folder is evaluated on the same --episodes")
+        if x.shape[0] != seeds.shape[1]:
+            raise ValueError(f"{fam}: {x.shape[0]} seeds where the row's other cells have {seeds.shape[1]}")
         per_seed = x[:, picks[fam]].mean(axis=2).T  # (draws, seeds)
-        out[fam] = np.take_along_axis(per_seed, seeds[:, : x.shape[0]] % x.shape[0], axis=1).mean(axis=1)
+        out[fam] = np.take_along_axis(per_seed, seeds, axis=1).mean(axis=1)
     if set(per_family) == set(picks):
         out["mean"] = np.mean([out[f] for f in picks], axis=0)
     return out
@@ -329,7 +330,6 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
                 raise ValueError(f"{fam}: cells of {n} and {counts[fam]} episodes in {out}; every row of one "
                                  "experiment folder is evaluated on the same --episodes")
     picks = episode_draws({f: counts[f] for f in families if f in counts}, draws)
-    complete_picks = picks if len(picks) == len(families) else None
     boot: dict[str, dict[str, dict[str, np.ndarray]]] = {}  # evaluates -> metric -> family|"mean" -> draws
     point: dict[str, dict[str, dict[str, float]]] = {}
     for ev, by_fam in cells.items():
@@ -340,8 +340,8 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
         sd = seed_draws(len(names), ev, draws)
         for k in ("ar", "el", "sr"):
             x = {f: np.asarray([c["seeds"][s][k] for s in sorted(c["seeds"])], np.float64) for f, c in by_fam.items()}
-            boot[ev][k] = bootstrap_stats(x, complete_picks or {f: picks[f] for f in x}, sd)
-            if complete_picks is None:
+            boot[ev][k] = bootstrap_stats(x, picks, sd)
+            if len(picks) < len(families):  # a family nobody evaluated yet: no Mean column
                 boot[ev][k].pop("mean", None)
             point[ev][k] = {f: float(v.mean()) for f, v in x.items()}
             if "mean" in boot[ev][k]:

@@ -203,9 +203,9 @@ def decode_image(image: jax.Array, kind: str) -> jax.Array:
     class); ``"target_mask"`` / ``"depth_target"``: [depth / 255, target mask]; ``"rgbd"``: colour
     and depth / 255 (depth / 255 is the z-depth over the 10 m range)."""
     x = image.astype(jnp.float32)
-    per = KIND_CHANNELS[kind] if kind in KIND_CHANNELS else None
-    if per is None:
+    if kind not in KIND_CHANNELS:
         raise ValueError(f"unknown policy image kind {kind!r}")
+    per = KIND_CHANNELS[kind]
     frames = x.reshape(x.shape[:-1] + (x.shape[-1] // per, per))
     if kind == "seg":
         onehot = jax.nn.one_hot(frames[..., 0].astype(jnp.int32), NUM_SEG_CLASSES, dtype=jnp.float32)
