@@ -131,8 +131,8 @@ RUNS: dict[str, tuple[str, ...]] = {
     "rspt_gt": ("--method", "rspt", "--gt-target", "--gt-occlusion"),
 }
 
-#: runs that start from another run's networks, and that run
-RUN_NEEDS = {"advat_plus": "advat"}
+#: runs that start from another run's networks ("{run}" among their flags), and that run
+RUN_NEEDS = {run: dep for run, flags in RUNS.items() for dep in RUNS if "{" + dep + "}" in flags}
 
 ROWS: tuple[Row, ...] = (
     Row("table1", "VT+Rule", baseline="rule"),
