@@ -240,11 +240,11 @@ def test_a_cell_holds_what_evaluate_gives_on_the_tables_episodes(tmp_path):
     from rspt_jax.evaluate import evaluate as E
 
     row = next(r for r in X.ROWS if r.baseline == "rule")
-    cell = X.evaluate_cell(str(tmp_path), row, "garage", episodes=2, episode_length=3, protocol="open_v1")
+    spec = E.EvalSpec(protocol="open_v1", episodes=2, episode_length=3)
+    cell = X.evaluate_cell(str(tmp_path), row, "garage", spec)
     with open(X.cell_path(str(tmp_path), row, "garage")) as f:
         assert json.load(f) == cell
-    ref = E.evaluate_family(E.baseline("rule"), "garage", 2, E.family_index("garage", ["garage"]),
-                            episode_length=3)
+    ref = E.evaluate_family(E.baseline("rule"), "garage", spec)
     got = cell["seeds"]["baseline"]
     np.testing.assert_array_equal(got["ar"], np.asarray(ref.stats.reward, np.float64))
     np.testing.assert_array_equal(got["el"], np.asarray(ref.stats.length, np.float64))
@@ -258,9 +258,10 @@ def test_a_cell_under_another_protocol_evaluates_that_protocols_family_file(tmp_
     from rspt_jax.evaluate import protocols
 
     seen = []
-    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, n, seed, **kw: seen.append((fam, seed)) or _Fake(n))
+    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, spec, seed_index: seen.append(
+        (spec.family_path(fam), seed_index)) or _Fake(spec.episodes))
     row = next(r for r in X.ROWS if r.baseline == "rule")
-    cell = X.evaluate_cell(str(tmp_path), row, "garage", episodes=2, protocol="cluttered_v2")
+    cell = X.evaluate_cell(str(tmp_path), row, "garage", E.EvalSpec(protocol="cluttered_v2", episodes=2))
     assert seen == [(protocols.family_path("cluttered_v2", "garage"), E.FAMILY_ORDER.index("garage"))]
     assert seen[0][0] != "garage" and cell["protocol"] == "cluttered_v2"
     with pytest.raises(ValueError, match="protocol"):
@@ -319,17 +320,18 @@ def test_the_action_mode_reaches_the_policies_and_the_cells_and_folders_hold_one
     monkeypatch.setattr(X.ckpt, "load_config", lambda d: None)
     monkeypatch.setattr(X.seeds, "seed_folders", lambda d, cfg: [os.path.join(d, "seed0"), os.path.join(d, "seed1")])
     monkeypatch.setattr(E, "load_trained", lambda f, sample=False: got.append(sample) or f)
-    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, n, seed, **kw: _Fake(n))
+    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, spec, seed_index: _Fake(spec.episodes))
     rspt = next(r for r in X.ROWS if r.run == "rspt" and r.table == "table2")
     rule = next(r for r in X.ROWS if r.baseline == "rule")
-    cell = X.evaluate_cell(str(tmp_path), rspt, "garage", episodes=2, sample=True)
+    two = E.EvalSpec(protocol=X.PROTOCOL, episodes=2)
+    cell = X.evaluate_cell(str(tmp_path), rspt, "garage", two, sample=True)
     assert got == [True, True] and cell["actions"] == "sampled"
-    assert X.evaluate_cell(str(tmp_path), rule, "garage", episodes=2, sample=True)["actions"] is None
+    assert X.evaluate_cell(str(tmp_path), rule, "garage", two, sample=True)["actions"] is None
     with pytest.raises(ValueError, match="sampled actions, not greedy"):
         X.tables(str(tmp_path), ("garage",), [rspt, rule])
     res = X.tables(str(tmp_path), ("garage",), [rspt, rule], sample=True)
     assert res["actions"] == "sampled" and "sampled actions" in X.markdown(res)
-    X.evaluate_cell(str(tmp_path), rspt, "garage", episodes=2)
+    X.evaluate_cell(str(tmp_path), rspt, "garage", two)
     assert got[-1] is False and X.tables(str(tmp_path), ("garage",), [rspt, rule])["actions"] == "greedy"
     plan = X.Plan(out=str(tmp_path), sample=True)
     assert X.cell_command(plan, rspt, "garage")[-1] == "--sample"

@@ -91,7 +91,7 @@ def run(args):
                 continue
             t0 = time.perf_counter()
             path = protocols.family_path(args.protocol, fam)
-            cfg = E.eval_config(method.cfg, path, depth, pose)
+            cfg = E.eval_config(method.cfg, path, E.EvalSpec(depth_noise=depth, pose_noise=pose))
             sys_ = loop.build_system(cfg)
             reset = jax.jit(jax.vmap(sys_.env.reset))
             roll = jax.jit(light_rollout(sys_, cfg.env.episode_length, sample))

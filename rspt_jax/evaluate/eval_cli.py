@@ -23,6 +23,7 @@ from rspt_jax.evaluate import metrics as M
 from rspt_jax.evaluate.evaluate import (
     BASELINES,
     NOISE_ROWS,
+    EvalSpec,
     Method,
     baseline,
     eval_config,
@@ -233,6 +234,13 @@ def load_methods(ns) -> list[Method]:
     return methods
 
 
+def spec_of(ns) -> EvalSpec:
+    """The evaluation the command line asks for, as one value (the noise switches as given:
+    ``--noise-table`` sets them per row)."""
+    return EvalSpec(protocol=ns.protocol, episodes=ns.episodes, seed=ns.seed, depth_noise=ns.depth_noise,
+                    pose_noise=ns.pose_noise, episode_length=ns.episode_length, record=ns.render)
+
+
 def protocol_notes(protocol: str, families: Sequence[str]) -> list[str]:
     """One line for each family file that belongs to another protocol than ``--protocol``: a
     protocol's own files are evaluated under it (``protocols.of_family``), whatever was asked."""
@@ -251,7 +259,8 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     rows = NOISE_ROWS if ns.noise_table else [(None, ns.depth_noise, ns.pose_noise)]
     name = "eval_noise" if ns.noise_table else "eval" + "".join(
         s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
-    protocol = ns.protocol
+    spec = spec_of(ns)
+    protocol = spec.protocol
     name += "" if protocol == protocols.DEFAULT else "_" + protocol
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
     for line in protocol_notes(protocol, ns.families):
@@ -260,12 +269,11 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     all_results: dict = {}
     by_label: dict = {}
     log(f"evaluating {len(methods)} method(s) x {len(ns.families)} famil{'y' if len(ns.families) == 1 else 'ies'} x "
-        f"{ns.episodes} episodes (first use of each config compiles; that takes a while)")
+        f"{spec.episodes} episodes (first use of each config compiles; that takes a while)")
     for row, depth, pose in rows:
         ms = [dataclasses.replace(m, label=f"{m.label} ({row})") if row else m for m in methods]
         by_label.update({m.label: m for m in ms})
-        t, res = evaluate(ms, ns.families, ns.episodes, ns.seed, depth_noise=depth, pose_noise=pose,
-                          episode_length=ns.episode_length, record=ns.render, log=log)
+        t, res = evaluate(ms, ns.families, spec.with_noise(depth, pose), log=log)
         table.update(t)
         all_results.update(res)
     log("")

@@ -146,20 +146,72 @@ def tiny_config(camera: int = 16, episode_length: int = 30, method: str = "rspt"
                                   decoder_hidden=16))
 
 
-def eval_config(cfg: config.TrainConfig, family: str, depth_noise: bool | None = None,
-                pose_noise: bool | None = None, episode_length: int | None = None) -> config.TrainConfig:
-    """``cfg`` with the env replaced for evaluation: ``family``, scripted navigating target,
-    and (where given) the depth / pose noise switches and the episode length; under the
-    protocol the family file belongs to (:func:`protocols.of_family`: open_v1 changes nothing)."""
+@dataclasses.dataclass(frozen=True)
+class EvalSpec:
+    """How an evaluation runs: one value, the same for every method and family it covers, handed
+    whole from the command line (``eval.py``, the experiment driver) to each rollout's config
+    (:func:`eval_config`). What drives the tracker (and whether it samples) is the
+    :class:`Method`'s.
+
+    Attributes:
+      protocol: a name of ``protocols.PROTOCOLS``: a family *name* maps to that protocol's file
+        (:func:`protocols.family_path`); a family *file* is evaluated under the protocol it
+        belongs to (:func:`protocols.of_family`), whatever this says.
+      episodes: episodes per family (environments side by side, one episode each), >= 1.
+      seed: base seed: family ``f`` runs ``PRNGKey(seed + family_index(f))``.
+      depth_noise: the ICL-NUIM depth noise on (Table 4).
+      pose_noise: the Gaussian pose noise on (Table 4).
+      episode_length: control steps of an episode (0.1 s each); None keeps the config's.
+      record: per-step traces (:class:`Trace`, frames included) of the first ``record``
+        episodes of each family; 0 records nothing.
+      target_mode: the target's controller, ``EnvConfig.target_mode``: "navigate" (the
+        protocol's scripted target) unless a test wants another.
+      target_action: the target's constant action where ``target_mode == "policy"``
+        (``rspt_jax.sim.actions``; tests: a target standing still).
+    """
+
+    protocol: str = protocols.DEFAULT
+    episodes: int = 50
+    seed: int = 0
+    depth_noise: bool = False
+    pose_noise: bool = False
+    episode_length: int | None = None
+    record: int = 0
+    target_mode: str = "navigate"
+    target_action: int = actions.STOP
+
+    def __post_init__(self):
+        protocols.get(self.protocol)  # ValueError naming the known ones
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if self.episode_length is not None and self.episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
+        if self.record < 0:
+            raise ValueError(f"record must be >= 0, got {self.record}")
+
+    def family_path(self, family: str) -> str:
+        """The family file ``family`` stands for under this spec's protocol."""
+        return protocols.family_path(self.protocol, family)
+
+    def with_noise(self, depth: bool, pose: bool) -> EvalSpec:
+        """This spec with the two noise switches set (one of Table 4's rows)."""
+        return dataclasses.replace(self, depth_noise=bool(depth), pose_noise=bool(pose))
+
+
+def eval_config(cfg: config.TrainConfig, family: str, spec: EvalSpec | None = None) -> config.TrainConfig:
+    """``cfg`` with the env replaced for evaluation: ``family``, scripted navigating target, under
+    the protocol the family file belongs to (:func:`protocols.of_family`: open_v1 changes
+    nothing); with a ``spec``, its noise switches, episode length and target mode as well
+    (without one, the config's noise switches and length stay)."""
     cfg = protocols.apply_config(cfg, protocols.of_family(family))
     env = dataclasses.replace(cfg.env, family=family, target_mode="navigate")
-    if episode_length is not None:
-        env = dataclasses.replace(env, episode_length=int(episode_length))
     p = cfg.perception
-    if depth_noise is not None:
-        p = dataclasses.replace(p, depth_noise=dataclasses.replace(p.depth_noise, enabled=bool(depth_noise)))
-    if pose_noise is not None:
-        p = dataclasses.replace(p, pose_noise=dataclasses.replace(p.pose_noise, enabled=bool(pose_noise)))
+    if spec is not None:
+        env = dataclasses.replace(env, target_mode=spec.target_mode)
+        if spec.episode_length is not None:
+            env = dataclasses.replace(env, episode_length=int(spec.episode_length))
+        p = dataclasses.replace(p, depth_noise=dataclasses.replace(p.depth_noise, enabled=bool(spec.depth_noise)),
+                                pose_noise=dataclasses.replace(p.pose_noise, enabled=bool(spec.pose_noise)))
     return dataclasses.replace(cfg, env=env, perception=p, adversarial=False)
 
 
@@ -344,31 +396,27 @@ class FamilyResult:
     target_geom_id: int = -1
 
 
-def prepare(method: Method, family: str, *, depth_noise: bool = False, pose_noise: bool = False,
-            episode_length: int | None = None, record: int = 0, target_mode: str = "navigate",
-            target_action: int = actions.STOP):
-    """``(eval cfg, system, jitted reset, jitted rollout)`` of one (method, family) evaluation."""
-    cfg = eval_config(method.cfg, family, depth_noise, pose_noise, episode_length)
-    if target_mode != "navigate":
-        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, target_mode=target_mode))
-    return (cfg, *compiled(cfg, method.kind, record, method.sample, target_action))
+def prepare(method: Method, family: str, spec: EvalSpec = EvalSpec()):
+    """``(eval cfg, system, jitted reset, jitted rollout)`` of one (method, family) evaluation
+    (``family`` a name under ``spec.protocol`` or a family file)."""
+    cfg = eval_config(method.cfg, spec.family_path(family), spec)
+    return (cfg, *compiled(cfg, method.kind, spec.record, method.sample, spec.target_action))
 
 
-def evaluate_family(method: Method, family: str, episodes: int, seed_index: int, *, depth_noise: bool = False,
-                    pose_noise: bool = False, episode_length: int | None = None, record: int = 0,
-                    env_state0=None, target_mode: str = "navigate",
-                    target_action: int = actions.STOP) -> FamilyResult:
-    """Runs ``episodes`` episodes of one family (one jitted scan) and summarises them.
+def evaluate_family(method: Method, family: str, spec: EvalSpec = EvalSpec(), *, seed_index: int | None = None,
+                    env_state0=None) -> FamilyResult:
+    """Runs ``spec.episodes`` episodes of one family (one jitted scan) and summarises them.
 
-    ``seed_index`` is the integer seed of the family (``seed + family_index``); ``env_state0``
-    replaces the sampled start states (e.g. hand-made layouts; its batch size then rules);
-    ``target_mode`` / ``target_action`` change the target (tests: a target standing still).
+    ``seed_index``: the family's integer seed, by default ``spec.seed + family_index(family)``
+    (:func:`evaluate` passes it for families given by path among others); ``env_state0``
+    replaces the sampled start states (e.g. hand-made layouts; its batch size then rules).
     """
     t0 = time.perf_counter()
-    record = min(record, episodes if env_state0 is None else int(env_state0.t.shape[0]))
-    cfg, sys, reset, rollout = prepare(method, family, depth_noise=depth_noise, pose_noise=pose_noise,
-                                       episode_length=episode_length, record=record, target_mode=target_mode,
-                                       target_action=target_action)
+    if seed_index is None:
+        seed_index = spec.seed + family_index(family, [family])
+    episodes = spec.episodes if env_state0 is None else int(env_state0.t.shape[0])
+    spec = dataclasses.replace(spec, record=min(spec.record, episodes))
+    cfg, sys, reset, rollout = prepare(method, family, spec)
     k_reset, k_roll = jax.random.split(jax.random.PRNGKey(seed_index))
     if env_state0 is None:
         env_state0 = reset(jax.random.split(k_reset, episodes))
@@ -377,18 +425,18 @@ def evaluate_family(method: Method, family: str, episodes: int, seed_index: int,
     stats = M.accumulator_stats(jax.device_get(out.acc), max_length=cfg.env.episode_length)
     res = FamilyResult(stats=stats, summary=M.summarize(stats), arena=tuple(sys.env.family.arena),
                        target_geom_id=sys.env.target_geom_id)
-    if record:
+    if spec.record:
         res.trace = jax.device_get(out.trace)
-        res.layouts = jax.device_get(jax.tree_util.tree_map(lambda x: x[:record], env_state0.layout))
+        res.layouts = jax.device_get(jax.tree_util.tree_map(lambda x: x[:spec.record], env_state0.layout))
     res.final = out.final
     res.seconds = time.perf_counter() - t0
     return res
 
 
-def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_FAMILIES, episodes: int = 50,
-             seed: int = 0, *, depth_noise: bool = False, pose_noise: bool = False,
-             episode_length: int | None = None, record: int = 0, target_mode: str = "navigate", log=None):
-    """Table ``label -> family label -> Summary`` and the per-family results.
+def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_FAMILIES,
+             spec: EvalSpec = EvalSpec(), log=None):
+    """Table ``label -> family label -> Summary`` and the per-family results, every method on
+    every family under one ``spec``.
 
     Returns:
       ``(table, results)`` with ``results[label][family_label]`` a :class:`FamilyResult`.
@@ -398,9 +446,7 @@ def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_
     for m in methods:
         table[m.label], results[m.label] = {}, {}
         for fam in families:
-            r = evaluate_family(m, fam, episodes, seed + family_index(fam, families), depth_noise=depth_noise,
-                                pose_noise=pose_noise, episode_length=episode_length, record=record,
-                                target_mode=target_mode)
+            r = evaluate_family(m, fam, spec, seed_index=spec.seed + family_index(fam, families))
             table[m.label][family_label(fam)] = r.summary
             results[m.label][family_label(fam)] = r
             if log is not None:

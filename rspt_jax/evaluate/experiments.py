@@ -272,14 +272,15 @@ def code_version() -> str:
 
 
 # ----------------------------------------------------------------------------- one cell
-def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length: int | None = None,
-                  protocol: str = PROTOCOL, sample: bool = False) -> dict:
-    """Evaluates one (row, family) cell in this process under ``protocol`` and writes its JSON
-    (returned). ``sample``: the trained policies' actions are drawn from the policy, not the
-    argmax (recorded as the cell's ``actions``; a baseline's cell records None)."""
+def evaluate_cell(out: str, row: Row, family: str, spec: E.EvalSpec, sample: bool = False) -> dict:
+    """Evaluates one (row, family) cell in this process under ``spec`` (its protocol, episodes,
+    seed and length; the noise switches are the row's) and writes its JSON (returned).
+    ``sample``: the trained policies' actions are drawn from the policy, not the argmax
+    (recorded as the cell's ``actions``; a baseline's cell records None)."""
     if row.missing:
         raise ValueError(f"row {row.label!r} cannot run: {row.missing}")
-    seed_index = E.family_index(family, [family])
+    spec = spec.with_noise(row.depth_noise, row.pose_noise)
+    seed_index = spec.seed + E.family_index(family, [family])
     if row.baseline:
         methods = [("baseline", E.baseline(row.baseline))]
     else:
@@ -287,13 +288,12 @@ def evaluate_cell(out: str, row: Row, family: str, episodes: int, episode_length
         folders = seeds.seed_folders(d, ckpt.load_config(d))
         methods = [(os.path.relpath(f, d), E.load_trained(f, sample=sample)) for f in folders]
     cell = {"row": row.label, "table": row.table, "run": row.run, "baseline": row.baseline, "family": family,
-            "protocol": protocol, "episodes": episodes, "episode_length": episode_length, "eval_seed": seed_index,
+            "protocol": spec.protocol, "episodes": spec.episodes, "episode_length": spec.episode_length,
+            "eval_seed": seed_index,
             "depth_noise": row.depth_noise, "pose_noise": row.pose_noise, "code": code_version(),
             "actions": None if row.baseline else actions_mode(sample), "seeds": {}}
     for name, m in methods:
-        res = E.evaluate_family(m, protocols.family_path(protocol, family), episodes, seed_index,
-                                depth_noise=row.depth_noise,
-                                pose_noise=row.pose_noise, episode_length=episode_length)
+        res = E.evaluate_family(m, family, spec, seed_index=seed_index)
         cell["seeds"][name] = {"ar": np.asarray(res.stats.reward, np.float64).tolist(),
                                "el": np.asarray(res.stats.length, np.float64).tolist(),
                                "sr": np.asarray(res.stats.success, np.float64).tolist()}
@@ -487,6 +487,11 @@ class Plan:
     protocol: str = PROTOCOL
     train: bool = True
     sample: bool = False
+
+    @property
+    def spec(self) -> E.EvalSpec:
+        """The evaluation of every cell (the rows set the noise switches)."""
+        return E.EvalSpec(protocol=self.protocol, episodes=self.episodes, episode_length=self.episode_length)
 
     def rows(self) -> list[Row]:
         return [r for r in ROWS if r.table in self.tables]
@@ -754,7 +759,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     if cmd == "cell":
         enable_compilation_cache()
-        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, ns.episodes, ns.episode_length, ns.protocol, ns.sample)
+        spec = E.EvalSpec(protocol=ns.protocol, episodes=ns.episodes, episode_length=ns.episode_length)
+        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, spec, ns.sample)
         return 0
     if cmd == "status":
         print("\n".join(status(ns.out, ns.families)))

@@ -16,7 +16,8 @@ Use::
     from rspt_jax.evaluate import protocols
     p = protocols.get("cluttered_v2")
     path = protocols.family_path(p, "garage")         # the family file this protocol uses
-    evaluate.evaluate_family(method, path, episodes, seed_index)  # eval_config applies p
+    spec = evaluate.EvalSpec(protocol="cluttered_v2", episodes=50)
+    evaluate.evaluate_family(method, "garage", spec)   # the same file; eval_config applies p
 
 A protocol's family files are always evaluated under it: ``evaluate.eval_config`` applies
 :func:`of_family` of the family it is given (``apply_method`` beforehand is then optional and

@@ -225,7 +225,8 @@ def family_stats(family: str, episodes: int, seed_index: int, protocol: str = "o
     path = protocols.family_path(proto, family)
     method = protocols.apply_method(E.baseline("rule", config.default_config(camera=camera)), proto)
     cov, cov_std = layout_coverage(path, num_layouts, seed_index)
-    res = E.evaluate_family(method, path, episodes, seed_index, episode_length=episode_length, record=episodes)
+    spec = E.EvalSpec(protocol=proto.name, episodes=episodes, episode_length=episode_length, record=episodes)
+    res = E.evaluate_family(method, path, spec, seed_index=seed_index)
     env = method.cfg.env
     fr = trace_fractions(res.trace, res.layouts, res.target_geom_id, env.fan_radius, env.fan_half_angle_deg)
     s = res.summary

@@ -231,7 +231,8 @@ def rollout_gif(out: str, family: str = "flexible_room", steps: int = 150, seed:
     with one recorded episode: the sensing environment's step, each frame rendered once), with
     the scripted navigating target, a ``size`` x ``size`` camera and ``steps`` steps at most."""
     cfg = config.default_config(camera=size)
-    res = E.evaluate_family(E.baseline(method, cfg), family, 1, seed, episode_length=steps, record=1)
+    res = E.evaluate_family(E.baseline(method, cfg), family, E.EvalSpec(episodes=1, episode_length=steps, record=1),
+                            seed_index=seed)
     tr = res.trace
     layout = _first(res.layouts)
     env_cfg = E.eval_config(cfg, family).env

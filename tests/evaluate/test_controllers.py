@@ -43,7 +43,7 @@ def test_a_toy_controller_registered_in_a_test_runs_through_evaluate():
                                   reaches=lambda cfg: {"depth": False, "pose": False}))
     try:
         m = E.Method(kind="toy", label=toy.label, cfg=CFG)
-        res = E.evaluate_family(m, "garage", 2, E.family_index("garage", ["garage"]), record=1)
+        res = E.evaluate_family(m, "garage", E.EvalSpec(episodes=2, record=1))
         acts = np.asarray(res.trace.action)[:, 0]
         expect = np.where(np.arange(len(acts)) % 2 == 0, actions.TURN_LEFT, actions.TURN_RIGHT)
         np.testing.assert_array_equal(acts, expect)

@@ -34,9 +34,10 @@ def test_deploy_module_imports_no_mjx():
 
 def test_deployed_tracker_replays_the_simulator_actions():
     runner = tiny_runner()
-    res = E.evaluate_family(E.from_runner(POLICY_CFG, runner), FAMILY, 2, E.family_index(FAMILY, [FAMILY]), record=1)
+    spec = E.EvalSpec(episodes=2, record=1)
+    res = E.evaluate_family(E.from_runner(POLICY_CFG, runner), FAMILY, spec)
     tr = res.trace
-    _, sys_, _, _ = E.prepare(E.from_runner(POLICY_CFG, runner), FAMILY, record=1)
+    _, sys_, _, _ = E.prepare(E.from_runner(POLICY_CFG, runner), FAMILY, spec)
     K = np.asarray(sys_.env.K)
     tracker = DeployedTracker.from_runner(POLICY_CFG, runner)
     T = tr.action.shape[0]
@@ -114,9 +115,10 @@ def test_deployed_image_and_box_methods_replay_the_simulator_actions(method):
     cfg = _method_cfg(method)
     m = E.Method(kind="policy", label=method, cfg=cfg, tracker_params=_init_params(cfg), predictor_params={})
     seed = E.family_index(FAMILY, [FAMILY])
-    _, sys_, reset, _ = E.prepare(m, FAMILY, record=2)
+    spec = E.EvalSpec(episodes=2, record=2)
+    _, sys_, reset, _ = E.prepare(m, FAMILY, spec)
     es0 = reset(jax.random.split(jax.random.split(jax.random.PRNGKey(seed))[0], 2))
-    tr = E.evaluate_family(m, FAMILY, 2, seed, record=2, env_state0=es0).trace
+    tr = E.evaluate_family(m, FAMILY, spec, env_state0=es0).trace
     env, sensor = sys_.env, sys_.sensor
     K = np.asarray(env.K)
     tracker = DeployedTracker(cfg, m.tracker_params, {})

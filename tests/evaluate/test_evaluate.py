@@ -37,18 +37,18 @@ RULE_CFG = E.tiny_config(camera=32, episode_length=RULE_STEPS)  # 16 px: a targe
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_helpers import POLICY_CFG, tiny_runner  # noqa: E402
 
-SEED = E.family_index(FAMILY, [FAMILY])  # what evaluate(..., seed=0) uses for this family
+RULE_SPEC = E.EvalSpec(episodes=2, record=1, target_mode="policy", target_action=actions.STOP)
+POLICY_SPEC = E.EvalSpec(episodes=2, record=1)
 
 
 def rule_eval(**kw):
     """The rule baseline against a target that stands still (target_mode policy + stop), so
     the table test and the approach test share one compile."""
-    return E.evaluate_family(E.baseline("rule", RULE_CFG), FAMILY, 2, SEED, record=1, target_mode="policy",
-                             target_action=actions.STOP, **kw)
+    return E.evaluate_family(E.baseline("rule", RULE_CFG), FAMILY, RULE_SPEC, **kw)
 
 
 def policy_eval():
-    return E.evaluate_family(E.from_runner(POLICY_CFG, tiny_runner()), FAMILY, 2, SEED, record=1)
+    return E.evaluate_family(E.from_runner(POLICY_CFG, tiny_runner()), FAMILY, POLICY_SPEC)
 
 
 def _check_stats(stats, n, max_len):
@@ -61,8 +61,7 @@ def _check_stats(stats, n, max_len):
 
 # ----------------------------------------------------------------------------- rule baseline
 def test_rule_table_shape_values_and_outputs(tmp_path, monkeypatch):
-    table, results = E.evaluate([E.baseline("rule", RULE_CFG)], [FAMILY], episodes=2, seed=0, record=1,
-                                target_mode="policy")
+    table, results = E.evaluate([E.baseline("rule", RULE_CFG)], [FAMILY], RULE_SPEC)
     assert list(table) == ["VT+Rule"] and list(table["VT+Rule"]) == [FAMILY]
     s = table["VT+Rule"][FAMILY]
     assert s.num_episodes == 2
@@ -100,7 +99,7 @@ def test_rule_table_shape_values_and_outputs(tmp_path, monkeypatch):
 def test_rule_centres_and_approaches_a_static_target():
     """Empty 20 x 20 m room, target standing 5 m ahead at +-25 deg: after 80 steps the rule
     holds it at rho* = 2.5 m (+-0.6) and within 10 deg of the image centre."""
-    cfg, sys_, _, _ = E.prepare(E.baseline("rule", RULE_CFG), FAMILY, record=1, target_mode="policy")
+    cfg, sys_, _, _ = E.prepare(E.baseline("rule", RULE_CFG), FAMILY, RULE_SPEC)
     nb, nc = sys_.env.slots["box"], sys_.env.slots["cylinder"]
     layouts = []
     for sign in (1.0, -1.0):
@@ -130,12 +129,12 @@ def test_noise_rows_reach_the_policy_end_to_end():
     on in the system that runs, and the policy's map and target estimate differ from the clean
     run of the same episodes (same seed, same start states)."""
     method = E.from_runner(POLICY_CFG, tiny_runner())
-    cfg, sys_, _, _ = E.prepare(method, FAMILY, depth_noise=True, pose_noise=True, record=1)
+    cfg, sys_, _, _ = E.prepare(method, FAMILY, POLICY_SPEC.with_noise(True, True))
     assert sys_.cfg.perception.depth_noise.enabled and sys_.cfg.perception.pose_noise.enabled
-    clean_cfg = E.prepare(method, FAMILY, record=1)[0]
+    clean_cfg = E.prepare(method, FAMILY, POLICY_SPEC)[0]
     assert not clean_cfg.perception.depth_noise.enabled and not clean_cfg.perception.pose_noise.enabled
     clean = policy_eval()
-    noisy = E.evaluate_family(method, FAMILY, 2, SEED, record=1, depth_noise=True, pose_noise=True)
+    noisy = E.evaluate_family(method, FAMILY, POLICY_SPEC.with_noise(True, True))
     _check_stats(noisy.stats, 2, POLICY_CFG.env.episode_length)
     # same episodes: the first frame's true poses agree, what the tracker perceives does not
     np.testing.assert_array_equal(noisy.trace.target_pose[0], clean.trace.target_pose[0])
@@ -258,3 +257,40 @@ def test_cli_merge_joins_tables_and_names_bad_files(tmp_path, capsys):
         capsys.readouterr()
         assert EC.main([*args, "--out", str(out)]) == 2
         assert msg in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- the evaluation spec
+def test_the_command_line_reaches_every_rollout_as_one_spec(monkeypatch):
+    """eval.py's protocol, episodes, seed, length, noise and --render travel as one EvalSpec:
+    the spec the flags give is the one every family's evaluation receives (each family at its
+    own seed), and eval_config turns it into the config that runs."""
+    ns = EC.parse_args(["--method", "rule", "--protocol", "cluttered_v2", "--episodes", "3", "--seed", "7",
+                        "--episode-length", "9", "--pose-noise", "--render", "1"])
+    spec = EC.spec_of(ns)
+    assert spec == E.EvalSpec(protocol="cluttered_v2", episodes=3, seed=7, depth_noise=False, pose_noise=True,
+                              episode_length=9, record=1)
+    seen = []
+
+    class _Res:
+        summary = None
+
+    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, s, seed_index: seen.append((fam, s, seed_index)) or _Res)
+    fams = ["garden", "garage", os.path.join(ROOT, "scenes", "families", "garage.toml")]
+    E.evaluate([E.baseline("rule", RULE_CFG)], fams, spec)
+    assert [s for _, s, _ in seen] == [spec] * 3
+    assert [i for *_, i in seen] == [7 + E.FAMILY_ORDER.index("garden"), 7 + E.FAMILY_ORDER.index("garage"),
+                                     7 + E.FAMILY_ORDER.index("garage")]  # a family's file keeps its name's seed
+    cfg = E.eval_config(RULE_CFG, spec.family_path("garden"), spec)
+    assert cfg.env.family == spec.family_path("garden") != "garden" and cfg.env.episode_length == 9
+    assert cfg.perception.pose_noise.enabled and not cfg.perception.depth_noise.enabled
+    assert cfg.env.nav_goal == "hide"  # cluttered_v2's target, from the family file's protocol
+    both = E.eval_config(RULE_CFG, "garden", spec.with_noise(True, True)).perception
+    assert both.depth_noise.enabled and both.pose_noise.enabled
+    assert E.eval_config(RULE_CFG, "garden").perception == RULE_CFG.perception  # no spec: the config's switches
+
+
+@pytest.mark.parametrize("bad, match", [(dict(episodes=0), "episodes"), (dict(protocol="v9"), "unknown protocol"),
+                                        (dict(episode_length=0), "episode_length"), (dict(record=-1), "record")])
+def test_an_impossible_spec_is_refused(bad, match):
+    with pytest.raises(ValueError, match=match):
+        E.EvalSpec(**bad)

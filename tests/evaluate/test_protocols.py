@@ -98,8 +98,7 @@ def test_hiding_target_passes_behind_obstacles_of_a_fixed_layout():
     n = 4
     lays = jax.tree_util.tree_map(lambda x: np.broadcast_to(np.asarray(x), (n,) + np.shape(x)), lay)
     state0 = jax.vmap(env.reset_with_layout)(jax.random.split(jax.random.PRNGKey(3), n), lays)
-    res = E.evaluate_family(E.baseline("rule", cfg), path, n, E.family_index(path, [path]), env_state0=state0,
-                            record=n)
+    res = E.evaluate_family(E.baseline("rule", cfg), path, E.EvalSpec(episodes=n, record=n), env_state0=state0)
     fr = S.trace_fractions(res.trace, res.layouts, res.target_geom_id)
     assert fr["steps"] > 100
     assert fr["occluded_in_fan"] > 0 and fr["blocked"] > 0, fr

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from rspt_jax.evaluate import evaluate as E
-from rspt_jax.evaluate import protocols
 from rspt_jax.rl import loop
 from rspt_jax.sim.env import TrackingEnv
 
@@ -103,8 +102,8 @@ def _fingerprint(x, k: int = 4) -> np.ndarray:
 
 
 def test_rule_results_equal_those_recorded_before():
-    res = E.evaluate_family(E.baseline("rule", CFG), protocols.family_path("cluttered_v2", "garden"), 3, 4,
-                            record=2)
+    spec = E.EvalSpec(protocol="cluttered_v2", episodes=3, record=2)
+    res = E.evaluate_family(E.baseline("rule", CFG), "garden", spec, seed_index=4)
     np.testing.assert_allclose(np.asarray(res.stats.reward, np.float64), RECORDED_RETURNS, rtol=RETURN_RTOL, atol=0)
     assert np.asarray(res.stats.length).tolist() == [40, 40, 40]
     assert [f.name for f in dataclasses.fields(res.trace)] == list(RECORDED_TRACE)
@@ -134,9 +133,9 @@ def test_viz_rollout_is_the_evaluation_rollout(monkeypatch, tmp_path):
 
     monkeypatch.setattr(viz, "write_gif", gif_spy)
 
-    def spy(method, family, episodes, seed_index, **kw):
-        res = real(method, family, episodes, seed_index, **kw)
-        calls.append((method.kind, family, episodes, kw.get("record"), int(np.asarray(res.stats.length)[0])))
+    def spy(method, family, spec, **kw):
+        res = real(method, family, spec, **kw)
+        calls.append((method.kind, family, spec.episodes, spec.record, int(np.asarray(res.stats.length)[0])))
         return res
 
     monkeypatch.setattr(E, "evaluate_family", spy)

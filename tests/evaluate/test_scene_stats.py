@@ -89,8 +89,8 @@ def test_fractions_target_behind_wall_vs_open_floor():
     open_ = scenes.make_layout(nb, nc, (0.0, 0.0, 0.0), (4.0, 0.0, 0.0), arena=(10.0, 10.0))
     lays = jax.tree_util.tree_map(lambda *x: np.stack(x), wall, open_)
     state0 = jax.vmap(env.reset_with_layout)(jax.random.split(jax.random.PRNGKey(0), 2), lays)
-    res = E.evaluate_family(E.baseline("rule", cfg), "garage", 2, 0, env_state0=state0, record=2,
-                            target_mode="policy", target_action=actions.STOP)
+    spec = E.EvalSpec(episodes=2, record=2, target_mode="policy", target_action=actions.STOP)
+    res = E.evaluate_family(E.baseline("rule", cfg), "garage", spec, seed_index=0, env_state0=state0)
     tr = res.trace
     one = lambda x, e: jax.tree_util.tree_map(lambda a: a[:, e:e + 1], x)
     lay = lambda e: jax.tree_util.tree_map(lambda a: a[e:e + 1], res.layouts)

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from rspt_jax.evaluate import eval_cli
+from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import experiments as X
 from rspt_jax.methods import METHODS
 from rspt_jax.rl import distill
@@ -237,7 +238,7 @@ def test_train_py_trains_the_teacher_then_the_student_which_evaluates(tmp_path, 
     assert 1 <= cell["el"] <= 12 and np.isfinite(cell["ar"])
     # the experiments' Table 1 cell of the TS row (same episodes; the compiled evaluation is shared)
     row = next(r for r in X.ROWS if r.label == "TS")
-    got = X.evaluate_cell(str(tmp_path), row, FAMILY, episodes=2, episode_length=12, protocol="open_v1")
+    got = X.evaluate_cell(str(tmp_path), row, FAMILY, E.EvalSpec(protocol="open_v1", episodes=2, episode_length=12))
     assert got["run"] == "ts" and len(got["seeds"]["."]["ar"]) == 2
 
 

@@ -60,7 +60,7 @@ def test_registered_method_trains_one_update_and_evaluates(toy):
                                    runner.tracker.params, new.tracker.params)
     assert any(jax.tree_util.tree_leaves(moved)), "the tracker did not train"
 
-    res = E.evaluate_family(E.from_runner(cfg, new), FAMILY, 2, E.family_index(FAMILY, [FAMILY]))
+    res = E.evaluate_family(E.from_runner(cfg, new), FAMILY, E.EvalSpec(episodes=2))
     assert res.summary.num_episodes == 2
     assert 1 <= res.summary.el <= cfg.env.episode_length and np.isfinite(res.summary.ar)
 
