@@ -31,6 +31,7 @@ compute it (``impl``), the same function up to float rounding (tests/rl/test_lay
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -55,6 +56,31 @@ def check_conv_dtype(dtype: str) -> None:
     """Raises ValueError (one line naming the choices) for an unknown conv ``dtype``."""
     if dtype not in CONV_DTYPES:
         raise ValueError(f"conv_dtype must be one of {CONV_DTYPES}, got {dtype!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ConvConfig:
+    """How the map CNNs compute their convolutions: one value for the run
+    (``TrainConfig.conv``, flags ``--conv.impl`` / ``--conv.dtype``), which the tracker's
+    E'_map, the target's map CNN and the predictor's E_map all follow. The choice changes
+    speed, not the function nor the parameters (tests/rl/test_layers.py): a checkpoint trained
+    with one loads and evaluates with any other.
+
+    Attributes:
+      impl: "lax" (default, cuDNN on a GPU), "im2col", "s2d", "tapsum" or "pallas"
+        (:data:`CONV_IMPLS`, the module docstring).
+      dtype: the dtype the policies' map CNNs compute in, "float32" (default) or "bfloat16"
+        (:data:`CONV_DTYPES`; parameters, and the features after the CNN, stay float32). The
+        predictor's E_map always computes in float32 (its mixture is fitted by likelihood on
+        these features; bfloat16 was only ever timed for the policies).
+    """
+
+    impl: str = "lax"
+    dtype: str = "float32"
+
+    def __post_init__(self):
+        check_conv_impl(self.impl)
+        check_conv_dtype(self.dtype)
 
 
 def _same_pads(size: int) -> tuple[int, int]:
@@ -156,9 +182,8 @@ class MapEncoder(nn.Module):
     Attributes:
       conv_features: output channels of the convolutions (40 -> 20 -> 10 -> 5 cells for three).
       features: size of the output feature vector.
-      conv_dtype: dtype the convolutions compute in (:data:`CONV_DTYPES`; parameters stay
-        float32, the features come out float32).
-      conv_impl: how the convolutions are computed (:class:`StridedConv`).
+      conv: how the convolutions are computed and in which dtype (:class:`ConvConfig`;
+        parameters stay float32, the features come out float32).
       centre_occupancy: feed channel 0 (occupancy probability) as ``2 p - 1``, so that
         unknown (0.5) is 0 (the predictor's E_map).
       orthogonal_init: orthogonal kernels with gain sqrt(2) (the policies' E'_map) instead of
@@ -167,8 +192,7 @@ class MapEncoder(nn.Module):
 
     conv_features: Sequence[int] = (16, 32, 32)
     features: int = 128
-    conv_dtype: str = "float32"
-    conv_impl: str = "lax"
+    conv: ConvConfig = ConvConfig()
     centre_occupancy: bool = False
     orthogonal_init: bool = False
 
@@ -177,11 +201,11 @@ class MapEncoder(nn.Module):
         x, lead = _flatten_lead(grid_map.astype(jnp.float32), 3)
         if self.centre_occupancy:
             x = jnp.concatenate([2.0 * x[..., :1] - 1.0, x[..., 1:]], axis=-1)
-        dtype = jnp.dtype(self.conv_dtype)
+        dtype = jnp.dtype(self.conv.dtype)
         conv_init = orthogonal(math.sqrt(2.0)) if self.orthogonal_init else None
         x = x.astype(dtype)
         for i, f in enumerate(self.conv_features):
-            x = nn.relu(StridedConv(f, conv_init, self.conv_impl, dtype, name=f"Conv_{i}")(x))
+            x = nn.relu(StridedConv(f, conv_init, self.conv.impl, dtype, name=f"Conv_{i}")(x))
         x = x.reshape(x.shape[0], -1).astype(jnp.float32)
         dense = nn.Dense(self.features, kernel_init=orthogonal(math.sqrt(2.0))) if self.orthogonal_init \
             else nn.Dense(self.features)

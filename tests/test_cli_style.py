@@ -24,7 +24,7 @@ REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 COMMANDS = {
     "bench": (bench.main, ["--stages", "train", "brax_ppo", "--num-envs", "2048", "--depth-sizes", "64", "--steps",
                            "32", "--casters", "general", "prism", "--no-floors", "--set", "env.substeps=2",
-                           "tracker_net.conv_impl=im2col", "--num-seeds", "3", "--json", "x.json", "--profile", "p",
+                           "conv.impl=im2col", "--num-seeds", "3", "--json", "x.json", "--profile", "p",
                            "--predictor", "mdn", "regression", "--max-geom-pairs", "4", "8", "-1", "--substeps", "1",
                            "2", "4", "--repeats", "2", "--predictor-batch", "64", "--predictor-updates", "2"],
               bench.PROG),
@@ -83,7 +83,7 @@ def test_documented_command_lines_parse(name):
     argv = COMMANDS[name][1]
     ns = fn(argv) if fn is not None else cli_style.parse(cls, argv, COMMANDS[name][2])
     if name == "bench":
-        assert ns.sets == ("env.substeps=2", "tracker_net.conv_impl=im2col") and not ns.floors
+        assert ns.sets == ("env.substeps=2", "conv.impl=im2col") and not ns.floors
         assert ns.stages == ("train", "brax_ppo") and ns.max_geom_pairs == (4, 8, -1)
     if name == "prediction":
         assert ns.families == ("urban_city", "garage") and ns.learning_rate == 1e-3 and ns.plot == "docs/prediction.png"

@@ -5,14 +5,14 @@ relative error of each variant's output and gradient against float32 ``lax.conv`
 
     python docs/gpu/encoder_bench.py --acting-batch 8192 --learning-batch 65536 --json out.json
 
-Variants: ``conv_f32`` (``conv_impl="lax"``, the default), ``conv_bf16`` (``conv_dtype="bfloat16"``),
-``im2col_f32`` / ``im2col_bf16`` (``conv_impl="im2col"``: the stride-2 3 x 3 convolutions as nine
+Variants: ``conv_f32`` (``ConvConfig(impl="lax")``, the default), ``conv_bf16`` (``ConvConfig(dtype="bfloat16")``),
+``im2col_f32`` / ``im2col_bf16`` (``ConvConfig(impl="im2col")``: the stride-2 3 x 3 convolutions as nine
 shifted slices + one matmul per layer, GEMMs instead of cuDNN convolutions), ``im2col_l0`` (im2col
 for the first layer only, whose 1-2 input channels suit cuDNN worst), ``s2d_f32`` (space-to-depth:
 each layer as four contiguous block views of the 2 x 2-blocked input + one matmul with the
 kernel scattered onto a 2 x 2 block kernel) and ``tapsum_f32`` (nine slice-matmuls summed, no
 concatenated patches); these three are written here (rspt_jax/layers.py has its own s2d and
-tapsum). ``pallas_f32`` / ``pallas_bf16`` (``conv_impl="pallas"``, rspt_jax/pallas_conv.py: each
+tapsum). ``pallas_f32`` / ``pallas_bf16`` (``ConvConfig(impl="pallas")``, rspt_jax/pallas_conv.py: each
 convolution and its backward as Pallas Triton kernels; interpreted off a GPU) run last, and a
 variant that fails (e.g. Triton does not compile it) gives a row with its ``error`` instead of
 ending the run. ``--profile DIR`` writes a kernel summary (rspt_jax.bench.profile) of each
@@ -29,6 +29,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from rspt_jax.layers import ConvConfig
 from rspt_jax.layers import MapEncoder as _MapEncoder
 
 MapEncoder = partial(_MapEncoder, orthogonal_init=True)  # the policies' E'_map
@@ -123,12 +124,12 @@ def main():
     for c in a.channels:
         ref = MapEncoder()
         params = ref.init(key, jnp.zeros((1, 40, 40, c)))
-        variants = {"conv_f32": ref.apply, "conv_bf16": MapEncoder(conv_dtype="bfloat16").apply,
-                    "im2col_f32": MapEncoder(conv_impl="im2col").apply,
-                    "im2col_bf16": MapEncoder(conv_impl="im2col", conv_dtype="bfloat16").apply,
+        variants = {"conv_f32": ref.apply, "conv_bf16": MapEncoder(conv=ConvConfig(dtype="bfloat16")).apply,
+                    "im2col_f32": MapEncoder(conv=ConvConfig("im2col")).apply,
+                    "im2col_bf16": MapEncoder(conv=ConvConfig("im2col", "bfloat16")).apply,
                     "im2col_l0": im2col_l0_apply, "s2d_f32": s2d_apply, "tapsum_f32": tapsum_apply,
-                    "pallas_f32": MapEncoder(conv_impl="pallas").apply,
-                    "pallas_bf16": MapEncoder(conv_impl="pallas", conv_dtype="bfloat16").apply}
+                    "pallas_f32": MapEncoder(conv=ConvConfig("pallas")).apply,
+                    "pallas_bf16": MapEncoder(conv=ConvConfig("pallas", "bfloat16")).apply}
         if a.only:
             variants = {k: v for k, v in variants.items() if k == "conv_f32" or k in a.only}
         for mode, batch in (("forward", a.acting_batch), ("fwd+bwd", a.learning_batch)):

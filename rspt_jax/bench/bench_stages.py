@@ -292,7 +292,7 @@ def _parse_value(text: str, current: Any) -> Any:
 
 def apply_overrides(cfg: Any, sets: Sequence[str]) -> Any:
     """``cfg`` (a frozen dataclass tree) with ``KEY=VALUE`` overrides, KEY a dotted field path
-    (``tracker_net.conv_impl=im2col``, ``env.substeps=2``); raises ValueError naming the key."""
+    (``conv.impl=im2col``, ``env.substeps=2``); raises ValueError naming the key."""
     for item in sets:
         key, sep, text = item.partition("=")
         if not sep:

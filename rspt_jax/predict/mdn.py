@@ -31,8 +31,9 @@ from typing import Any, Callable, ClassVar
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from tyro.conf import Suppress
 
-from rspt_jax.layers import MapEncoder, SeqEncoder, check_conv_impl
+from rspt_jax.layers import ConvConfig, MapEncoder, SeqEncoder
 from rspt_jax.predict import registry
 from rspt_jax.predict.gmm import GMM
 from rspt_jax.ranges import POS, Range
@@ -79,9 +80,9 @@ class PredictorConfig:
         learning_rate: Adam step size of the predictor's own optimizer. Default 3e-4 (our
             choice; the paper gives none).
         max_grad_norm: global-norm gradient clip. Default 1.0 (our choice).
-        conv_impl: how E_map's convolutions are computed: "lax" (default, cuDNN on a GPU),
-            "im2col", "s2d" or "tapsum" (GEMM formulations of the same function) or "pallas"
-            (Pallas kernels), rspt_jax/layers.py.
+        conv: how E_map computes its convolutions (``layers.ConvConfig``; set from
+            ``TrainConfig.conv``, not a flag of its own; E_map computes in float32 whatever
+            its dtype says).
     """
 
     kind: str = "mdn"
@@ -105,7 +106,7 @@ class PredictorConfig:
     kf_init_vel_std: float = 1.5
     learning_rate: float = 3e-4
     max_grad_norm: float = 1.0
-    conv_impl: str = "lax"
+    conv: Suppress[ConvConfig] = ConvConfig()
 
     #: allowed values of the float fields and the ints that may be < 1 (rspt_jax.ranges; train.py checks them)
     RANGES: ClassVar[dict[str, Range]] = {k: POS for k in (
@@ -114,7 +115,6 @@ class PredictorConfig:
 
     def __post_init__(self):
         registry.get(self.kind)  # a registered kind (rspt_jax/predict/registry.py)
-        check_conv_impl(self.conv_impl)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,7 +190,7 @@ class ContextEncoder(nn.Module):
         cfg = self.cfg
         anchor, anyv = last_valid(history, mask)
         rel = (history - anchor[:, None]) / cfg.pos_scale
-        fm = MapEncoder(cfg.map_channels, cfg.map_features, conv_impl=cfg.conv_impl, centre_occupancy=True,
+        fm = MapEncoder(cfg.map_channels, cfg.map_features, ConvConfig(cfg.conv.impl), centre_occupancy=True,
                         name="E_map")(grid_map)
         ft = SeqEncoder(cfg.traj_hidden, name="E_traj")(rel, mask)
         ctx = jnp.concatenate(

@@ -13,6 +13,7 @@ from typing import Annotated, ClassVar
 import tyro
 
 from rspt_jax import methods
+from rspt_jax.layers import ConvConfig
 from rspt_jax.perception import pipeline as perception
 from rspt_jax.predict import PREDICTORS, PredictorConfig
 from rspt_jax.rl import ppo
@@ -53,6 +54,8 @@ class TrainConfig:
       tracker_ppo / target_ppo: PPO constants of each agent.
       tracker_net / target_net: network sizes (tracker_net's use_map / use_pred are derived
         from ``method`` in ``__post_init__``, not flags).
+      conv: how every map CNN computes its convolutions (``layers.ConvConfig``: impl, dtype;
+        the tracker's, the target's and the predictor's follow it, set in ``__post_init__``).
       method: a registered method (:mod:`rspt_jax.methods`: the paper's ablations "vist", "vist_rs",
         "vist_pt", "rspt", and the comparison methods on a policy image, ``TrackerObs.image``:
         "seg_vt", "e2e", "object_mask", "target_mask"); its entry says what the tracker reads. The
@@ -85,6 +88,7 @@ class TrainConfig:
     target_ppo: ppo.PPOConfig = ppo.PPOConfig()
     tracker_net: TrackerNetConfig = TrackerNetConfig()
     target_net: TargetNetConfig = TargetNetConfig()
+    conv: ConvConfig = ConvConfig()
     method: Annotated[str, tyro.conf.arg(help=methods.method_help())] = "rspt"
     gt_target: bool = False
     gt_occlusion: bool = False
@@ -106,9 +110,17 @@ class TrainConfig:
         # the tracker's inputs follow the method (a saved or passed tracker_net.use_map is overridden)
         image = self.image
         derived = {"use_map": self.use_map, "use_pred": self.use_pred, "use_vis": self.use_vis, "use_box": self.spec.box,
-                   "image_kind": image.kind if image else "", "image_frames": image.frames if image else 1}
+                   "image_kind": image.kind if image else "", "image_frames": image.frames if image else 1,
+                   "conv": self.conv}
         if any(getattr(self.tracker_net, k) != v for k, v in derived.items()):
             object.__setattr__(self, "tracker_net", dataclasses.replace(self.tracker_net, **derived))
+        # one conv config for every map CNN (the teacher's network included: it changes no parameter)
+        for name in ("target_net", "predictor"):
+            if getattr(self, name).conv != self.conv:
+                object.__setattr__(self, name, dataclasses.replace(getattr(self, name), conv=self.conv))
+        if self.teacher.net.conv != self.conv:
+            object.__setattr__(self, "teacher", dataclasses.replace(
+                self.teacher, net=dataclasses.replace(self.teacher.net, conv=self.conv)))
 
     @property
     def spec(self) -> methods.MethodSpec:

@@ -47,11 +47,10 @@ import jax.numpy as jnp
 from tyro.conf import Suppress
 
 from rspt_jax.layers import (
+    ConvConfig,
     ImageEncoder,
     MapEncoder,
     SeqEncoder,
-    check_conv_dtype,
-    check_conv_impl,
     orthogonal,
 )
 from rspt_jax.sensing.observation import (  # defined there (MJX-free), re-exported here
@@ -102,12 +101,8 @@ class TrackerNetConfig:
       c_inv_scale: ``C_inv`` is divided by this inside the net (default 50 steps = the lost
         termination patience, docs/design.md, so the input lies in [0, 1] before termination).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7, paper).
-      conv_dtype: dtype the map CNN computes in: "float32" (default) or "bfloat16"
-        (parameters and the features after the CNN stay float32).
-      conv_impl: how its convolutions are computed: "lax" (default, cuDNN on a GPU), "im2col"
-        (a matmul over the nine taps), "s2d" (over 2 x 2 blocks), "tapsum" (nine summed
-        per-tap matmuls) or "pallas" (Pallas kernels, forward and backward); the same
-        function (rspt_jax/layers.py).
+      conv: how the map CNN computes its convolutions (``layers.ConvConfig``: impl and
+        dtype; set from ``TrainConfig.conv``, not a flag of its own).
       use_vis: feed Vis_t to the MLP (default True; False for the image-only methods; set from
         ``TrainConfig.method``).
       use_box: feed the video tracker's image-space box (``TrackerObs.box``; VT+RL; set from the
@@ -129,8 +124,7 @@ class TrackerNetConfig:
     mlp_features: Sequence[int] = (256, 256)
     c_inv_scale: float = 50.0
     num_actions: Suppress[int] = NUM_ACTIONS
-    conv_dtype: str = "float32"
-    conv_impl: str = "lax"
+    conv: Suppress[ConvConfig] = ConvConfig()
     use_vis: Suppress[bool] = True
     use_box: Suppress[bool] = False
     image_kind: Suppress[str] = ""
@@ -138,9 +132,6 @@ class TrackerNetConfig:
     image_conv_features: Sequence[int] = (16, 32, 32)
     image_features: int = 128
     image_rnn_features: int = 128
-
-    def __post_init__(self):
-        _check_conv(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -156,8 +147,7 @@ class TargetNetConfig:
       dist_scale: distances/positions of ``rel_pose`` are divided by this (default 2.5 m =
         the expected tracking distance rho*, docs/design.md).
       num_actions: size of the categorical policy (default NUM_ACTIONS = 7).
-      conv_dtype: dtype the map CNN computes in (as the tracker's).
-      conv_impl: how its convolutions are computed (as the tracker's).
+      conv: how the map CNN computes its convolutions (as the tracker's: ``TrainConfig.conv``).
     """
 
     use_map: bool = True
@@ -166,16 +156,7 @@ class TargetNetConfig:
     mlp_features: Sequence[int] = (256, 256)
     dist_scale: float = 2.5
     num_actions: Suppress[int] = NUM_ACTIONS
-    conv_dtype: str = "float32"
-    conv_impl: str = "lax"
-
-    def __post_init__(self):
-        _check_conv(self)
-
-
-def _check_conv(cfg) -> None:
-    check_conv_impl(cfg.conv_impl)
-    check_conv_dtype(cfg.conv_dtype)
+    conv: Suppress[ConvConfig] = ConvConfig()
 
 
 class _ActorCriticHead(nn.Module):
@@ -248,7 +229,7 @@ class TrackerNet(nn.Module):
                                       cfg.image_rnn_features, name="image_enc")(img))
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl,
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv,
                                     orthogonal_init=True, name="map_enc")(m))
         if cfg.use_pred:
             p = _flat(obs.pred, 2).astype(jnp.float32)
@@ -272,7 +253,7 @@ class TargetNet(nn.Module):
         feats = [jnp.where(is_length, pose / cfg.dist_scale, pose)]
         if cfg.use_map:
             m = _flat(obs.local_map, 3).astype(jnp.float32)
-            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv_dtype, cfg.conv_impl,
+            feats.append(MapEncoder(cfg.conv_features, cfg.map_features, cfg.conv,
                                     orthogonal_init=True, name="map_enc")(m))
         logits, value = _ActorCriticHead(cfg.mlp_features, cfg.num_actions, name="head")(
             jnp.concatenate(feats, axis=-1))

@@ -35,7 +35,7 @@ from rspt_jax.cli_style import UsageError  # a bad command line (exit 2, one lin
 from rspt_jax.rl.config import TeacherConfig, TrainConfig, validate
 from rspt_jax.rl.ppo import PPOConfig
 from rspt_jax.runs.checkpoint import CheckpointError, latest_step, load_config
-from rspt_jax.runs.config_codec import LEGACY_RENAMES
+from rspt_jax.runs.config_codec import LEGACY_CONV, LEGACY_RENAMES
 from rspt_jax.runs.runfiles import CONFIG_FILE, RUN_OPTIONS_FILE, atomic_write
 from rspt_jax.sim import scenes
 from rspt_jax.sim.camera import CameraConfig
@@ -218,12 +218,22 @@ def default_name(cfg: TrainConfig) -> str:
 
 def legacy_flags(argv: list[str]) -> list[str]:
     """``argv`` with the flags of renamed config fields (``config_codec.LEGACY_RENAMES``, e.g.
-    ``--tracker-ppo.lr``) spelled as today's (``--tracker-ppo.learning-rate``)."""
+    ``--tracker-ppo.lr``) spelled as today's (``--tracker-ppo.learning-rate``), and the old
+    per-network conv flags (``--tracker-net.conv-impl``, ...: ``config_codec.LEGACY_CONV``) as
+    the one ``--conv.impl`` / ``--conv.dtype``; UsageError where they ask for different values."""
     renamed = {flag(f"{section}.{old}"): flag(f"{section}.{new}") for (section, old), new in LEGACY_RENAMES.items()}
+    renamed.update({flag(f"{section}.{old}"): flag(f"conv.{old.removeprefix('conv_')}") for section, old in LEGACY_CONV})
     out = []
     for a in argv:
         name, eq, value = a.partition("=")
         out.append(renamed[name] + eq + value if name in renamed else a)
+    for field in ("impl", "dtype"):
+        name = flag(f"conv.{field}")
+        values = {out[i + 1] for i, a in enumerate(out[:-1]) if a == name} | {
+            a.partition("=")[2] for a in out if a.startswith(name + "=")}
+        if len(values) > 1:
+            raise UsageError(f"{name} is one value for every map CNN (the tracker's, the target's, the predictor's), "
+                             f"got {sorted(values)}: pass {name} once")
     return out
 
 

@@ -81,11 +81,37 @@ LEGACY_DEFAULTS = {("perception", "map_excludes_target"): False}
 LEGACY_RENAMES = {("tracker_ppo", "lr"): "learning_rate", ("target_ppo", "lr"): "learning_rate"}
 
 
+# The per-network conv fields of older runs, now the one ``conv`` section (``layers.ConvConfig``):
+# (section, old field) -> ConvConfig field. The tracker's values become the run's ``conv``; the
+# other networks' copies are dropped (the convolution's formulation changes no parameter).
+LEGACY_CONV = {("tracker_net", "conv_impl"): "impl", ("tracker_net", "conv_dtype"): "dtype",
+               ("target_net", "conv_impl"): None, ("target_net", "conv_dtype"): None,
+               ("predictor", "conv_impl"): None}
+
+
+def _legacy_conv(d: dict) -> dict:
+    conv = {}
+    for (section, old), new in LEGACY_CONV.items():
+        if isinstance(d.get(section), dict) and old in d[section]:
+            sec = dict(d[section])
+            value = sec.pop(old)
+            if new is not None:
+                conv[new] = value
+            d[section] = sec
+    teacher = d.get("teacher")
+    if isinstance(teacher, dict) and isinstance(teacher.get("net"), dict):  # a student's copy of its teacher's net
+        d["teacher"] = {**teacher, "net": {k: v for k, v in teacher["net"].items() if k not in ("conv_impl", "conv_dtype")}}
+    if conv and "conv" not in d:
+        d["conv"] = conv
+    return d
+
+
 def config_from_dict(d: dict) -> TrainConfig:
     """Inverse of :func:`config_to_dict`. Fields missing from ``d`` take today's defaults,
     except those of :data:`LEGACY_DEFAULTS`, which take the value older runs were trained with;
-    the old names of :data:`LEGACY_RENAMES` are read as their new ones."""
-    d = dict(d)
+    the old names of :data:`LEGACY_RENAMES` are read as their new ones, and the old per-network
+    conv fields as the run's ``conv`` (:data:`LEGACY_CONV`)."""
+    d = _legacy_conv(dict(d))
     for (section, old), new in LEGACY_RENAMES.items():
         if isinstance(d.get(section), dict) and old in d[section]:
             sec = dict(d[section])

@@ -267,11 +267,12 @@ def test_set_overrides_reach_the_train_config_and_reject_nonsense():
     from rspt_jax.bench.bench_stages import apply_overrides
     from rspt_jax.rl.config import TrainConfig
 
-    cfg = apply_overrides(TrainConfig(), ["tracker_net.conv_impl=im2col", "env.substeps=2", "adversarial=false",
+    cfg = apply_overrides(TrainConfig(), ["conv.impl=im2col", "env.substeps=2", "adversarial=false",
                                           "env.num_box_slots=24", "tracker_ppo.learning_rate=1e-3"])
-    assert (cfg.tracker_net.conv_impl, cfg.env.substeps, cfg.adversarial) == ("im2col", 2, False)
+    assert (cfg.conv.impl, cfg.env.substeps, cfg.adversarial) == ("im2col", 2, False)
+    assert cfg.tracker_net.conv.impl == cfg.target_net.conv.impl == cfg.predictor.conv.impl == "im2col"
     assert (cfg.env.num_box_slots, cfg.tracker_ppo.learning_rate) == (24, 1e-3)
-    assert TrainConfig().tracker_net.conv_impl == "lax"  # the default is untouched
+    assert TrainConfig().conv.impl == "lax"  # the default is untouched
     for bad, msg in ((["nope=1"], "no field 'nope'"), (["env.substeps=x"], "expected a number"),
                      (["env"], "KEY=VALUE"), (["adversarial=maybe"], "true or false")):
         with pytest.raises(ValueError, match=msg):

@@ -289,8 +289,8 @@ def test_the_command_line_reaches_every_rollout_as_one_spec(monkeypatch):
     assert E.eval_config(RULE_CFG, "garden").perception == RULE_CFG.perception  # no spec: the config's switches
 
 
-@pytest.mark.parametrize("bad, match", [(dict(episodes=0), "episodes"), (dict(protocol="v9"), "unknown protocol"),
-                                        (dict(episode_length=0), "episode_length"), (dict(record=-1), "record")])
+@pytest.mark.parametrize("bad, match", [({"episodes": 0}, "episodes"), ({"protocol": "v9"}, "unknown protocol"),
+                                        ({"episode_length": 0}, "episode_length"), ({"record": -1}, "record")])
 def test_an_impossible_spec_is_refused(bad, match):
     with pytest.raises(ValueError, match=match):
         E.EvalSpec(**bad)

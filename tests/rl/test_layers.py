@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rspt_jax.layers import MapEncoder, StridedConv
+from rspt_jax.layers import ConvConfig, MapEncoder, StridedConv
 from rspt_jax.pallas_conv import conv3x3s2_pallas
 from rspt_jax.predict.mdn import MDNRNN, PredictorConfig
 from rspt_jax.rl.networks import TrackerNet, TrackerNetConfig, TrackerObs
@@ -118,10 +118,10 @@ def test_pallas_conv_under_vmap_over_seeds():
 
 def test_map_encoder_with_pallas_convs_equals_the_lax_one():
     """E_map (40 x 40 x 2 -> 20 x 20 x 16 -> 10 x 10 x 32 -> 5 x 5 x 32 -> 128) with
-    ``conv_impl="pallas"`` and the default's parameters: the same features and parameter
+    ``ConvConfig(impl="pallas")`` and the default's parameters: the same features and parameter
     gradients (float rounding)."""
     maps = jax.random.uniform(jax.random.PRNGKey(0), (3, 40, 40, 2))
-    lax_enc, pallas_enc = MapEncoder(), MapEncoder(conv_impl="pallas")
+    lax_enc, pallas_enc = MapEncoder(), MapEncoder(conv=ConvConfig("pallas"))
     params = jax.jit(lax_enc.init)(jax.random.PRNGKey(1), maps)
     ct = jax.random.normal(jax.random.PRNGKey(2), (3, 128))
 
@@ -175,21 +175,26 @@ def test_strided_conv_has_the_parameters_of_flax_conv():
 
 def test_networks_give_the_same_outputs_with_either_conv_impl():
     """The policy and the predictor take the same parameters and give the same outputs
-    (float rounding) whichever way their convolutions are computed."""
+    (float rounding) whichever way their convolutions are computed: the networks a run with
+    ``--conv.impl im2col`` builds (one value, reaching every map CNN) against the default's."""
+    from rspt_jax.rl.config import TrainConfig
+
+    run = TrainConfig(conv=ConvConfig("im2col"))
+    assert run.tracker_net.conv == run.target_net.conv == run.predictor.conv == ConvConfig("im2col")
     k = jax.random.PRNGKey(0)
     maps = jax.random.uniform(k, (6, 40, 40, 2))
     obs = TrackerObs(vis=jax.random.normal(k, (6, 5)), local_map=maps, pred=jax.random.normal(k, (6, 10, 25)))
-    lax_net = TrackerNet(TrackerNetConfig(conv_impl="lax"))
+    lax_net = TrackerNet(TrackerNetConfig())
     params = lax_net.init(k, obs)
     a = lax_net.apply(params, obs)
-    b = TrackerNet(TrackerNetConfig(conv_impl="im2col")).apply(params, obs)
+    b = TrackerNet(run.tracker_net).apply(params, obs)
     for x, y in zip(a, b):
         np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
     hist, mask = jax.random.normal(k, (6, 10, 2)), jax.random.uniform(k, (6, 10)) > 0.3
-    lax_mdn = MDNRNN(PredictorConfig(conv_impl="lax"))
+    lax_mdn = MDNRNN(PredictorConfig())
     p = lax_mdn.init(k, maps, hist, mask)
     g1 = lax_mdn.apply(p, maps, hist, mask)
-    g2 = MDNRNN(PredictorConfig(conv_impl="im2col")).apply(p, maps, hist, mask)
+    g2 = MDNRNN(run.predictor).apply(p, maps, hist, mask)
     for x, y in zip(jax.tree_util.tree_leaves(g1), jax.tree_util.tree_leaves(g2)):
         np.testing.assert_allclose(x, y, rtol=1e-4, atol=1e-5)
 

@@ -66,3 +66,31 @@ def test_every_committed_run_config_loads_and_needs_the_legacy_tables():
             cfg = codec.config_from_dict(d)
         assert isinstance(cfg, TrainConfig), p
     assert renamed and defaulted
+
+
+def test_old_per_network_conv_fields_read_as_the_one_conv_config(tmp_path):
+    """Runs saved when each network had its own ``conv_impl`` / ``conv_dtype`` load with those values
+    as the run's ``conv`` (every map CNN follows it), without a warning; the old flags parse into it,
+    and old flags that ask for two different convolutions are one line."""
+    import pytest
+
+    from rspt_jax.layers import ConvConfig
+
+    cfg = dataclasses.replace(TrainConfig(), conv=ConvConfig("im2col", "bfloat16"))
+    old = codec.config_to_dict(cfg)
+    del old["conv"]
+    for section in ("tracker_net", "target_net", "predictor", "teacher"):
+        sec = old[section]["net"] if section == "teacher" else old[section]
+        del sec["conv"]
+        sec["conv_impl"] = "im2col"
+        if section != "predictor":
+            sec["conv_dtype"] = "bfloat16"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        back = codec.config_from_dict(old)
+    assert back == cfg and back.target_net.conv == back.predictor.conv == ConvConfig("im2col", "bfloat16")
+    got, _ = cli.parse(["--tracker-net.conv-impl", "im2col", "--target-net.conv-impl=im2col",
+                        "--tracker-net.conv-dtype", "bfloat16"])
+    assert got.conv == ConvConfig("im2col", "bfloat16") and got.predictor.conv.impl == "im2col"
+    with pytest.raises(cli.UsageError, match="--conv.impl is one value"):
+        cli.parse(["--tracker-net.conv-impl", "im2col", "--predictor.conv-impl", "lax"])
