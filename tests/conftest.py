@@ -3,8 +3,16 @@
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Compiling is most of the suite's time (each end-to-end test compiles a training or evaluation
+# program). JAX's "disable most optimizations" compiles the same program (the same HLO: what the
+# tests check) with XLA's CPU back end at optimisation level 0, about half the compile time of the
+# default, for machine code that runs slower; values agree to float rounding, which every float
+# comparison here allows. Set before jax is imported, so the subprocesses (train.py, eval.py) inherit
+# it; JAX_DISABLE_MOST_OPTIMIZATIONS=0 runs the suite fully optimised.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax  # noqa: E402
+import pytest  # noqa: E402
 
 _CACHE = os.environ.get("RSPT_JAX_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache"))
 jax.config.update("jax_compilation_cache_dir", os.path.abspath(_CACHE))
@@ -31,6 +39,22 @@ LONGEST_FIRST = [
     "tests/runs/test_integrity.py",
     "tests/evaluate/test_deploy.py",
 ]
+
+
+@pytest.fixture(autouse=True)
+def _optimized_compile(request):
+    """A test marked ``optimized`` (one that runs its program for long, e.g. fits a model over
+    hundreds of steps: at optimisation level 0 it would run several times slower than it
+    compiles faster) compiles with XLA's optimisations on."""
+    if request.node.get_closest_marker("optimized") is None:
+        yield
+        return
+    off = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_disable_most_optimizations", off)
 
 
 def pytest_configure(config):

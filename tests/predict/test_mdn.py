@@ -136,6 +136,7 @@ def _train(cfg, params, steps, batch_size):
     return jax.tree.map(np.asarray, run(params, _key(42)))
 
 
+@pytest.mark.optimized  # hundreds of Adam steps: runs for longer than it compiles
 def test_training_on_straight_lines_reduces_nll_and_ade(model):
     cfg, params, _ = model
     cfg = dataclasses.replace(cfg, learning_rate=3e-3)

@@ -9,6 +9,7 @@ mode, cannot fit both; the reference is the data-generating rule itself.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rspt_jax.predict import PredictionBatch, PredictorConfig, PredictorTrainState, make_optimizer, make_predictor
 from rspt_jax.predict import make_update
@@ -39,6 +40,7 @@ def _batch(key, b):
                            future=fut, future_mask=jnp.ones((b, CFG.future_len), bool))
 
 
+@pytest.mark.optimized  # hundreds of Adam steps: runs for longer than it compiles
 def test_mdn_fits_two_modes_and_uses_the_map():
     pred = make_predictor(CFG)
     update = make_update(CFG, pred)

@@ -19,7 +19,9 @@ from rspt_jax.runs import config_codec as codec
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 DERIVED = ("--tracker-net.use-map", "--tracker-net.use-pred", "--tracker-net.num-actions",
            "--target-net.num-actions", "--tracker-net.use-vis", "--tracker-net.use-box", "--tracker-net.image-kind",
-           "--tracker-net.image-frames")
+           "--tracker-net.image-frames",
+           # every map CNN's copy of the run's one conv config (--conv.impl / --conv.dtype)
+           *(f"--{net}.conv.{k}" for net in ("tracker-net", "target-net", "predictor") for k in ("impl", "dtype")))
 
 
 def help_text(monkeypatch, capsys) -> str:
@@ -79,6 +81,7 @@ def test_values_derived_from_the_method_are_not_flags(monkeypatch, capsys):
     helps = flag_help(help_text(monkeypatch, capsys))
     assert not set(DERIVED) & set(helps)
     assert not any(h.startswith("--teacher.") for h in helps) and "--teacher-from" in helps
+    assert {"--conv.impl", "--conv.dtype"} <= set(helps)
     for bad in (["--tracker-net.no-use-map"], ["--tracker-net.use-pred"], ["--tracker-net.num-actions", "5"]):
         with pytest.raises(cli.UsageError, match="Unrecognized options"):  # one line, exit 2 from train.py
             cli.parse(bad)
