@@ -11,8 +11,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from rspt_jax.predict import PredictionBatch, PredictorConfig, PredictorTrainState, make_optimizer, make_predictor
-from rspt_jax.predict import make_update
+from rspt_jax.predict import (
+    PredictionBatch,
+    PredictorConfig,
+    PredictorTrainState,
+    make_optimizer,
+    make_predictor,
+    make_update,
+)
 
 CFG = PredictorConfig(kind="mdn", num_components=3, map_channels=(8, 16), map_features=32, traj_hidden=32,
                       decoder_hidden=32, learning_rate=5e-3)
