@@ -193,6 +193,11 @@ class EvalSpec:
         """The family file ``family`` stands for under this spec's protocol."""
         return protocols.family_path(self.protocol, family)
 
+    def family_seed(self, family: str, families: Sequence[str] | None = None) -> int:
+        """The integer seed family ``family`` runs under: ``seed + family_index(family, families)``
+        (``families``: the families evaluated together, for a family given by path among them)."""
+        return self.seed + family_index(family, [family] if families is None else families)
+
     def with_noise(self, depth: bool, pose: bool) -> EvalSpec:
         """This spec with the two noise switches set (one of Table 4's rows)."""
         return dataclasses.replace(self, depth_noise=bool(depth), pose_noise=bool(pose))
@@ -407,13 +412,13 @@ def evaluate_family(method: Method, family: str, spec: EvalSpec = EvalSpec(), *,
                     env_state0=None) -> FamilyResult:
     """Runs ``spec.episodes`` episodes of one family (one jitted scan) and summarises them.
 
-    ``seed_index``: the family's integer seed, by default ``spec.seed + family_index(family)``
+    ``seed_index``: the family's integer seed, by default ``spec.family_seed(family)``
     (:func:`evaluate` passes it for families given by path among others); ``env_state0``
     replaces the sampled start states (e.g. hand-made layouts; its batch size then rules).
     """
     t0 = time.perf_counter()
     if seed_index is None:
-        seed_index = spec.seed + family_index(family, [family])
+        seed_index = spec.family_seed(family)
     episodes = spec.episodes if env_state0 is None else int(env_state0.t.shape[0])
     spec = dataclasses.replace(spec, record=min(spec.record, episodes))
     cfg, sys, reset, rollout = prepare(method, family, spec)
@@ -446,7 +451,7 @@ def evaluate(methods: Sequence[Method], families: Sequence[str] = scenes.UNSEEN_
     for m in methods:
         table[m.label], results[m.label] = {}, {}
         for fam in families:
-            r = evaluate_family(m, fam, spec, seed_index=spec.seed + family_index(fam, families))
+            r = evaluate_family(m, fam, spec, seed_index=spec.family_seed(fam, families))
             table[m.label][family_label(fam)] = r.summary
             results[m.label][family_label(fam)] = r
             if log is not None:

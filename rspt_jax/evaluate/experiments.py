@@ -280,7 +280,7 @@ def evaluate_cell(out: str, row: Row, family: str, spec: E.EvalSpec, sample: boo
     if row.missing:
         raise ValueError(f"row {row.label!r} cannot run: {row.missing}")
     spec = spec.with_noise(row.depth_noise, row.pose_noise)
-    seed_index = spec.seed + E.family_index(family, [family])
+    seed_index = spec.family_seed(family)
     if row.baseline:
         methods = [("baseline", E.baseline(row.baseline))]
     else:
