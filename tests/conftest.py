@@ -10,6 +10,13 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # comparison here allows. Set before jax is imported, so the subprocesses (train.py, eval.py) inherit
 # it; JAX_DISABLE_MOST_OPTIMIZATIONS=0 runs the suite fully optimised.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+# XLA's CPU back end then emits each fusion with its older LLVM IR emitters instead of the MLIR
+# fusion emitters: the same HLO again, compiled in less than half the time (the tiny training update
+# of tests/runs/test_checkpoint.py: 5.5 s instead of 12.8 s at level 0 on 2 cores; the update runs
+# about 1.0 s instead of 0.73 s; same metrics). Appended to XLA_FLAGS unless that sets it already.
+_XLA_FLAGS = os.environ.get("XLA_FLAGS", "")
+if "xla_cpu_use_fusion_emitters" not in _XLA_FLAGS:
+    os.environ["XLA_FLAGS"] = f"{_XLA_FLAGS} --xla_cpu_use_fusion_emitters=false".strip()
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -23,15 +30,15 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 # longest first. ``--dist loadfile`` hands whole files to the workers in collection order once
 # xdist's own reorder (by number of tests per file, which queued the few-test, long files last)
 # is off: the long files start at once and the many short ones fill the ends of both workers.
-# test_train_loop goes a file ahead of test_seeds and test_checkpoint, which load its compiled
-# update from the persistent cache.
+# test_train_loop goes first: test_seeds, test_checkpoint and test_integrity, later, load its compiled
+# init and update from the persistent cache.
 LONGEST_FIRST = [
+    "tests/rl/test_train_loop.py",
     "tests/rl/test_methods.py",
     "tests/rl/test_distill.py",
     "tests/rl/test_rspt.py",
     "tests/evaluate/test_evaluate.py",
     "tests/rl/test_sharded.py",
-    "tests/rl/test_train_loop.py",
     "tests/test_experiments.py",
     "tests/runs/test_seeds.py",
     "tests/evaluate/test_render_once.py",
@@ -41,12 +48,8 @@ LONGEST_FIRST = [
 ]
 
 
-@pytest.fixture(autouse=True)
-def _optimized_compile(request):
-    """A test marked ``optimized`` (one that runs its program for long, e.g. fits a model over
-    hundreds of steps: at optimisation level 0 it would run several times slower than it
-    compiles faster) compiles with XLA's optimisations on."""
-    if request.node.get_closest_marker("optimized") is None:
+def _optimized(marked: bool):
+    if not marked:
         yield
         return
     off = jax.config.read("jax_disable_most_optimizations")
@@ -55,6 +58,24 @@ def _optimized_compile(request):
         yield
     finally:
         jax.config.update("jax_disable_most_optimizations", off)
+
+
+@pytest.fixture(autouse=True)
+def _optimized_compile(request):
+    """A test marked ``optimized`` (one that runs its program for long, e.g. fits a model over
+    hundreds of steps: at optimisation level 0 it would run several times slower than it
+    compiles faster) compiles with XLA's optimisations on."""
+    yield from _optimized(request.node.get_closest_marker("optimized") is not None)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _optimized_module(request):
+    """A module marked ``optimized`` (``pytestmark = pytest.mark.optimized``) compiles with them on
+    from its first fixture: autouse fixtures set up before the module's own, so its module-scoped
+    fixtures (e.g. a training run shared by its tests) compile optimised too."""
+    marks = getattr(request.module, "pytestmark", [])
+    marks = marks if isinstance(marks, list) else [marks]
+    yield from _optimized(any(m.name == "optimized" for m in marks))
 
 
 def pytest_configure(config):

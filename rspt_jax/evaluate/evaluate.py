@@ -35,7 +35,6 @@ so repeated calls (tests, several checkpoints of one config) share them.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import time
 from collections.abc import Sequence
@@ -51,6 +50,7 @@ from rspt_jax.predict import PredictorConfig, density_on_grid
 from rspt_jax.rl import config, loop
 from rspt_jax.rl.networks import TargetNetConfig, TrackerNetConfig
 from rspt_jax.runs import checkpoint, policy_export
+from rspt_jax.runs.config_codec import config_key
 from rspt_jax.sensing import sensing
 from rspt_jax.sim import actions, scenes
 from rspt_jax.sim.camera import CameraConfig
@@ -356,16 +356,11 @@ def make_rollout(sys: loop.System, kind: str, num_steps: int, record: int = 0, s
 _CACHE: dict = {}
 
 
-def _config_key(cfg) -> str:
-    """Configs equal up to tuple / list (a config read back from json) share a key."""
-    return json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=repr)
-
-
 def compiled(cfg: config.TrainConfig, kind: str, record: int = 0, sample: bool = False,
              target_action: int = actions.STOP):
     """``(system, jitted reset(keys), jitted rollout)`` for an eval config, cached (shared
     by every call with the same config and options)."""
-    key = (_config_key(cfg), kind, record, sample, target_action)
+    key = (config_key(cfg), kind, record, sample, target_action)
     if key not in _CACHE:
         sys = loop.build_system(cfg)
         _CACHE[key] = (sys, _reset_fn(sys.env, cfg),
@@ -374,7 +369,7 @@ def compiled(cfg: config.TrainConfig, kind: str, record: int = 0, sample: bool =
 
 
 def _reset_fn(env, cfg):
-    k = ("reset", _config_key(cfg.env))
+    k = ("reset", config_key(cfg.env))
     if k not in _CACHE:
         _CACHE[k] = jax.jit(jax.vmap(env.reset))
     return _CACHE[k]

@@ -21,6 +21,13 @@ from rspt_jax.rl.config import TrainConfig
 from rspt_jax.runs.runfiles import CONFIG_FILE, CheckpointError, atomic_write
 
 
+def config_key(cfg) -> str:
+    """A config (any frozen config dataclass) as one string, equal for configs equal up to tuple /
+    list (a config parsed from flags or read back from JSON): the key of the in-process caches of
+    built programs (``train_cli._programs``, ``evaluate.compiled``)."""
+    return json.dumps(dataclasses.asdict(cfg), sort_keys=True, default=repr)
+
+
 def config_to_dict(cfg: TrainConfig) -> dict:
     """The resolved config as plain json-able data (``dataclasses.asdict``; tuples become lists)."""
     return dataclasses.asdict(cfg)

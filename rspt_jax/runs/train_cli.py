@@ -43,7 +43,7 @@ from rspt_jax.rl.config import learn_shards
 from rspt_jax.rl.loop import jit_on_devices
 from rspt_jax.runs import checkpoint as ckpt
 from rspt_jax.runs import cli, guards, seeds
-from rspt_jax.runs.config_codec import save_config
+from rspt_jax.runs.config_codec import config_key, save_config
 from rspt_jax.runs.runfiles import CKPT_DIR, check_writable, has_digest, write_cause
 from rspt_jax.runs.runlog import RunLog
 
@@ -247,6 +247,23 @@ def _nonfinite_message(u: int, what: str, cfg, run_dir: str, last_saved, prog: s
             f"{_resume_command(prog, run_dir)} {lower}")
 
 
+_PROGRAMS: dict = {}  # (the config as JSON, shards) -> seeds.make_seeded_train's (system, init, update)
+
+
+def _programs(cfg, shards: int):
+    """``seeds.make_seeded_train(cfg, shards)``, built once per config in a process: a later run of
+    the same config in the same process (a resume after an interrupt, another run of a notebook or
+    a driver, the tests) hands JAX the same ``init`` and ``update`` functions, whose traced, lowered
+    and compiled programs JAX keeps in memory, instead of tracing them again (seconds each). Keyed
+    by ``config_codec.config_key`` (a config parsed from flags may hold lists); the last four are kept."""
+    key = (config_key(cfg), shards)
+    if key not in _PROGRAMS:
+        while len(_PROGRAMS) >= 4:
+            _PROGRAMS.pop(next(iter(_PROGRAMS)))
+        _PROGRAMS[key] = seeds.make_seeded_train(cfg, shards)
+    return _PROGRAMS[key]
+
+
 def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     import jax
     from tqdm import tqdm
@@ -261,7 +278,7 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
         try:
             # one block of envs per device where the env batch is sharded (loop.make_train_parts)
             shards = learn_shards(cfg, len(devices))
-            _, init, update = seeds.make_seeded_train(cfg, shards)
+            _, init, update = _programs(cfg, shards)
             try:
                 runner = initial_state(cfg, run_dir, resuming, init, run.init_from, run.teacher_from)
             except ckpt.CheckpointError as e:

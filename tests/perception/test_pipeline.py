@@ -6,6 +6,7 @@ import pathlib
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from rspt_jax.perception import camera_model as cm
 from rspt_jax.perception import pipeline
@@ -86,6 +87,7 @@ def test_depth_noise_does_not_reach_the_detector():
             assert abs(np.median(p_noisy[:, 0]) - p_clean[0, 0]) < 0.5
 
 
+@pytest.mark.optimized  # 4,000 perception steps: runs for longer than it compiles
 def test_noise_models_draw_independently():
     """Depth noise, pose noise and detector jitter of one step come from independent keys: over
     many steps their draws are uncorrelated (float64 statistics of the per-key draws)."""

@@ -29,6 +29,11 @@ from rspt_jax.runs.cli import small_config
 from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig
 
+# tiny_config()'s update runs for longer than it compiles in the four modules that share it (test_train_loop:
+# 80 updates; test_checkpoint, test_integrity, test_seeds: several runs each): compiled with XLA's
+# optimisations on (tests/conftest.py)
+pytestmark = pytest.mark.optimized
+
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
@@ -396,7 +401,8 @@ def test_kill_9_drill(trained, tmp_path):
     cfg, init, step = trained
     run_dir = tmp_path / "k"
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir,
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+               JAX_DISABLE_MOST_OPTIMIZATIONS=str(int(jax.config.read("jax_disable_most_optimizations"))))
     proc = subprocess.Popen([sys.executable, os.path.join(REPO, "train.py"), *TINY_FLAGS, "--runs-dir", str(tmp_path),
                              "--name", "k", "--checkpoint-every", "2", "--max-updates", "6", "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO, env=env)

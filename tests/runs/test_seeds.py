@@ -31,6 +31,11 @@ from rspt_jax.runs import policy_export as pe
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_checkpoint import TINY_FLAGS, _main, tiny_config
 
+# tiny_config()'s update runs for longer than it compiles in the four modules that share it (test_train_loop:
+# 80 updates; test_checkpoint, test_integrity, test_seeds: several runs each): compiled with XLA's
+# optimisations on (tests/conftest.py)
+pytestmark = pytest.mark.optimized
+
 NUM_UPDATES = 3
 RTOL = ATOL = 2e-5
 

@@ -60,9 +60,11 @@ def test_family_slots_give_the_episodes_of_the_full_slot_budget(family):
     key = jax.random.PRNGKey(3)
     s0, (q0, r0, d0, i0) = _rollout(small, key)
     s1, (q1, r1, d1, i1) = _rollout(full, key)
+    # the same obstacles, drawn by two programs (other slot counts): equal to float32 rounding (seen:
+    # 6e-8 m), where another draw or a lost obstacle differs by decimetres or in the counts (shapes)
     for a, b in zip(_active(s0.layout), _active(s1.layout)):
         for x, y in zip(a, b):
-            np.testing.assert_array_equal(x, y)
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-6)
     np.testing.assert_allclose(q0, q1, atol=1e-5)
     np.testing.assert_allclose(r0, r1, atol=1e-5)
     # the same geoms get the same ids in both models (walls, then the obstacle slots in
