@@ -5,6 +5,7 @@ tests/rl/test_train_loop.py, so with the persistent compilation cache (conftest)
 module loads the program instead of compiling it again; keep the two in step.
 """
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -299,6 +300,22 @@ TINY_FLAGS = ["--method", "vist", "--no-adversarial", "--env.target-mode", "navi
                 for x in (f"--{a}-ppo.{k}", v)]]
 
 
+@contextlib.contextmanager
+def _traced():
+    """The names of the functions JAX traces to a jaxpr inside the block."""
+    names = []
+
+    def listen(event, secs, **kw):
+        if event == "/jax/core/compile/jaxpr_trace_duration":
+            names.append(kw.get("fun_name"))
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield names
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+
+
 def test_train_py_end_to_end_and_resume(trained, tmp_path, capsys):
     """train.py's main writes config/metrics/TensorBoard/checkpoints and --resume continues the count.
 
@@ -307,15 +324,19 @@ def test_train_py_end_to_end_and_resume(trained, tmp_path, capsys):
     cfg, init, _ = trained
     main = _main()
     flags = TINY_FLAGS + ["--runs-dir", str(tmp_path), "--name", "t", "--checkpoint-every", "1", "--no-progress"]
-    assert main(flags + ["--max-updates", "2"]) == 0, capsys.readouterr().err[-4000:]
+    with _traced() as first:
+        assert main(flags + ["--max-updates", "2"]) == 0, capsys.readouterr().err[-4000:]
+    assert "update" in first, first  # what the resume below must not trace again
     run_dir = tmp_path / "t"
     assert ckpt.load_config(str(run_dir)) == cfg, "the flags must spell tiny_config() (else this test compiles)"
     # a second start under the same name is refused (would mix two runs)
     assert main(flags + ["--max-updates", "1"]) == 2
     assert "--resume" in capsys.readouterr().err
-    assert main(["--resume", str(run_dir), "--max-updates", "1", "--no-progress"]) == 0
+    with _traced() as resumed:  # the same config in the same process: its programs are not traced again
+        assert main(["--resume", str(run_dir), "--max-updates", "1", "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "resumed" in out and "update 3/" in out, out
+    assert "update" not in resumed, resumed
     with open(run_dir / "metrics.csv") as f:
         rows = list(csv.DictReader(f))
     assert [int(r["update"]) for r in rows] == [1, 2, 3]
