@@ -30,11 +30,6 @@ from rspt_jax.runs.cli import small_config
 from rspt_jax.sim.camera import CameraConfig
 from rspt_jax.sim.env import EnvConfig
 
-# tiny_config()'s update runs for longer than it compiles in the four modules that share it (test_train_loop:
-# 80 updates; test_checkpoint, test_integrity, test_seeds: several runs each): compiled with XLA's
-# optimisations on (tests/conftest.py)
-pytestmark = pytest.mark.optimized
-
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 

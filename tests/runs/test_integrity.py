@@ -27,9 +27,10 @@ from rspt_jax.runs import policy_export as pe
 from rspt_jax.runs import runfiles
 from rspt_jax.runs.runfiles import CheckpointError
 
-# tiny_config()'s update runs for longer than it compiles in the four modules that share it (test_train_loop:
-# 80 updates; test_checkpoint, test_integrity, test_seeds: several runs each): compiled with XLA's
-# optimisations on (tests/conftest.py)
+# tiny_config()'s update runs for longer than it compiles in the modules that share it (test_train_loop:
+# 80 updates; test_integrity, test_seeds: several runs each): compiled with XLA's optimisations on
+# (tests/conftest.py). Not test_checkpoint: its kill -9 drill, run faster, meets a race of RunLog.flush
+# (tensorboardX's flush does not wait for its event queue).
 pytestmark = pytest.mark.optimized
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
