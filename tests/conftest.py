@@ -53,11 +53,14 @@ def _optimized(marked: bool):
         yield
         return
     off = jax.config.read("jax_disable_most_optimizations")
+    env = os.environ.get("JAX_DISABLE_MOST_OPTIMIZATIONS")
     jax.config.update("jax_disable_most_optimizations", False)
+    os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = "0"  # a train.py subprocess loads the same program
     try:
         yield
     finally:
         jax.config.update("jax_disable_most_optimizations", off)
+        os.environ["JAX_DISABLE_MOST_OPTIMIZATIONS"] = env
 
 
 @pytest.fixture(autouse=True)
@@ -72,7 +75,10 @@ def _optimized_compile(request):
 def _optimized_module(request):
     """A module marked ``optimized`` (``pytestmark = pytest.mark.optimized``) compiles with them on
     from its first fixture: autouse fixtures set up before the module's own, so its module-scoped
-    fixtures (e.g. a training run shared by its tests) compile optimised too."""
+    fixtures (e.g. a training run shared by its tests) compile optimised too. Marked: the modules of
+    ``tiny_config()`` whose update runs for longer than it compiles (test_train_loop: 80 updates;
+    test_integrity, test_seeds: several runs each); not test_checkpoint, whose kill -9 drill, run
+    faster, meets a race of ``RunLog.flush`` (tensorboardX's flush does not wait for its event queue)."""
     marks = getattr(request.module, "pytestmark", [])
     marks = marks if isinstance(marks, list) else [marks]
     yield from _optimized(any(m.name == "optimized" for m in marks))

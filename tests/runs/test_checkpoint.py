@@ -417,8 +417,7 @@ def test_kill_9_drill(trained, tmp_path):
     cfg, init, step = trained
     run_dir = tmp_path / "k"
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir,
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
-               JAX_DISABLE_MOST_OPTIMIZATIONS=str(int(jax.config.read("jax_disable_most_optimizations"))))
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
     proc = subprocess.Popen([sys.executable, os.path.join(REPO, "train.py"), *TINY_FLAGS, "--runs-dir", str(tmp_path),
                              "--name", "k", "--checkpoint-every", "2", "--max-updates", "6", "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO, env=env)

@@ -27,10 +27,7 @@ from rspt_jax.runs import policy_export as pe
 from rspt_jax.runs import runfiles
 from rspt_jax.runs.runfiles import CheckpointError
 
-# tiny_config()'s update runs for longer than it compiles in the modules that share it (test_train_loop:
-# 80 updates; test_integrity, test_seeds: several runs each): compiled with XLA's optimisations on
-# (tests/conftest.py). Not test_checkpoint: its kill -9 drill, run faster, meets a race of RunLog.flush
-# (tensorboardX's flush does not wait for its event queue).
+# tiny_config()'s update runs for longer than it compiles here (tests/conftest.py, _optimized_module)
 pytestmark = pytest.mark.optimized
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -236,8 +233,7 @@ def test_second_kill_9_loses_at_most_one_cadence(tmp_path, capsys):
     updates and a progress bar), killed again at update 7: the second resume starts from update 6."""
     run_dir = tmp_path / "k"
     env = dict(os.environ, JAX_PLATFORMS="cpu", JAX_COMPILATION_CACHE_DIR=jax.config.jax_compilation_cache_dir,
-               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
-               JAX_DISABLE_MOST_OPTIMIZATIONS=str(int(jax.config.read("jax_disable_most_optimizations"))))
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5")
     train = [sys.executable, os.path.join(REPO, "train.py")]
     seen = _run_until(train + TINY_FLAGS + ["--runs-dir", str(tmp_path), "--name", "k", "--checkpoint-every", "2",
                                             "--no-progress"], "update 3/", env)

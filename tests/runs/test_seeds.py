@@ -31,10 +31,7 @@ from rspt_jax.runs import policy_export as pe
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from test_checkpoint import TINY_FLAGS, _main, tiny_config
 
-# tiny_config()'s update runs for longer than it compiles in the modules that share it (test_train_loop:
-# 80 updates; test_integrity, test_seeds: several runs each): compiled with XLA's optimisations on
-# (tests/conftest.py). Not test_checkpoint: its kill -9 drill, run faster, meets a race of RunLog.flush
-# (tensorboardX's flush does not wait for its event queue).
+# tiny_config()'s update runs for longer than it compiles here (tests/conftest.py, _optimized_module)
 pytestmark = pytest.mark.optimized
 
 NUM_UPDATES = 3
