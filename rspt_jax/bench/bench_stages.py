@@ -148,6 +148,8 @@ class BenchArgs:
       sets: ``KEY=VALUE`` overrides of the train stages' TrainConfig (dotted field paths).
       num_seeds: seeds trained side by side in one program by the ``policies`` / ``train``
         stages (``TrainConfig.num_seeds``); their SPS is summed over seeds.
+      seeds_vmap: those seeds vmapped instead of mapped one after the other as train.py does
+        (rspt_jax/runs/seeds.py says why train.py maps them; this flag measures the difference).
     """
 
     stages: tuple[str, ...] = ("physics", "depth", "perception", "policies", "train", PREDICTOR_STAGE)
@@ -170,6 +172,7 @@ class BenchArgs:
     profile: str = ""
     sets: Annotated[tuple[str, ...], tyro.conf.arg(name="set", metavar="KEY=VALUE")] = ()  # --set KEY=VALUE ...
     num_seeds: int = 1
+    seeds_vmap: bool = False
 
 
 def _peak_bytes():
@@ -324,7 +327,7 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     if devices > 1:  # as train.py: the env batch sharded over every device, one learning block each
         validate(cfg, devices)
     shards = learn_shards(cfg, devices)
-    parts = _over_seeds(make_train_parts(cfg, shards), cfg.num_seeds)
+    parts = _over_seeds(make_train_parts(cfg, shards), cfg.num_seeds, args.seeds_vmap)
     fn = parts["rollout"] if stage == "policies" else parts["update"]
     runner = jax.jit(parts["init"])(seeds.init_keys(cfg))
     runner, run = jit_on_devices(fn, runner, shards=shards)
@@ -357,16 +360,16 @@ def time_train_stage(stage: str, num_envs: int, size: int, args: BenchArgs,
     return {"stage": stage, "num_envs": num_envs, "depth": size, "steps": args.steps, "max_geom_pairs": cfg.env.max_geom_pairs,
             "substeps": cfg.env.substeps, "caster": resolve_caster(caster), "compile_s": round(compile_s, 2), "sps_median": statistics.median(sps),
             "sps_min": min(sps), "sps_max": max(sps), "peak_bytes": _peak_bytes(), "checksum_finite": finite,
-            "num_seeds": cfg.num_seeds, "devices": devices, "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
+            "num_seeds": cfg.num_seeds, "seeds_vmap": args.seeds_vmap and cfg.num_seeds > 1, "devices": devices, "_work": work, **({"sets": list(args.sets)} if args.sets else {}),
             **({"profile": profiled} if profiled else {})}
 
 
-def _over_seeds(parts: dict, num_seeds: int) -> dict:
+def _over_seeds(parts: dict, num_seeds: int, vmap: bool = False) -> dict:
     """``make_train_parts`` with init / rollout / update over ``num_seeds`` seeds (one program;
-    rspt_jax/runs/seeds.py); the parts themselves for one seed."""
+    rspt_jax/runs/seeds.py; ``vmap``: the steps vmapped); the parts themselves for one seed."""
     if num_seeds == 1:
         return parts
-    init, rollout, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"])
+    init, rollout, update = seeds.over_seeds(parts["init"], parts["rollout"], parts["update"], vmap=vmap)
     return {**parts, "init": init, "rollout": rollout, "update": update}
 
 

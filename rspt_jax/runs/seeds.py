@@ -1,14 +1,22 @@
 """Several independent seeds of one training config in one compiled program.
 
 ``TrainConfig.num_seeds = S > 1`` trains S runs side by side: :func:`make_seeded_train` turns
-``make_train``'s ``init`` / ``update`` into ones vmapped over a leading seed axis, so every leaf
-of the runner state (env states, parameters, optimiser states, PRNG key, counters) and of the
-metrics gains a leading ``(S,)`` dimension, and one jitted program steps all S runs at once.
+``make_train``'s ``init`` / ``update`` into ones over a leading seed axis, so every leaf of the
+runner state (env states, parameters, optimiser states, PRNG key, counters) and of the metrics
+gains a leading ``(S,)`` dimension, and one jitted program steps all S runs, one seed after the
+other (``lax.map``), in one call.
 
 Seed ``k`` (0-based) is the run ``seed_config(cfg, k)`` trains alone: config seed
 ``cfg.seed + k``, init key ``jax.random.PRNGKey(cfg.seed + k)``; nothing is shared between
-seeds, so its results equal that single-seed run's up to float rounding (vmap batches the same
-operations; see tests/runs/test_seeds.py for the tolerance).
+seeds, so its results equal that single-seed run's up to float rounding (see
+tests/runs/test_seeds.py for the tolerance).
+
+Why a map and not ``vmap``: vmapping the update over seeds gives every convolution per-seed
+weights, which XLA writes as a grouped convolution (``feature_group_count = S``; all 42 of the
+RSPT update's), and a grouped convolution's gradient is slow on a GPU. Measured on an H200 at
+2048 envs: a vmapped 3-seed RSPT run made 5,390 env steps/s summed over its seeds, one seed alone
+about 150,000 (BENCHMARKS.md). The map costs S times one seed's update, no more;
+:func:`over_seeds` keeps ``vmap`` as an option for benchmarks.
 
 With ``num_seeds == 1`` every function here is the single-seed one (no seed axis), so a run of
 one seed is exactly today's run.
@@ -56,7 +64,7 @@ def make_seeded_train(cfg: TrainConfig, shards: int = 1):
 
     One seed: ``make_program(cfg, shards)`` itself (``shards``: blocks of envs learning draws
     apart, ``loop.make_train_parts``). Several: ``update`` is the single-seed update
-    vmapped over the leading seed axis; ``init`` (call it with :func:`init_keys`) runs the
+    mapped over the leading seed axis (:func:`over_seeds`); ``init`` (call it with :func:`init_keys`) runs the
     single-seed init once per seed with ``lax.map`` and stacks the states: it runs once, and a
     vmapped one batches the QR decompositions of the networks' orthogonal initialisers, which
     deadlocks XLA's CPU runtime when two such LAPACK calls run at once on a small thread pool
@@ -75,10 +83,12 @@ def make_program(cfg: TrainConfig, shards: int = 1):
     return (make_distill if cfg.spec.teacher else make_train)(cfg, shards)
 
 
-def over_seeds(init, *steps):
-    """``(init, *steps)`` of a single-seed program over a leading seed axis: ``init(keys)`` by
-    ``lax.map`` (see :func:`make_seeded_train`), each ``step(runner)`` vmapped."""
-    return (lambda keys: jax.lax.map(init, keys), *(jax.vmap(f) for f in steps))
+def over_seeds(init, *steps, vmap: bool = False):
+    """``(init, *steps)`` of a single-seed program over a leading seed axis: ``init(keys)`` and
+    each ``step(runner)`` by ``lax.map``, one seed after the other (see the module docstring);
+    ``vmap=True`` vmaps the steps instead (for comparing the two in a benchmark)."""
+    over = jax.vmap if vmap else (lambda f: lambda x: jax.lax.map(f, x))
+    return (lambda keys: jax.lax.map(init, keys), *(over(f) for f in steps))
 
 
 def num_seeds_of(runner: RunnerState) -> int | None:

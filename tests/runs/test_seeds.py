@@ -6,8 +6,8 @@ program those modules compile; the seeded update is compiled once here and serve
 cache to train.py's in-process run below.
 
 Tolerance: seed k of the seeded program runs the same operations as the single-seed run of
-seed ``cfg.seed + k``, batched by ``vmap``; XLA may fuse and order the batched float
-reductions differently, so values agree to float32 rounding (seen: <= 5e-6 after 3 updates),
+seed ``cfg.seed + k``, inside a ``lax.map`` over the seeds; XLA may fuse and order the float
+reductions of the two programs differently, so values agree to float32 rounding (seen: <= 5e-6 after 3 updates),
 not bit for bit. Integer state (PRNG keys, step counters, actions) must agree exactly. Two
 seeds sharing a key, or a seed taking another's key, differ by O(1) and fail.
 """
@@ -16,6 +16,7 @@ import csv
 import dataclasses
 import json
 import os
+import re
 import sys
 
 import jax
@@ -94,6 +95,26 @@ def test_each_seed_equals_its_single_seed_run(runs):
     moved = [float(np.max(np.abs(x - y))) for x, y in zip(
         jax.tree_util.tree_leaves(singles[0][0].tracker.params), jax.tree_util.tree_leaves(fresh.tracker.params))]
     assert max(moved) > 1e-4
+
+
+def _conv_groups(update, runner) -> set[int]:
+    """The ``feature_group_count`` of every convolution in ``update``'s StableHLO (lowered only)."""
+    text = jax.jit(update).lower(runner).as_text(debug_info=False)
+    convs = [line for line in text.splitlines() if "stablehlo.convolution" in line]
+    assert convs, "the update has no convolution: the test config lost its map CNN"
+    return {int(m.group(1)) if (m := re.search(r"feature_group_count = (\d+)", c)) else 1 for c in convs}
+
+
+def test_seeded_update_has_no_grouped_convolution():
+    """Seeds are mapped, not vmapped: a vmapped update gives each convolution per-seed weights,
+    i.e. a grouped convolution (``feature_group_count`` = seeds), whose gradient is the slow path
+    on a GPU (rspt_jax/runs/seeds.py). The vmapped variant is lowered too, so the check can fail."""
+    cfg = dataclasses.replace(tiny_config(), num_seeds=2)
+    _, init, update = seeds.make_seeded_train(cfg)  # train.py's program
+    runner = jax.eval_shape(init, seeds.init_keys(cfg))
+    assert _conv_groups(update, runner) == {1}
+    _, init1, update1 = make_train(seeds.seed_config(cfg, 0))
+    assert _conv_groups(seeds.over_seeds(init1, update1, vmap=True)[1], runner) == {2}
 
 
 def test_seed_config_and_checks():
