@@ -77,8 +77,7 @@ def _optimized_module(request):
     from its first fixture: autouse fixtures set up before the module's own, so its module-scoped
     fixtures (e.g. a training run shared by its tests) compile optimised too. Marked: the modules of
     ``tiny_config()`` whose update runs for longer than it compiles (test_train_loop: 80 updates;
-    test_integrity, test_seeds: several runs each); not test_checkpoint, whose kill -9 drill, run
-    faster, meets a race of ``RunLog.flush`` (tensorboardX's flush does not wait for its event queue)."""
+    test_checkpoint, test_integrity, test_seeds: several runs each)."""
     marks = getattr(request.module, "pytestmark", [])
     marks = marks if isinstance(marks, list) else [marks]
     yield from _optimized(any(m.name == "optimized" for m in marks))

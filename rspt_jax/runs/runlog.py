@@ -7,17 +7,27 @@ rewrite) and opens the TensorBoard writer with ``purge_step`` = restored update 
 TensorBoard to discard the earlier files' events from that step on. :meth:`RunLog.flush` makes
 both files durable; ``train.py`` calls it before every checkpoint, so each checkpoint's rows are on
 disk before the checkpoint is.
+
+TensorBoard's side: tensorboardX hands events to a writer thread through a queue, and its
+``flush()`` flushes the file without waiting for that queue, so events still queued at a
+``kill -9`` would be lost. :meth:`RunLog.flush` therefore closes each writer (``close()`` stops
+the thread after it has written every queued event) and the next :meth:`RunLog.write` opens a new
+events file: one file per flushed stretch of the run, named with the process id and a number
+counted in the process (tensorboardX names files by the second and opens them for writing, so
+two in one second, say a run and its resume in one process, would otherwise collide). TensorBoard reads every events file of a folder.
 """
 
 from __future__ import annotations
 
 import csv
 import io
+import itertools
 import os
 
 from rspt_jax.runs.runfiles import atomic_write as _atomic_write
 
 METRICS_FILE = "metrics.csv"
+_FILE_NUMBERS = itertools.count()  # events files opened in this process (their names' suffix)
 
 
 def read_rows(run_dir: str) -> list[dict]:
@@ -70,12 +80,12 @@ class RunLog:
     """
 
     def __init__(self, run_dir: str, start: int, event_dirs: list[str] | None = None):
-        from tensorboardX import SummaryWriter
-
         self.run_dir = run_dir
         truncate_rows(run_dir, start)
-        self.writers = [SummaryWriter(d, purge_step=start + 1 if start > 0 else None)
-                        for d in (event_dirs or [run_dir])]
+        self.event_dirs = list(event_dirs or [run_dir])
+        self._purge_step = start + 1 if start > 0 else None  # for the first events file of each folder
+        self._part = 0
+        self.writers = [self._open(d) for d in self.event_dirs]
         path = os.path.join(run_dir, METRICS_FILE)
         self._file = open(path, "a", newline="")
         self._fields = None
@@ -89,6 +99,9 @@ class RunLog:
         """Appends the row(s) of ``update`` (keys: column names; ``update``, ``seed`` and
         ``wall_time`` are not sent to TensorBoard; row i's scalars go to event folder i)."""
         rows = [rows] if isinstance(rows, dict) else rows
+        if self.writers is None:  # flushed: a new events file per folder
+            self._part += 1
+            self.writers = [self._open(d) for d in self.event_dirs]
         for writer, row in zip(self.writers, rows, strict=True):
             for k, v in row.items():
                 if k not in ("update", "seed", "wall_time"):
@@ -102,15 +115,21 @@ class RunLog:
         self._file.flush()
         self.last_update = update
 
+    def _open(self, folder: str):
+        from tensorboardX import SummaryWriter
+
+        purge = self._purge_step if self._part == 0 else None
+        return SummaryWriter(folder, purge_step=purge, filename_suffix=f".{os.getpid()}.{next(_FILE_NUMBERS)}")
+
     def flush(self) -> None:
-        """Makes every row written so far durable (csv fsynced, TensorBoard events flushed)."""
+        """Makes every row written so far durable: the csv fsynced, every TensorBoard event
+        written to its file (the writers closed; see the module docstring)."""
         self._file.flush()
         os.fsync(self._file.fileno())
-        for w in self.writers:
-            w.flush()
+        for w in self.writers or ():
+            w.close()
+        self.writers = None
 
     def close(self) -> None:
         self.flush()
-        for w in self.writers:
-            w.close()
         self._file.close()

@@ -32,6 +32,9 @@ from rspt_jax.sim.env import EnvConfig
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
+# tiny_config()'s update runs for longer than it compiles here (tests/conftest.py, _optimized_module)
+pytestmark = pytest.mark.optimized
+
 
 def tiny_config() -> TrainConfig:
     # == test_train_loop.learn_config() (shared compiled program)
