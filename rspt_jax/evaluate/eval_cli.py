@@ -158,10 +158,12 @@ def _check_noise(m: Method, depth: bool, pose: bool, table: bool, where: str) ->
 
 def _expand_seeds(paths: list[str]) -> list[str]:
     """``--checkpoint`` paths with each multi-seed run directory replaced by its seeds' folders
-    (``runs/<name>/seed<s>``, one policy each)."""
+    (``runs/<name>/seed<s>``, one policy each); with its checkpoints or without them (its config
+    and the seeds' policy exports, as a run copied back from a GPU)."""
     out = []
     for path in paths:
-        multi = os.path.isdir(path) and ckpt.latest_step(path) is not None and pe.policy_dir(path) is None
+        multi = (os.path.isdir(path) and pe.policy_dir(path) is None
+                 and (ckpt.latest_step(path) is not None or os.path.isfile(os.path.join(path, runfiles.CONFIG_FILE))))
         out.extend((ckpt.seed_dirs(path) or [path]) if multi else [path])
     return out
 

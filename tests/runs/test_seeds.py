@@ -17,6 +17,7 @@ import dataclasses
 import json
 import os
 import re
+import shutil
 import sys
 
 import jax
@@ -186,6 +187,11 @@ def test_train_py_num_seeds_end_to_end_and_resume(runs, tmp_path, capsys):
 
     assert eval_cli._expand_seeds([run_dir]) == [os.path.join(run_dir, "seed0"), os.path.join(run_dir, "seed1")]
     assert evaluate.run_label(os.path.join(run_dir, "seed1")) == "s/seed1"
+    # copied back without its checkpoints (docs/gpu/train_rows.sh): still every seed's policy
+    bare = str(tmp_path / "bare")
+    shutil.copytree(run_dir, bare, ignore=shutil.ignore_patterns(runfiles.CKPT_DIR))
+    assert eval_cli._expand_seeds([bare]) == [os.path.join(bare, "seed0"), os.path.join(bare, "seed1")]
+    assert ckpt.load_trained(os.path.join(bare, "seed1"))[0].seed == 1
 
 
 def test_bench_train_stage_over_seeds(runs, monkeypatch):
