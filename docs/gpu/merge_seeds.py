@@ -15,42 +15,43 @@ float rounding of the batched program.
 from __future__ import annotations
 
 import argparse
-import json
+import dataclasses
 import os
 import shutil
 import sys
 
-
-def _config(run: str) -> dict:
-    path = os.path.join(run, "config.json")
-    if not os.path.exists(path) or not os.path.exists(os.path.join(run, "last_metrics.json")):
-        sys.exit(f"{run}: not a finished run folder (needs config.json and last_metrics.json)")
-    with open(path) as f:
-        return json.load(f)
+from rspt_jax.runs import checkpoint as ckpt
+from rspt_jax.runs import seeds
+from rspt_jax.runs.config_codec import save_config
+from rspt_jax.runs.runfiles import CONFIG_FILE
 
 
-def merge(out: str, runs: list[str], move: bool = False) -> dict:
+def _config(run: str):
+    if not os.path.exists(os.path.join(run, "last_metrics.json")):
+        sys.exit(f"{run}: not a finished run folder (no last_metrics.json)")
+    return ckpt.load_config(run)
+
+
+def merge(out: str, runs: list[str], move: bool = False):
     cfgs = [_config(r) for r in runs]
-    if any(c.get("num_seeds", 1) != 1 for c in cfgs):
+    if any(c.num_seeds != 1 for c in cfgs):
         sys.exit("every run must be of one seed (num_seeds 1)")
-    order = sorted(range(len(runs)), key=lambda i: cfgs[i]["seed"])
-    seeds = [cfgs[i]["seed"] for i in order]
-    if seeds != list(range(seeds[0], seeds[0] + len(seeds))):
-        sys.exit(f"the seeds must be consecutive and distinct, got {seeds}")
-    base = {k: v for k, v in cfgs[order[0]].items() if k != "seed"}
-    for i in order[1:]:
-        if {k: v for k, v in cfgs[i].items() if k != "seed"} != base:
+    order = sorted(range(len(runs)), key=lambda i: cfgs[i].seed)
+    values = [cfgs[i].seed for i in order]
+    if values != list(range(values[0], values[0] + len(values))):
+        sys.exit(f"the seeds must be consecutive and distinct, got {values}")
+    merged = dataclasses.replace(cfgs[order[0]], num_seeds=len(runs))
+    for k, i in enumerate(order):  # seed k of the joined run must be this run (seeds.seed_config)
+        if seeds.seed_config(merged, k) != cfgs[i]:
             sys.exit(f"{runs[i]}: its config differs from {runs[order[0]]}'s in more than the seed")
     if os.path.exists(out):
         sys.exit(f"{out} exists; give a new folder")
     os.makedirs(out)
-    merged = dict(cfgs[order[0]], num_seeds=len(runs))
-    with open(os.path.join(out, "config.json"), "w") as f:
-        json.dump(merged, f, indent=2)
+    save_config(out, merged)
     for i in order:
-        dest = os.path.join(out, f"seed{cfgs[i]['seed']}")
+        dest = os.path.join(out, seeds.SEED_DIR.format(cfgs[i].seed))
         (shutil.move if move else shutil.copytree)(runs[i], dest)
-        os.remove(os.path.join(dest, "config.json"))  # the run's config is the joined one's seed
+        os.remove(os.path.join(dest, CONFIG_FILE))  # the joined run's config says it
     return merged
 
 
@@ -61,7 +62,7 @@ def main(argv=None) -> None:
     p.add_argument("--move", action="store_true", help="move the run folders instead of copying them")
     a = p.parse_args(argv)
     cfg = merge(a.out, a.runs, a.move)
-    print(f"{a.out}: {cfg['num_seeds']} seeds from seed {cfg['seed']}")
+    print(f"{a.out}: {cfg.num_seeds} seeds from seed {cfg.seed}")
 
 
 if __name__ == "__main__":

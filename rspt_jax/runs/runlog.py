@@ -14,7 +14,8 @@ TensorBoard's side: tensorboardX hands events to a writer thread through a queue
 the thread after it has written every queued event) and the next :meth:`RunLog.write` opens a new
 events file: one file per flushed stretch of the run, named with the process id and a number
 counted in the process (tensorboardX names files by the second and opens them for writing, so
-two in one second, say a run and its resume in one process, would otherwise collide). TensorBoard reads every events file of a folder.
+two in one second, say a run and its resume in one process, would otherwise collide).
+TensorBoard reads every events file of a folder.
 """
 
 from __future__ import annotations
@@ -83,9 +84,8 @@ class RunLog:
         self.run_dir = run_dir
         truncate_rows(run_dir, start)
         self.event_dirs = list(event_dirs or [run_dir])
-        self._purge_step = start + 1 if start > 0 else None  # for the first events file of each folder
-        self._part = 0
-        self.writers = [self._open(d) for d in self.event_dirs]
+        purge = start + 1 if start > 0 else None  # in the first events file of each folder only
+        self.writers = [self._open(d, purge) for d in self.event_dirs]
         path = os.path.join(run_dir, METRICS_FILE)
         self._file = open(path, "a", newline="")
         self._fields = None
@@ -100,7 +100,6 @@ class RunLog:
         ``wall_time`` are not sent to TensorBoard; row i's scalars go to event folder i)."""
         rows = [rows] if isinstance(rows, dict) else rows
         if self.writers is None:  # flushed: a new events file per folder
-            self._part += 1
             self.writers = [self._open(d) for d in self.event_dirs]
         for writer, row in zip(self.writers, rows, strict=True):
             for k, v in row.items():
@@ -115,11 +114,11 @@ class RunLog:
         self._file.flush()
         self.last_update = update
 
-    def _open(self, folder: str):
+    @staticmethod
+    def _open(folder: str, purge_step: int | None = None):
         from tensorboardX import SummaryWriter
 
-        purge = self._purge_step if self._part == 0 else None
-        return SummaryWriter(folder, purge_step=purge, filename_suffix=f".{os.getpid()}.{next(_FILE_NUMBERS)}")
+        return SummaryWriter(folder, purge_step=purge_step, filename_suffix=f".{os.getpid()}.{next(_FILE_NUMBERS)}")
 
     def flush(self) -> None:
         """Makes every row written so far durable: the csv fsynced, every TensorBoard event

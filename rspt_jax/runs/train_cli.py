@@ -17,8 +17,8 @@ update are dropped, so a crash or ``kill -9`` leaves every update logged once.
 Several seeds in one program: ``--num-seeds S`` trains seeds ``--seed``, ``--seed`` + 1, ...
 side by side (one compiled update over the seeds, one seed after the other; each seed equals
 its single-seed run). ``metrics.csv`` then has one row per update and seed with a ``seed``
-column, TensorBoard events and ``last_metrics.json`` go to ``runs/<name>/seed<s>/``, each checkpoint holds all
-seeds, and each seed's policy export is ``runs/<name>/seed<s>/policy/`` (``eval.py
+column, TensorBoard events and ``last_metrics.json`` go to ``runs/<name>/seed<s>/``, each
+checkpoint holds all seeds, and each seed's policy export is ``runs/<name>/seed<s>/policy/`` (``eval.py
 --checkpoint runs/<name>/seed<s>``; ``runs/<name>`` evaluates every seed). The progress line's
 SPS is summed over seeds, its return and success are means over seeds.
 

@@ -7,8 +7,8 @@ cache to train.py's in-process run below.
 
 Tolerance: seed k of the seeded program runs the same operations as the single-seed run of
 seed ``cfg.seed + k``, inside a ``lax.map`` over the seeds; XLA may fuse and order the float
-reductions of the two programs differently, so values agree to float32 rounding (seen: <= 5e-6 after 3 updates),
-not bit for bit. Integer state (PRNG keys, step counters, actions) must agree exactly. Two
+reductions of the two programs differently, so values agree to float32 rounding (seen: <= 5e-6
+after 3 updates), not bit for bit. Integer state (PRNG keys, step counters, actions) must agree exactly. Two
 seeds sharing a key, or a seed taking another's key, differ by O(1) and fail.
 """
 
