@@ -540,6 +540,32 @@ def test_eval_tables_record_the_update_and_digest_they_evaluated(base_run, tmp_p
         assert f"update {update} of {folder} (digest.json sha256 {digest})" in (run_dir / "eval" / "eval.md").read_text()
 
 
+def test_experiment_cells_record_the_update_and_digest_they_evaluated(base_run, tmp_path, monkeypatch):
+    """An experiment cell (``experiments cell``) records per seed the folder, update and digest it
+    evaluated: with the export and checkpoint 4 damaged, checkpoint 2 (the cell said nothing of it).
+    The rollouts are stood in for."""
+    import hashlib
+    import types
+
+    from rspt_jax.evaluate import evaluate as E
+    from rspt_jax.evaluate import experiments as X
+
+    row = next(r for r in X.ROWS if r.run and not r.missing)
+    run_dir = tmp_path / "exp" / "runs" / row.run
+    shutil.copytree(base_run, run_dir)
+    for victim in (run_dir / "policy" / runfiles.PARAMS_FILE, _biggest_file(run_dir / "checkpoints" / "4" / "state")):
+        data = bytearray(open(victim, "rb").read())
+        data[len(data) // 2] ^= 0x10
+        open(victim, "wb").write(bytes(data))
+    ones = np.ones(1)
+    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, spec, seed_index: types.SimpleNamespace(
+        stats=types.SimpleNamespace(reward=ones, length=ones, success=ones)))
+    cell = X.evaluate_cell(str(tmp_path / "exp"), row, "garage", E.EvalSpec(protocol=X.PROTOCOL, episodes=1))
+    folder = run_dir / "checkpoints" / "2"
+    digest = hashlib.sha256((folder / runfiles.DIGEST_FILE).read_bytes()).hexdigest()
+    assert [s["source"] for s in cell["seeds"].values()] == [{"path": str(folder), "update": 2, "digest": digest}], cell
+
+
 def _stand_in_evaluate(monkeypatch):
     """eval.py with its rollouts stood in for (these tests are about its files and lines)."""
     from rspt_jax.evaluate import eval_cli
