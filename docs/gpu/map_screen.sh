@@ -20,7 +20,8 @@
 #                          (docs/maps/equivalence.json): the older policy again, or chance?
 #   rspt_drop_s1           the drop rule's second seed: with rspt_drop_s0 (0.62), the older policy
 #                          (0.73) and the run above, how far apart one program's runs land
-# Rounds 3-5 (two runs a call: three at ~200 s each plus packing pass the budget):
+# Rounds 3-5 (two runs a call, planned at ~200 s a run; but a program not in the cache takes ~180 s
+# to start, so round 3's second run was cut at 9.2 M steps: two new programs do not fit one call):
 #   3: rspt_mapdrop_s0        map dropout: the tracker's map is the map of no information at half
 #                             its training steps (--map-dropout 0.5)
 #      rspt_paper_map_s0      the paper's map: the target's pixels enter it like any obstacle's
@@ -30,11 +31,27 @@
 #      rspt_dimp_drop_s0      drop + the DiMP-like detector, to its 24 M steps
 #   5: rspt_dimp_drop_mapdrop_s0  drop + DiMP-like detector + map dropout
 #      rspt_dimp_paper_map_s0     the paper's map under the DiMP-like detector
+# Round 6 (carry .jaxcache from round 3's call and rspt_paper_map_s0's program is a cache hit; tried
+# once, 2026-12-24: the device was taken back mid-call and nothing came back):
+#      rspt_paper_map_s0          round 3's, again to 24 M
+#      rspt_dimp_mapdrop_s0       the DiMP-like detector + map dropout (hold rule)
+# Round 7 (rspt_mapdrop_s0 led the validation screen, 0.79 mean SR against HEAD s0's 0.52): its
+# seeds 1 and 2, the same program (a cache hit with round 3's .jaxcache). They scored 0.39 and 0.59:
+# one seed per variant cannot choose a recipe (RESULTS.md), so the rounds from here train 3 seeds.
+# Rounds 8-10: two variants, three seeds each, in three calls; each call carries the last one's
+# .jaxcache. A program not in the cache takes ~180 s to start on an H200, one in it ~34 s
+# (BENCHMARKS.md), and 24 M steps take ~170 s: so one new program and one cached run a call.
+#   8: rspt_mid_s0, rspt_mid_s1   trained in flexible_room_mid (floor cover 0.13, the validation
+#                                 families' 0.04-0.14 near their top; flexible_room's 0.07): in the
+#                                 training room itself the map is worth nothing to the trackers
+#                                 (docs/maps/training_room/), so training may never need it
+#   9: rspt_mid_s2, rspt_paper_map_s0   the paper's map (the target's pixels enter it), new program
+#   10: rspt_paper_map_s1, rspt_paper_map_s2
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-5; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-10; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -46,6 +63,8 @@ OLDRUN="$DROP --env.camera.caster general --env.num-box-slots 24 --env.num-cylin
 PAPER="--perception.no-map-excludes-target"
 MDROP="--map-dropout 0.5"
 DENSE="--env.family scenes/families/curriculum/flexible_room_dense.toml"
+MID="--env.family scenes/families/curriculum/flexible_room_mid.toml"
+S1="${B%--seed 0} --seed 1"; S2="${B%--seed 0} --seed 2"
 echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader | head -1); $(date -u +%FT%TZ)"
 left() { echo $(( budget - ($(date +%s) - start) )); }
 case $round in
@@ -64,5 +83,11 @@ case $round in
   4) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_dense_s0 $B $DENSE" ".old/head:rspt_dimp_drop_s0 $B $D $DROP" ;;
   5) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_dimp_drop_mapdrop_s0 $B $D $DROP $MDROP" \
        ".old/head:rspt_dimp_paper_map_s0 $B $D $PAPER" ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 5)"; exit 2 ;;
+  6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
+       ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
+  7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
+  8) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID" ;;
+  9) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER" ;;
+  10) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s1 $S1 $PAPER" ".old/head:rspt_paper_map_s2 $S2 $PAPER" ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 10)"; exit 2 ;;
 esac

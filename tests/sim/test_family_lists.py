@@ -16,21 +16,24 @@ def test_unseen_list_is_the_unseen_files_and_the_train_family_the_train_file():
     assert E.FAMILY_ORDER == tuple(scenes.UNSEEN_FAMILIES) + (scenes.TRAIN_FAMILY,)
 
 
-def test_the_training_variants_load_and_the_dense_room_is_denser():
-    """scenes/families/curriculum/ holds training variants outside the family lists; the dense room
-    is the training room with about three times its floor cover (docs/maps/scene_stats_dense.json:
-    0.19 against 0.07 over 64 layouts; here 8 layouts each, so a wide margin)."""
+def test_the_training_variants_load_and_the_denser_rooms_are_denser():
+    """scenes/families/curriculum/ holds training variants outside the family lists; the mid and
+    dense rooms are the training room with about twice and three times its floor cover
+    (docs/maps/scene_stats_rooms.json: 0.13 and 0.19 against 0.07 over 64 layouts; here 8 layouts
+    each, so wide margins that still keep the three apart)."""
     import os
 
     from rspt_jax.evaluate.scene_stats import layout_coverage
 
     cur = os.path.join(scenes.FAMILIES_DIR, "curriculum")
     names = sorted(f[:-5] for f in os.listdir(cur) if f.endswith(".toml"))
-    assert names == ["flexible_room_dense", "flexible_room_empty"]
+    assert names == ["flexible_room_dense", "flexible_room_empty", "flexible_room_mid"]
     fams = {n: scenes.load_family(os.path.join(cur, n + ".toml")) for n in names}
     assert all(f.split == "train" and f.name not in scenes.available_families() for f in fams.values())
     room = scenes.load_family(scenes.TRAIN_FAMILY)
-    assert fams["flexible_room_dense"].arena == room.arena and fams["flexible_room_dense"].look == room.look
+    for n in ("flexible_room_mid", "flexible_room_dense"):
+        assert fams[n].arena == room.arena and fams[n].look == room.look, n
     dense, _ = layout_coverage(os.path.join(cur, "flexible_room_dense.toml"), 8)
+    mid, _ = layout_coverage(os.path.join(cur, "flexible_room_mid.toml"), 8)
     plain, _ = layout_coverage(scenes.TRAIN_FAMILY, 8)
-    assert 0.14 < dense < 0.25 and 0.04 < plain < 0.10, (dense, plain)
+    assert 0.16 < dense < 0.25 and 0.10 < mid < 0.155 and 0.04 < plain < 0.09, (dense, mid, plain)
