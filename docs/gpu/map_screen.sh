@@ -47,6 +47,9 @@
 #                                 (docs/maps/training_room/), so training may never need it
 #   9: rspt_mid_s2, rspt_paper_map_s0   the paper's map (the target's pixels enter it), new program
 #   10: rspt_paper_map_s1, rspt_paper_map_s2
+# In rounds 8-10 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+# left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
+# $OUT/headline_2048.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
@@ -86,8 +89,17 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID" ;;
-  9) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER" ;;
-  10) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s1 $S1 $PAPER" ".old/head:rspt_paper_map_s2 $S2 $PAPER" ;;
+  8|9|10)
+     case $round in
+       8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
+       9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
+       10) runs=(".old/head:rspt_paper_map_s1 $S1 $PAPER" ".old/head:rspt_paper_map_s2 $S2 $PAPER") ;;
+     esac
+     MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
+     (( $(left) >= 100 )) || { echo "map_screen: no time left for the headline"; exit 0; }
+     echo "map_screen: the headline at 2048 envs in the $(left) s left"
+     ( cd .old/head && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache timeout -s INT $(( $(left) - 5 )) \
+         python -m rspt_jax.bench.bench --stages train --num-envs 2048 --depth-sizes 64 --steps 32 --no-floors \
+         --json "$OUT/headline_2048.json" 2>&1 | grep -v -i warp | tail -5 ) ;;
   *) echo "map_screen.sh: unknown round '$round' (1 to 10)"; exit 2 ;;
 esac

@@ -10,7 +10,10 @@
 # cut: it still saves and says at which update; resume it in a later call); a run's spec may start
 # with `DIR:` (e.g. `.old/048d717:NAME ...`) to train with the train.py of another source tree, as
 # in train_side.sh. $OUT gets NAME.{log,tgz} per run and jaxcache.tgz (for the next call: see
-# train_side.sh); a call returns at most 8 files, so at most 3 runs a call.
+# train_side.sh); a call returns at most 8 files, so at most 3 runs a call. MIN_RUN_S (default 60)
+# is the least time left in which a run is started: set it to a run's expected length (~205 s for
+# RSPT at 24 M steps from a warm cache on an H200) so that a run which would be cut is skipped
+# and the call's time goes to what follows it instead.
 # Run from the repository root after the wheel install.
 set -u
 budget=$1; shift
@@ -24,7 +27,7 @@ for spec in "$@"; do
   if [[ $first == *:* ]]; then dir=${first%%:*}; spec=${spec#*:}; fi
   name=${spec%% *}; flags=${spec#* }; [[ $flags == "$spec" ]] && flags=""
   left=$(( end - $(date +%s) - 15 ))  # 15 s for packing the run and the cache
-  if (( left < 60 )); then echo "train_queue: no time left for $name"; break; fi
+  if (( left < ${MIN_RUN_S:-60} )); then echo "train_queue: no time left for $name (${left} s left, MIN_RUN_S ${MIN_RUN_S:-60})"; break; fi
   echo "train_queue: $name under ${left} s ($(date -u +%T))"
   ( cd "$dir" && bash "$here/train_rows.sh" "$name" "$left" $flags > /dev/null; tail -2 "$OUT/$name.log" )
 done

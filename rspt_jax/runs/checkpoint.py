@@ -569,15 +569,19 @@ def seed_dirs(run_dir: str) -> list[str]:
 
 def source_of(folder: str, update: int) -> dict:
     """What a table records of the networks it evaluated: ``{"path": the policy export or checkpoint
-    folder, "update": the update it holds, "digest": the sha256 of its digest.json (which pins every
-    file it lists; None for one written before digests)}``."""
+    folder (relative to the working directory when inside it, so a table committed with a repository
+    names no machine's folders; else absolute), "update": the update it holds, "digest": the sha256
+    of its digest.json (which pins every file it lists; None for one written before digests)}``."""
     import hashlib
 
+    full = os.path.abspath(folder)
+    rel = os.path.relpath(full)
+    path = full if rel == ".." or rel.startswith(".." + os.sep) else rel
     digest = os.path.join(folder, DIGEST_FILE)
     if not os.path.isfile(digest):
-        return {"path": os.path.abspath(folder), "update": int(update), "digest": None}
+        return {"path": path, "update": int(update), "digest": None}
     with open(digest, "rb") as f:
-        return {"path": os.path.abspath(folder), "update": int(update), "digest": hashlib.sha256(f.read()).hexdigest()}
+        return {"path": path, "update": int(update), "digest": hashlib.sha256(f.read()).hexdigest()}
 
 
 def load_trained(path: str, source: dict | None = None) -> tuple[TrainConfig, dict, int]:

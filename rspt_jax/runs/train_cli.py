@@ -268,6 +268,61 @@ def _programs(cfg, shards: int):
     return _PROGRAMS[key]
 
 
+_COMPILED: dict = {}  # _PROGRAMS' keys -> the update compiled ahead (jax Compiled), reused by later runs
+
+
+class _UpdateAhead:
+    """A fresh run's update compiled in a background thread while ``init`` compiles and runs:
+    start-up then takes the longer of the two instead of their sum (XLA compiles
+    with the GIL released). The program is the one ``jit_on_devices`` gives on one device
+    (``jax.jit(update, donate_argnums=0)``, lowered at the abstract state ``init`` makes), so it
+    is the same compiled program and the same persistent-cache entry. :meth:`take` waits for it
+    (signals stay handled) and returns a step function that runs it; if it failed to compile, or
+    the runner does not match its argument types, the jitted ``fallback`` is used instead, which
+    compiles (and raises) as before. With ``compile_now`` False (a resume: no init compiles, so
+    nothing to overlap) only an update compiled earlier in this process for the same key is taken."""
+
+    def __init__(self, key, init, update, keys, compile_now: bool = True):
+        import threading
+
+        import jax
+
+        self._key, self._out = key, _COMPILED.get(key)
+        self._thread = None
+        if self._out is not None or not compile_now:
+            return
+
+        def work():
+            try:
+                self._out = jax.jit(update, donate_argnums=0).lower(jax.eval_shape(init, keys)).compile()
+            except Exception:  # noqa: BLE001 - the fallback compiles again where its errors are handled
+                self._out = None
+
+        self._thread = threading.Thread(target=work, name="compile-update", daemon=True)
+        self._thread.start()
+
+    def take(self, fallback):
+        while self._thread is not None and self._thread.is_alive():
+            self._thread.join(0.2)  # a short wait, so a second Ctrl-C is not held up by the compile
+        compiled = self._out
+        if compiled is None:
+            return fallback
+        while len(_COMPILED) >= 4:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        _COMPILED[self._key] = compiled
+        chosen = [compiled]
+
+        def step(runner):
+            if chosen[0] is compiled:
+                try:
+                    return compiled(runner)
+                except TypeError:  # argument types other than init's (checked before any buffer is donated)
+                    chosen[0] = fallback
+            return chosen[0](runner)
+
+        return step
+
+
 def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
     import jax
     from tqdm import tqdm
@@ -287,6 +342,10 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
             # one block of envs per device where the env batch is sharded (loop.make_train_parts)
             shards = learn_shards(cfg, len(devices))
             _, init, update = _programs(cfg, shards)
+            # compiled ahead for a fresh run only (a resume compiles no init: its restore is read into
+            # init's abstract state); a resume takes one compiled earlier in this process
+            ahead = _UpdateAhead((config_key(cfg), shards), init, update, seeds.init_keys(cfg),
+                                 compile_now=not resuming) if len(devices) == 1 else None
             try:
                 runner = initial_state(cfg, run_dir, resuming, init, run.init_from, run.teacher_from)
             except ckpt.CheckpointError as e:  # a resume may also start over; --init-from / --teacher-from not
@@ -328,6 +387,8 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
             if start == 0 and lead:
                 print(f"compiling the update ({cfg.num_envs} envs x {cfg.rollout_steps} steps); "
                       "this takes a while the first time", file=sys.stderr)
+            if ahead is not None:
+                step_fn = ahead.take(step_fn)
             t_prev = time.perf_counter()
             for i in range(start, end):
                 try:

@@ -566,6 +566,25 @@ def test_experiment_cells_record_the_update_and_digest_they_evaluated(base_run, 
     assert [s["source"] for s in cell["seeds"].values()] == [{"path": str(folder), "update": 2, "digest": digest}], cell
 
 
+def test_a_source_inside_the_working_directory_is_recorded_relative(tmp_path, monkeypatch):
+    """A table committed with a repository names no machine's folders: the evaluated folder is
+    recorded relative to the working directory when inside it, absolute when outside."""
+    import hashlib
+
+    from rspt_jax.runs.checkpoint import source_of
+
+    folder = tmp_path / "repo" / "runs" / "a" / "policy"
+    folder.mkdir(parents=True)
+    (folder / runfiles.DIGEST_FILE).write_text("{}")
+    (tmp_path / "elsewhere").mkdir()
+    digest = hashlib.sha256(b"{}").hexdigest()
+    monkeypatch.chdir(tmp_path / "repo")
+    assert source_of(str(folder), 3) == {"path": os.path.join("runs", "a", "policy"), "update": 3, "digest": digest}
+    assert source_of("runs/a/policy", 3)["path"] == os.path.join("runs", "a", "policy")
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    assert source_of(str(folder), 3)["path"] == str(folder)
+
+
 def _stand_in_evaluate(monkeypatch):
     """eval.py with its rollouts stood in for (these tests are about its files and lines)."""
     from rspt_jax.evaluate import eval_cli
