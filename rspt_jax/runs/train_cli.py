@@ -262,10 +262,15 @@ def _programs(cfg, shards: int):
     by ``config_codec.config_key`` (a config parsed from flags may hold lists); the last four are kept."""
     key = (config_key(cfg), shards)
     if key not in _PROGRAMS:
-        while len(_PROGRAMS) >= 4:
-            _PROGRAMS.pop(next(iter(_PROGRAMS)))
-        _PROGRAMS[key] = seeds.make_seeded_train(cfg, shards)
+        _keep(_PROGRAMS, key, seeds.make_seeded_train(cfg, shards))
     return _PROGRAMS[key]
+
+
+def _keep(cache: dict, key, value, most: int = 4) -> None:
+    """``cache[key] = value``, the oldest entries dropped so that at most ``most`` are kept."""
+    while len(cache) >= most:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
 
 
 _COMPILED: dict = {}  # _PROGRAMS' keys -> the update compiled ahead (jax Compiled), reused by later runs
@@ -307,9 +312,7 @@ class _UpdateAhead:
         compiled = self._out
         if compiled is None:
             return fallback
-        while len(_COMPILED) >= 4:
-            _COMPILED.pop(next(iter(_COMPILED)))
-        _COMPILED[self._key] = compiled
+        _keep(_COMPILED, self._key, compiled)
         chosen = [compiled]
 
         def step(runner):
