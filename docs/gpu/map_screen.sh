@@ -47,14 +47,22 @@
 #                                 (docs/maps/training_room/), so training may never need it
 #   9: rspt_mid_s2, rspt_paper_map_s0   the paper's map (the target's pixels enter it), new program
 #   10: rspt_paper_map_s1, rspt_paper_map_s2
-# In rounds 8-10 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+# Rounds 11-13 (8-10 gave three seeds of each variant within 0.52-0.64: RESULTS.md):
+#   11: rspt_dimp_s1, rspt_dimp_s2   the DiMP-like detector in training, seeds 1 and 2 (seed 0, 0.61,
+#                                    was the one variant whose map's harm went away)
+#   12: rspt_tgpose_s0, rspt_tgpose_s1   the paper's adversary: the target sees the grounded poses
+#                                    and no map (--target-net.no-use-map; also the speed issue's
+#                                    adversary lever: its env-steps/s against HEAD's in the logs)
+#   13: rspt_tgpose_s2, then the headline at 8192 envs, HEAD's code and 048d717's, one after the
+#       other in the time left ($OUT/headline_8192_{head,048d717}.json; carry .old/048d717 too)
+# In rounds 8-13 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
 # $OUT/headline_2048.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-10; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-13; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -67,6 +75,7 @@ PAPER="--perception.no-map-excludes-target"
 MDROP="--map-dropout 0.5"
 DENSE="--env.family scenes/families/curriculum/flexible_room_dense.toml"
 MID="--env.family scenes/families/curriculum/flexible_room_mid.toml"
+TGPOSE="--target-net.no-use-map"
 S1="${B%--seed 0} --seed 1"; S2="${B%--seed 0} --seed 2"
 echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader | head -1); $(date -u +%FT%TZ)"
 left() { echo $(( budget - ($(date +%s) - start) )); }
@@ -89,17 +98,30 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8|9|10)
+  8|9|10|11|12|13)
      case $round in
        8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
        9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
        10) runs=(".old/head:rspt_paper_map_s1 $S1 $PAPER" ".old/head:rspt_paper_map_s2 $S2 $PAPER") ;;
+       11) runs=(".old/head:rspt_dimp_s1 $S1 $D" ".old/head:rspt_dimp_s2 $S2 $D") ;;
+       12) runs=(".old/head:rspt_tgpose_s0 $B $TGPOSE" ".old/head:rspt_tgpose_s1 $S1 $TGPOSE") ;;
+       13) runs=(".old/head:rspt_tgpose_s2 $S2 $TGPOSE") ;;
      esac
      MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
+     if [[ $round == 13 ]]; then  # the speed issue's headline: HEAD's code, then 048d717's (its bench module then)
+       for t in head:rspt_jax.bench.bench 048d717:rspt_jax.evaluate.bench; do
+         (( $(left) >= 100 )) || { echo "map_screen: no time left for the ${t%%:*} headline"; break; }
+         echo "map_screen: the headline at 8192 envs, .old/${t%%:*}, in the $(left) s left"
+         ( cd ".old/${t%%:*}" && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache \
+             timeout -s INT $(( $(left) - 5 )) python -m "${t#*:}" --stages train --num-envs 8192 --depth-sizes 64 \
+             --steps 32 --no-floors --json "$OUT/headline_8192_${t%%:*}.json" 2>&1 | grep -v -i warp | tail -3 )
+       done
+       exit 0
+     fi
      (( $(left) >= 100 )) || { echo "map_screen: no time left for the headline"; exit 0; }
      echo "map_screen: the headline at 2048 envs in the $(left) s left"
      ( cd .old/head && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache timeout -s INT $(( $(left) - 5 )) \
          python -m rspt_jax.bench.bench --stages train --num-envs 2048 --depth-sizes 64 --steps 32 --no-floors \
          --json "$OUT/headline_2048.json" 2>&1 | grep -v -i warp | tail -5 ) ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 10)"; exit 2 ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 13)"; exit 2 ;;
 esac

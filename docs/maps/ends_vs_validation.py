@@ -30,6 +30,12 @@ RUNS = {
     "docs/maps/runs/rspt_mapdrop_s0": ("screen/rspt_mapdrop_s0/seen", "rspt_mapdrop_s0"),
     "docs/maps/runs/rspt_mapdrop_s1": ("screen/rspt_mapdrop_s1/seen", "rspt_mapdrop_s1"),
     "docs/maps/runs/rspt_mapdrop_s2": ("screen/rspt_mapdrop_s2/seen", "rspt_mapdrop_s2"),
+    "docs/maps/runs/rspt_mid_s0": ("screen/rspt_mid_s0/seen", "rspt_mid_s0"),
+    "docs/maps/runs/rspt_mid_s1": ("screen/rspt_mid_s1/seen", "rspt_mid_s1"),
+    "docs/maps/runs/rspt_mid_s2": ("screen/rspt_mid_s2/seen", "rspt_mid_s2"),
+    "docs/maps/runs/rspt_paper_map_s0": ("screen/rspt_paper_map_s0/seen", "rspt_paper_map_s0"),
+    "docs/maps/runs/rspt_paper_map_s1": ("screen/rspt_paper_map_s1/seen", "rspt_paper_map_s1"),
+    "docs/maps/runs/rspt_paper_map_s2": ("screen/rspt_paper_map_s2/seen", "rspt_paper_map_s2"),
 }
 COLS = ("episode/success", "step/reward_tracker", "tracker/entropy", "target/entropy", "predictor/ade")
 

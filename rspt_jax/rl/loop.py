@@ -356,6 +356,12 @@ def shard_runner(runner: RunnerState, mesh) -> RunnerState:
                           teacher=put_r(runner.teacher))
 
 
+def jit_one_device(fn):
+    """``jit(fn)`` with its runner argument donated: the program :func:`jit_on_devices` gives on one
+    device (also compiled ahead of time by train.py, ``train_cli._UpdateAhead``)."""
+    return jax.jit(fn, donate_argnums=0)
+
+
 def jit_on_devices(fn, runner: RunnerState, devices=None, shards: int | None = None):
     """``(runner, jit(fn))`` for the devices (default ``jax.devices()``, every host's; train.py's
     and the benchmark's update).
@@ -371,7 +377,7 @@ def jit_on_devices(fn, runner: RunnerState, devices=None, shards: int | None = N
         raise ValueError(f"the update learns in {shards} block(s) but is placed on {len(devices)} devices: "
                          f"build it with shards=learn_shards(cfg, {len(devices)})")
     if len(devices) == 1:
-        return runner, jax.jit(fn, donate_argnums=0)
+        return runner, jit_one_device(fn)
     runner = shard_runner(runner, make_mesh(devices))
     shardings = jax.tree_util.tree_map(lambda x: x.sharding, runner)
 

@@ -40,7 +40,7 @@ import time
 
 from rspt_jax import enable_compilation_cache
 from rspt_jax.rl.config import learn_shards
-from rspt_jax.rl.loop import jit_on_devices
+from rspt_jax.rl.loop import jit_on_devices, jit_one_device
 from rspt_jax.runs import checkpoint as ckpt
 from rspt_jax.runs import cli, guards, seeds
 from rspt_jax.runs.config_codec import config_key, save_config
@@ -280,7 +280,7 @@ class _UpdateAhead:
     """A fresh run's update compiled in a background thread while ``init`` compiles and runs:
     start-up then takes the longer of the two instead of their sum (XLA compiles
     with the GIL released). The program is the one ``jit_on_devices`` gives on one device
-    (``jax.jit(update, donate_argnums=0)``, lowered at the abstract state ``init`` makes), so it
+    (``loop.jit_one_device(update)``, lowered at the abstract state ``init`` makes), so it
     is the same compiled program and the same persistent-cache entry. :meth:`take` waits for it
     (signals stay handled) and returns a step function that runs it; if it failed to compile, or
     the runner does not match its argument types, the jitted ``fallback`` is used instead, which
@@ -299,7 +299,7 @@ class _UpdateAhead:
 
         def work():
             try:
-                self._out = jax.jit(update, donate_argnums=0).lower(jax.eval_shape(init, keys)).compile()
+                self._out = jit_one_device(update).lower(jax.eval_shape(init, keys)).compile()
             except Exception:  # noqa: BLE001 - the fallback compiles again where its errors are handled
                 self._out = None
 

@@ -8,6 +8,7 @@ import jax
 import numpy as np
 import pytest
 
+from rspt_jax.rl.loop import jit_on_devices, jit_one_device
 from rspt_jax.runs import seeds, train_cli
 from rspt_jax.runs.cli import small_config
 
@@ -29,8 +30,9 @@ def test_the_update_compiled_ahead_is_the_jitted_program_and_serves_the_run():
     ahead = train_cli._UpdateAhead(key, init, update, keys)
     assert ahead._thread is not None  # compiling in the background from here
     runner = jax.jit(init)(keys)
-    jitted = jax.jit(update, donate_argnums=0)
-    assert jitted.lower(runner).as_text() == jitted.lower(jax.eval_shape(init, keys)).as_text()
+    _, jitted = jit_on_devices(update, runner, jax.devices()[:1])  # train.py's update on one device
+    ahead_text = jit_one_device(update).lower(jax.eval_shape(init, keys)).as_text()  # what the thread compiles
+    assert jitted.lower(runner).as_text() == ahead_text
 
     def fallback(r):
         raise AssertionError("the jitted fallback ran: the compiled-ahead update did not serve")

@@ -1,0 +1,123 @@
+"""The map issue's variants as recipes: each variant's seeds together, on the validation families.
+
+A variant is a training recipe; its seeds are draws of it. Per variant: each seed's mean SR, the
+mean over seeds with a 95 % bootstrap interval that resamples both the seeds and the episodes
+(`experiments.bootstrap_stats`, as the paper tables' intervals), and the difference to HEAD's
+recipe and to VT+Rule. Every row met the same 200 episodes (docs/validation/README.md), so the
+episode picks are shared by all rows of a draw; each row's seeds are drawn on their own
+(`experiments.seed_draws`, keyed by the row's name). With three seeds the interval is conditional
+on few draws of a spread that is large (map dropout's seeds span 0.40): read it as "these seeds".
+
+The map's effect (seen − zeros) is paired seed by seed: each seed's map-zero evaluation against its
+own map-seen one, for the variants whose every seed was evaluated both ways.
+
+    python docs/validation/variants.py        # -> docs/validation/variants.{json,md}
+"""
+
+import json
+import os
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
+
+from rspt_jax.evaluate import experiments as X  # noqa: E402
+from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
+
+SEEN = "eval_cluttered_v2_episodes.csv"
+ZERO = "eval_cluttered_v2_ablate_map-zero_episodes.csv"
+
+
+def screen(name: str, seeds=(0, 1, 2)) -> list[tuple[str, str, str | None, str | None]]:
+    """(seen folder, seen row, zeros folder, zeros row) per seed of a `screen/` variant."""
+    return [(f"screen/{name}_s{s}/seen", f"{name}_s{s}", f"screen/{name}_s{s}/blank", f"{name}_s{s} (ablate map:zero)")
+            for s in seeds]
+
+
+#: variant -> its seeds: (map-seen folder, row, map-zeros folder or None, row or None)
+VARIANTS = {
+    "HEAD (default config)": [("seen", "rspt/seed0", "blank", "rspt/seed0 (ablate map:zero)"),
+                              ("seen_head_seeds", "rspt/seed1", "blank_head_seeds", "rspt/seed1 (ablate map:zero)"),
+                              ("seen_head_seeds", "rspt/seed2", "blank_head_seeds", "rspt/seed2 (ablate map:zero)")],
+    "map dropout 0.5": screen("rspt_mapdrop"),
+    "flexible_room_mid": screen("rspt_mid"),
+    "the paper's map (target in it)": screen("rspt_paper_map"),
+    "drop rule (1 seed)": [("seen", "rspt_drop_s0", "blank", "rspt_drop_s0 (ablate map:zero)")],
+    "DiMP-like detector (1 seed)": [("seen", "rspt_dimp_s0", "blank", "rspt_dimp_s0 (ablate map:zero)")],
+    "older policy (1 run)": [("seen", "gpu_rspt", "blank_older", "gpu_rspt (ablate map:zero)")],
+    "VT+Rule": [("vt_rule", "VT+Rule", None, None)],
+}
+BASES = ("HEAD (default config)", "VT+Rule")
+
+
+def success(folder: str, row: str, file: str) -> dict[str, np.ndarray]:
+    """family -> (episodes,) success of one row."""
+    eps = read_episodes([os.path.join(HERE, folder, file)])
+    if row not in eps:
+        raise SystemExit(f"{folder}/{file}: no row {row!r} (rows: {', '.join(sorted(eps))})")
+    return {f: x[:, 2] for f, x in eps[row].items()}
+
+
+def stack(per_seed: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """family -> (seeds, episodes)."""
+    fams = list(per_seed[0])
+    return {f: np.stack([s[f] for s in per_seed]) for f in fams}
+
+
+def mean_sr(x: dict[str, np.ndarray]) -> float:
+    """The tables' Mean: the mean over families of the mean over seeds and episodes."""
+    return float(np.mean([v.mean() for v in x.values()]))
+
+
+def main() -> None:
+    seen = {v: stack([success(a, b, SEEN) for a, b, _, _ in seeds]) for v, seeds in VARIANTS.items()}
+    fams = list(seen["VT+Rule"])
+    for v, x in seen.items():
+        if list(x) != fams or any(x[f].shape[1] != seen["VT+Rule"][f].shape[1] for f in fams):
+            raise SystemExit(f"{v}: other families or episode counts than VT+Rule's")
+    picks = X.episode_draws({f: seen["VT+Rule"][f].shape[1] for f in fams})
+    boot = {v: X.bootstrap_stats(x, picks, X.seed_draws(x[fams[0]].shape[0], v))["mean"] for v, x in seen.items()}
+    rows = {}
+    for v, seeds in VARIANTS.items():
+        x = seen[v]
+        per_seed = [float(np.mean([x[f][s].mean() for f in fams])) for s in range(len(seeds))]
+        row = {"seeds": [b for _, b, _, _ in seeds], "per_seed": per_seed, "mean": mean_sr(x),
+               "interval": X.interval(boot[v])}
+        for base in BASES:
+            if base != v:
+                d = boot[v] - boot[base]
+                row[f"minus {base}"] = {"value": row["mean"] - mean_sr(seen[base]), "interval": X.interval(d)}
+        if all(z is not None for _, _, z, _ in seeds):
+            zero = stack([success(z, r, ZERO) for _, _, z, r in seeds])
+            diff = {f: x[f] - zero[f] for f in fams}  # seed by seed, episode by episode
+            dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), v + " (map)"))["mean"]
+            row["zeros"] = mean_sr(zero)
+            row["seen minus zeros"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
+        rows[v] = row
+    out = {"families": fams, "episodes": {f: int(seen["VT+Rule"][f].shape[1]) for f in fams},
+           "draws": X.BOOT_DRAWS, "level": 0.95, "rows": rows}
+    with open(os.path.join(HERE, "variants.json"), "w") as f:
+        json.dump(out, f, indent=1)
+
+    def cell(d, fmt="+.2f"):
+        lo, hi = d["interval"]
+        return f"{d['value']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
+
+    lines = ["`python docs/validation/variants.py` (95 % bootstrap over seeds and episodes; "
+             "seen − zeros paired seed by seed)", "",
+             "| variant | seeds' SR | Mean SR | − HEAD | − VT+Rule | map zeros | seen − zeros |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for v, r in rows.items():
+        mean = cell({"value": r["mean"], "interval": r["interval"]}, ".2f")
+        lines.append(f"| {v} | {', '.join(f'{s:.2f}' for s in r['per_seed'])} | {mean} | "
+                     + " | ".join(cell(r[f"minus {b}"]) if f"minus {b}" in r else "–" for b in BASES) + " | "
+                     + (f"{r['zeros']:.2f} | {cell(r['seen minus zeros'])}" if "zeros" in r else "– | –") + " |")
+    with open(os.path.join(HERE, "variants.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
