@@ -55,14 +55,19 @@
 #                                    adversary lever: its env-steps/s against HEAD's in the logs)
 #   13: rspt_tgpose_s2, then the headline at 8192 envs, HEAD's code and 048d717's, one after the
 #       other in the time left ($OUT/headline_8192_{head,048d717}.json; carry .old/048d717 too)
-# In rounds 8-13 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+# Round 14 (in their own training game no tracker needs its map to keep the adversary, only for a
+# little reward a step: docs/maps/train_replay_map.json): a training game where keeping the target
+# needs the map, the scripted target that hides behind obstacles (cluttered_v2's target settings,
+# not its families, detector or scenes) in flexible_room_mid, instead of the adversary:
+#   14: rspt_hide_mid_s0, rspt_hide_mid_s1
+# In rounds 8-14 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
 # $OUT/headline_2048.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-13; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-14; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -76,6 +81,10 @@ MDROP="--map-dropout 0.5"
 DENSE="--env.family scenes/families/curriculum/flexible_room_dense.toml"
 MID="--env.family scenes/families/curriculum/flexible_room_mid.toml"
 TGPOSE="--target-net.no-use-map"
+# cluttered_v2's scripted hiding target as training's target (its settings from the protocol, one source)
+HIDE=$(python3 -c "from rspt_jax.evaluate.protocols import PROTOCOLS as P; p = P['cluttered_v2']; \
+print('--no-adversarial --env.target-mode navigate --env.nav-goal', p.nav_goal, '--env.nav-speed', *p.nav_speed, \
+'--env.nav-hide-prob', p.nav_hide_prob, '--env.nav-hide-offset', *p.nav_hide_offset)") || exit
 S1="${B%--seed 0} --seed 1"; S2="${B%--seed 0} --seed 2"
 echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader | head -1); $(date -u +%FT%TZ)"
 left() { echo $(( budget - ($(date +%s) - start) )); }
@@ -98,7 +107,7 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8|9|10|11|12|13)
+  8|9|10|11|12|13|14)
      case $round in
        8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
        9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
@@ -106,6 +115,7 @@ case $round in
        11) runs=(".old/head:rspt_dimp_s1 $S1 $D" ".old/head:rspt_dimp_s2 $S2 $D") ;;
        12) runs=(".old/head:rspt_tgpose_s0 $B $TGPOSE" ".old/head:rspt_tgpose_s1 $S1 $TGPOSE") ;;
        13) runs=(".old/head:rspt_tgpose_s2 $S2 $TGPOSE") ;;
+       14) runs=(".old/head:rspt_hide_mid_s0 $B $MID $HIDE" ".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE") ;;
      esac
      MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
      if [[ $round == 13 ]]; then  # the speed issue's headline: HEAD's code, then 048d717's (its bench module then)
@@ -123,5 +133,5 @@ case $round in
      ( cd .old/head && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache timeout -s INT $(( $(left) - 5 )) \
          python -m rspt_jax.bench.bench --stages train --num-envs 2048 --depth-sizes 64 --steps 32 --no-floors \
          --json "$OUT/headline_2048.json" 2>&1 | grep -v -i warp | tail -5 ) ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 13)"; exit 2 ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 14)"; exit 2 ;;
 esac
