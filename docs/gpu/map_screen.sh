@@ -62,7 +62,7 @@
 #   14: rspt_hide_mid_s0, rspt_hide_mid_s1
 # In rounds 8-14 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
-# $OUT/headline_2048.json) when at least 100 s remain.
+# $OUT/headline_2048_head.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
@@ -118,20 +118,17 @@ case $round in
        14) runs=(".old/head:rspt_hide_mid_s0 $B $MID $HIDE" ".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE") ;;
      esac
      MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
-     if [[ $round == 13 ]]; then  # the speed issue's headline: HEAD's code, then 048d717's (its bench module then)
-       for t in head:rspt_jax.bench.bench 048d717:rspt_jax.evaluate.bench; do
-         (( $(left) >= 100 )) || { echo "map_screen: no time left for the ${t%%:*} headline"; break; }
-         echo "map_screen: the headline at 8192 envs, .old/${t%%:*}, in the $(left) s left"
-         ( cd ".old/${t%%:*}" && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache \
-             timeout -s INT $(( $(left) - 5 )) python -m "${t#*:}" --stages train --num-envs 8192 --depth-sizes 64 \
-             --steps 32 --no-floors --json "$OUT/headline_8192_${t%%:*}.json" 2>&1 | grep -v -i warp | tail -3 )
-       done
-       exit 0
-     fi
-     (( $(left) >= 100 )) || { echo "map_screen: no time left for the headline"; exit 0; }
-     echo "map_screen: the headline at 2048 envs in the $(left) s left"
-     ( cd .old/head && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache timeout -s INT $(( $(left) - 5 )) \
-         python -m rspt_jax.bench.bench --stages train --num-envs 2048 --depth-sizes 64 --steps 32 --no-floors \
-         --json "$OUT/headline_2048.json" 2>&1 | grep -v -i warp | tail -5 ) ;;
+     # then the speed issue's headline in the time left, TREE:BENCH_MODULE:ENVS each (048d717's bench
+     # module was rspt_jax.evaluate.bench); round 13 times HEAD's code against 048d717's at 8192 envs
+     heads=(head:rspt_jax.bench.bench:2048)
+     [[ $round == 13 ]] && heads=(head:rspt_jax.bench.bench:8192 048d717:rspt_jax.evaluate.bench:8192)
+     for h in "${heads[@]}"; do
+       IFS=: read -r tree module envs <<< "$h"
+       (( $(left) >= 100 )) || { echo "map_screen: no time left for the headline of .old/$tree"; break; }
+       echo "map_screen: the headline at $envs envs, .old/$tree, in the $(left) s left"
+       ( cd ".old/$tree" && PYTHONPATH=$PWD:$PYTHONPATH JAX_COMPILATION_CACHE_DIR=$OLDPWD/.jaxcache \
+           timeout -s INT $(( $(left) - 5 )) python -m "$module" --stages train --num-envs "$envs" --depth-sizes 64 \
+           --steps 32 --no-floors --json "$OUT/headline_${envs}_$tree.json" 2>&1 | grep -v -i warp | tail -3 )
+     done ;;
   *) echo "map_screen.sh: unknown round '$round' (1 to 14)"; exit 2 ;;
 esac

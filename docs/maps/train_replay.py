@@ -29,6 +29,11 @@ from rspt_jax.runs import policy_export as pe
 from rspt_jax.runs.train_cli import networks_from
 
 
+def map_mode(map_blank: bool) -> str:
+    """A row's ``map`` field: what the tracker acted on."""
+    return "no information" if map_blank else "seen"
+
+
 def replay(run: str, envs: int, rollouts: int, seed: int, target_from: str | None = None,
            map_blank: bool = False) -> dict:
     cfg, _, meta = pe.load_policy(run)
@@ -48,7 +53,7 @@ def replay(run: str, envs: int, rollouts: int, seed: int, target_from: str | Non
         found += np.asarray(rec.found).sum()
         reward += np.asarray(rec.reward[..., 0]).sum()
         steps += d.size
-    return {"run": run, "target_from": target_from or run, "map": "no information" if map_blank else "seen",
+    return {"run": run, "target_from": target_from or run, "map": map_mode(map_blank),
             "caster": cfg.env.camera.caster, "backend": jax.default_backend(), "envs": envs,
             "steps_per_env": rollouts * cfg.rollout_steps, "episodes": int(done),
             "success": round(float(success / max(done, 1)), 3), "found": round(float(found / steps), 3),
@@ -69,10 +74,9 @@ def main() -> None:
     rows = []
     if os.path.exists(args.out):
         with open(args.out) as f:
-            mode = "no information" if args.map_blank else "seen"
+            redone = {(x, args.target_from or x, map_mode(args.map_blank)) for x in args.runs}
             rows = [r for r in json.load(f)["rows"]
-                    if (r["run"], r.get("target_from", r["run"]), r.get("map", "seen"))
-                    not in {(x, args.target_from or x, mode) for x in args.runs}]
+                    if (r["run"], r.get("target_from", r["run"]), r.get("map", map_mode(False))) not in redone]
     for run in args.runs:
         rows.append(replay(run, args.envs, args.rollouts, args.seed, args.target_from, args.map_blank))
         print(rows[-1], flush=True)

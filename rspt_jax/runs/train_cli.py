@@ -255,7 +255,8 @@ _PROGRAMS: dict = {}  # (the config as JSON, shards) -> seeds.make_seeded_train'
 
 
 def _programs(cfg, shards: int):
-    """``seeds.make_seeded_train(cfg, shards)``, built once per config in a process: a later run of
+    """``(key, seeds.make_seeded_train(cfg, shards))``, built once per config in a process (``key``
+    also keys the update compiled ahead, :class:`_UpdateAhead`): a later run of
     the same config in the same process (a resume after an interrupt, another run of a notebook or
     a driver, the tests) hands JAX the same ``init`` and ``update`` functions, whose traced, lowered
     and compiled programs JAX keeps in memory, instead of tracing them again (seconds each). Keyed
@@ -263,7 +264,7 @@ def _programs(cfg, shards: int):
     key = (config_key(cfg), shards)
     if key not in _PROGRAMS:
         _keep(_PROGRAMS, key, seeds.make_seeded_train(cfg, shards))
-    return _PROGRAMS[key]
+    return key, _PROGRAMS[key]
 
 
 def _keep(cache: dict, key, value, most: int = 4) -> None:
@@ -344,10 +345,10 @@ def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
         try:
             # one block of envs per device where the env batch is sharded (loop.make_train_parts)
             shards = learn_shards(cfg, len(devices))
-            _, init, update = _programs(cfg, shards)
+            key, (_, init, update) = _programs(cfg, shards)
             # compiled ahead for a fresh run only (a resume compiles no init: its restore is read into
             # init's abstract state); a resume takes one compiled earlier in this process
-            ahead = _UpdateAhead((config_key(cfg), shards), init, update, seeds.init_keys(cfg),
+            ahead = _UpdateAhead(key, init, update, seeds.init_keys(cfg),
                                  compile_now=not resuming) if len(devices) == 1 else None
             try:
                 runner = initial_state(cfg, run_dir, resuming, init, run.init_from, run.teacher_from)

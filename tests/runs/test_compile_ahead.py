@@ -110,7 +110,7 @@ def test_train_starts_the_compile_before_the_initial_state_and_steps_with_it(tmp
         events.append("initial state")
         return types.SimpleNamespace(update=np.zeros(()), env_steps=np.zeros(()))
 
-    monkeypatch.setattr(train_cli, "_programs", lambda cfg, shards: (None, None, None))
+    monkeypatch.setattr(train_cli, "_programs", lambda cfg, shards: (("stub", shards), (None, None, None)))
     monkeypatch.setattr(train_cli, "initial_state", initial_state)
     monkeypatch.setattr(train_cli, "jit_on_devices", lambda update, runner, *a, **k: (runner, None))
     monkeypatch.setattr(train_cli, "_UpdateAhead", Ahead)

@@ -63,7 +63,7 @@ def _nothing_built(monkeypatch, mod, during_init):
         during_init()
         return types.SimpleNamespace(update=np.zeros(()), env_steps=np.zeros(()))
 
-    monkeypatch.setattr(mod, "_programs", lambda cfg, shards: (None, None, None))
+    monkeypatch.setattr(mod, "_programs", lambda cfg, shards: (("stub", shards), (None, None, None)))
     monkeypatch.setattr(mod, "initial_state", initial_state)
     monkeypatch.setattr(mod, "jit_on_devices", lambda update, runner, *a, **k: (runner, None))
 
