@@ -12,31 +12,18 @@ p-value (two-sided, 20,000 shuffles of the SRs, seed 0).
 import csv
 import json
 import os
+import sys
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 V = os.path.join(ROOT, "docs", "validation")
-#: run folder -> (episodes file, its row name)
-RUNS = {
-    "docs/results/runs/rspt/seed0": ("seen", "rspt/seed0"),
-    "docs/results/runs/rspt/seed1": ("seen_head_seeds", "rspt/seed1"),
-    "docs/results/runs/rspt/seed2": ("seen_head_seeds", "rspt/seed2"),
-    "docs/maps/runs/rspt_drop_s0": ("seen", "rspt_drop_s0"),
-    "docs/maps/runs/rspt_dimp_s0": ("seen", "rspt_dimp_s0"),
-    "docs/maps/runs/rspt_dimp_drop_s0_partial": ("seen", "rspt_dimp_drop_s0_partial"),
-    "docs/runs/gpu_rspt": ("seen", "gpu_rspt"),
-    "docs/maps/runs/rspt_mapdrop_s0": ("screen/rspt_mapdrop_s0/seen", "rspt_mapdrop_s0"),
-    "docs/maps/runs/rspt_mapdrop_s1": ("screen/rspt_mapdrop_s1/seen", "rspt_mapdrop_s1"),
-    "docs/maps/runs/rspt_mapdrop_s2": ("screen/rspt_mapdrop_s2/seen", "rspt_mapdrop_s2"),
-    "docs/maps/runs/rspt_mid_s0": ("screen/rspt_mid_s0/seen", "rspt_mid_s0"),
-    "docs/maps/runs/rspt_mid_s1": ("screen/rspt_mid_s1/seen", "rspt_mid_s1"),
-    "docs/maps/runs/rspt_mid_s2": ("screen/rspt_mid_s2/seen", "rspt_mid_s2"),
-    "docs/maps/runs/rspt_paper_map_s0": ("screen/rspt_paper_map_s0/seen", "rspt_paper_map_s0"),
-    "docs/maps/runs/rspt_paper_map_s1": ("screen/rspt_paper_map_s1/seen", "rspt_paper_map_s1"),
-    "docs/maps/runs/rspt_paper_map_s2": ("screen/rspt_paper_map_s2/seen", "rspt_paper_map_s2"),
-}
+sys.path.insert(0, V)
+from runs import EVALUATED  # noqa: E402
+
+#: run folder -> (episodes folder, its row name): every trained run the validation screen evaluated
+RUNS = {e.run: (e.seen, e.row) for e in EVALUATED if e.run is not None}
 COLS = ("episode/success", "step/reward_tracker", "tracker/entropy", "target/entropy", "predictor/ade")
 
 

@@ -26,30 +26,16 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 from rspt_jax.evaluate import experiments as X  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
+sys.path.insert(0, HERE)
+from runs import EVALUATED, HEAD, RULE, VARIANTS as RECIPES  # noqa: E402
+
 SEEN = "eval_cluttered_v2_episodes.csv"
 ZERO = "eval_cluttered_v2_ablate_map-zero_episodes.csv"
 
 
-def screen(name: str, seeds=(0, 1, 2)) -> list[tuple[str, str, str | None, str | None]]:
-    """(seen folder, seen row, zeros folder, zeros row) per seed of a `screen/` variant."""
-    return [(f"screen/{name}_s{s}/seen", f"{name}_s{s}", f"screen/{name}_s{s}/blank", f"{name}_s{s} (ablate map:zero)")
-            for s in seeds]
-
-
 #: variant -> its seeds: (map-seen folder, row, map-zeros folder or None, row or None)
-VARIANTS = {
-    "HEAD (default config)": [("seen", "rspt/seed0", "blank", "rspt/seed0 (ablate map:zero)"),
-                              ("seen_head_seeds", "rspt/seed1", "blank_head_seeds", "rspt/seed1 (ablate map:zero)"),
-                              ("seen_head_seeds", "rspt/seed2", "blank_head_seeds", "rspt/seed2 (ablate map:zero)")],
-    "map dropout 0.5": screen("rspt_mapdrop"),
-    "flexible_room_mid": screen("rspt_mid"),
-    "the paper's map (target in it)": screen("rspt_paper_map"),
-    "drop rule (1 seed)": [("seen", "rspt_drop_s0", "blank", "rspt_drop_s0 (ablate map:zero)")],
-    "DiMP-like detector (1 seed)": [("seen", "rspt_dimp_s0", "blank", "rspt_dimp_s0 (ablate map:zero)")],
-    "older policy (1 run)": [("seen", "gpu_rspt", "blank_older", "gpu_rspt (ablate map:zero)")],
-    "VT+Rule": [("vt_rule", "VT+Rule", None, None)],
-}
-BASES = ("HEAD (default config)", "VT+Rule")
+VARIANTS = {v: [(e.seen, e.row, e.zeros, e.zeros_row) for e in EVALUATED if e.variant == v] for v in RECIPES}
+BASES = (HEAD, RULE)
 
 
 def success(folder: str, row: str, file: str) -> dict[str, np.ndarray]:
@@ -73,11 +59,11 @@ def mean_sr(x: dict[str, np.ndarray]) -> float:
 
 def main() -> None:
     seen = {v: stack([success(a, b, SEEN) for a, b, _, _ in seeds]) for v, seeds in VARIANTS.items()}
-    fams = list(seen["VT+Rule"])
+    fams = list(seen[RULE])
     for v, x in seen.items():
-        if list(x) != fams or any(x[f].shape[1] != seen["VT+Rule"][f].shape[1] for f in fams):
+        if list(x) != fams or any(x[f].shape[1] != seen[RULE][f].shape[1] for f in fams):
             raise SystemExit(f"{v}: other families or episode counts than VT+Rule's")
-    picks = X.episode_draws({f: seen["VT+Rule"][f].shape[1] for f in fams})
+    picks = X.episode_draws({f: seen[RULE][f].shape[1] for f in fams})
     boot = {v: X.bootstrap_stats(x, picks, X.seed_draws(x[fams[0]].shape[0], v))["mean"] for v, x in seen.items()}
     rows = {}
     for v, seeds in VARIANTS.items():
@@ -96,7 +82,7 @@ def main() -> None:
             row["zeros"] = mean_sr(zero)
             row["seen minus zeros"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
         rows[v] = row
-    out = {"families": fams, "episodes": {f: int(seen["VT+Rule"][f].shape[1]) for f in fams},
+    out = {"families": fams, "episodes": {f: int(seen[RULE][f].shape[1]) for f in fams},
            "draws": X.BOOT_DRAWS, "level": 0.95, "rows": rows}
     with open(os.path.join(HERE, "variants.json"), "w") as f:
         json.dump(out, f, indent=1)
