@@ -314,17 +314,24 @@ class _UpdateAhead:
         if compiled is None:
             return fallback
         _keep(_COMPILED, self._key, compiled)
-        chosen = [compiled]
+        return _AheadStep(compiled, fallback)
 
-        def step(runner):
-            if chosen[0] is compiled:
-                try:
-                    return compiled(runner)
-                except TypeError:  # argument types other than init's (checked before any buffer is donated)
-                    chosen[0] = fallback
-            return chosen[0](runner)
 
-        return step
+class _AheadStep:
+    """The update step :meth:`_UpdateAhead.take` returns: the compiled-ahead program, until a
+    call's argument types differ from ``init``'s (a TypeError, raised before any buffer is
+    donated); from then on the jitted ``fallback``."""
+
+    def __init__(self, compiled, fallback):
+        self._compiled, self._fallback, self._use_compiled = compiled, fallback, True
+
+    def __call__(self, runner):
+        if self._use_compiled:
+            try:
+                return self._compiled(runner)
+            except TypeError:
+                self._use_compiled = False
+        return self._fallback(runner)
 
 
 def train(cfg, run, run_dir: str, prog: str = "train.py") -> int:
