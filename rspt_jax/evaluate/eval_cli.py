@@ -80,8 +80,9 @@ class EvalArgs:
       overrides: KEY=VALUE changes of every evaluated config (a dotted TrainConfig field), applied
         after the protocol, for diagnostics: perception.gridmap.exclusion=drop (another map rule),
         perception.localize.detector.noise_enabled=false
-        perception.localize.detector.min_visible_fraction=0 (a perfect detector under cluttered_v2).
-        Rows and files are named by them.
+        perception.localize.detector.min_visible_fraction=0 (a perfect detector under cluttered_v2),
+        env.nav_goal=hide env.nav_speed=0.8,1.5 (a tuple as comma-separated values). Rows and
+        files are named by them.
       render: GIFs of N episodes per family + SR plot.
       camera: baselines only: square camera size in pixels (default 64).
       out: output folder (default: RUN_DIR/eval, or runs/eval for baselines).

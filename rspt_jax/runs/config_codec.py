@@ -24,9 +24,15 @@ from rspt_jax.runs.runfiles import CONFIG_FILE, CheckpointError, atomic_write
 
 def parse_value(text: str, current: Any) -> Any:
     """``text`` as a value of the type of ``current`` (bool, int, float, str; None: a number if
-    it reads as one, ``none`` for None, else the string)."""
+    it reads as one, ``none`` for None, else the string; a tuple: comma-separated values, as many
+    as it holds, each of its element's type, e.g. ``env.nav_speed=0.8,1.5``)."""
     if text.lower() == "none":
         return None
+    if isinstance(current, tuple):
+        parts = [p.strip() for p in text.split(",")]
+        if len(parts) != len(current):
+            raise ValueError(f"expected {len(current)} comma-separated values, got {text!r}")
+        return tuple(parse_value(p, c) for p, c in zip(parts, current))
     if isinstance(current, bool):
         if text.lower() not in ("true", "false", "1", "0"):
             raise ValueError(f"expected true or false, got {text!r}")

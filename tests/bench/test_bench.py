@@ -273,7 +273,11 @@ def test_set_overrides_reach_the_train_config_and_reject_nonsense():
     assert cfg.tracker_net.conv.impl == cfg.target_net.conv.impl == cfg.predictor.conv.impl == "im2col"
     assert (cfg.env.num_box_slots, cfg.tracker_ppo.learning_rate) == (24, 1e-3)
     assert TrainConfig().conv.impl == "lax"  # the default is untouched
+    tup = apply_overrides(TrainConfig(), ["env.nav_speed=0.8, 1.5", "env.nav_hide_offset=1,2"])
+    assert tup.env.nav_speed == (0.8, 1.5) and tup.env.nav_hide_offset == (1.0, 2.0)
+    assert all(isinstance(v, float) for v in tup.env.nav_hide_offset)
     for bad, msg in ((["nope=1"], "no field 'nope'"), (["env.substeps=x"], "expected a number"),
-                     (["env"], "KEY=VALUE"), (["adversarial=maybe"], "true or false")):
+                     (["env"], "KEY=VALUE"), (["adversarial=maybe"], "true or false"),
+                     (["env.nav_speed=1"], "2 comma-separated values"), (["env.nav_speed=1,x"], "expected a number")):
         with pytest.raises(ValueError, match=msg):
             apply_overrides(TrainConfig(), bad)
