@@ -2,10 +2,14 @@
 
     python docs/maps/influence.py run --checkpoint docs/runs/gpu_rspt --name older
     python docs/maps/influence.py run --checkpoint docs/results/runs/rspt/seed0 --name head_s0
+    python docs/maps/influence.py run --checkpoint docs/runs/gpu_rspt --name older_hide --protocol open_v1 \
+        --detectors perfect --families flexible_room scenes/families/curriculum/flexible_room_mid.toml \
+        --set env.nav_goal=hide env.nav_speed=0.8,1.5 env.nav_hide_prob=0.9 env.nav_hide_offset=0.2,1.0
     python docs/maps/influence.py report            # raw/*.npz -> influence.json / influence.md (rows merged)
 
 ``run`` replays, per family, what ``eval.py --checkpoint RUN --protocol cluttered_v2 [--ablate map]``
-evaluates (the same seeds and the same jitted sensing step: family F from ``PRNGKey(seed + i_F)``)
+evaluates (the same seeds and the same jitted sensing step: family F from ``PRNGKey(seed + i_F)``;
+``--set`` adds eval.py's overrides)
 twice: with the map seen and with it blanked (``--ablate map``, zeros). At every step of both it
 also asks the tracker, on the same observation, what it would do with the *other* map input (the
 counterfactual action: the policy is memoryless, so this is exactly its decision in that state),
@@ -134,7 +138,7 @@ def run(args):
     for det in args.detectors:
         for fam in args.families:
             path = protocols.family_path(args.protocol, fam)
-            spec = E.EvalSpec(protocol=args.protocol, overrides=DETECTORS[det])
+            spec = E.EvalSpec(protocol=args.protocol, overrides=DETECTORS[det] + tuple(args.set))
             cfg = E.eval_config(method.cfg, path, spec)
             sys_ = loop.build_system(cfg)
             reset = jax.jit(jax.vmap(sys_.env.reset))
@@ -286,6 +290,8 @@ def main():
     r.add_argument("--protocol", default="cluttered_v2")
     r.add_argument("--episodes", type=int, default=50)
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="eval.py's --set, after the detector's (e.g. cluttered_v2's hiding target under open_v1)")
     sub.add_parser("report")
     args = ap.parse_args()
     run(args) if args.cmd == "run" else report(args)
