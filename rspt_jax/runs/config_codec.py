@@ -25,11 +25,14 @@ from rspt_jax.runs.runfiles import CONFIG_FILE, CheckpointError, atomic_write
 def parse_value(text: str, current: Any) -> Any:
     """``text`` as a value of the type of ``current`` (bool, int, float, str; None: a number if
     it reads as one, ``none`` for None, else the string; a tuple: comma-separated values, as many
-    as it holds, each of its element's type, e.g. ``env.nav_speed=0.8,1.5``)."""
+    as it holds, each of its element's type, e.g. ``env.nav_speed=0.8,1.5``; an empty tuple: any
+    number of them)."""
     if text.lower() == "none":
         return None
     if isinstance(current, tuple):
-        parts = [p.strip() for p in text.split(",")]
+        parts = [p.strip() for p in text.split(",")] if text.strip() else []
+        if not current:  # an empty default: any number of values, each a number if it reads as one
+            return tuple(parse_value(p, None) for p in parts)
         if len(parts) != len(current):
             raise ValueError(f"expected {len(current)} comma-separated values, got {text!r}")
         return tuple(parse_value(p, c) for p, c in zip(parts, current))

@@ -276,6 +276,8 @@ def test_set_overrides_reach_the_train_config_and_reject_nonsense():
     tup = apply_overrides(TrainConfig(), ["env.nav_speed=0.8, 1.5", "env.nav_hide_offset=1,2"])
     assert tup.env.nav_speed == (0.8, 1.5) and tup.env.nav_hide_offset == (1.0, 2.0)
     assert all(isinstance(v, float) for v in tup.env.nav_hide_offset)
+    from rspt_jax.runs.config_codec import parse_value
+    assert parse_value("1, 2.5", ()) == (1, 2.5) and parse_value("", ()) == ()  # an empty default: any length
     for bad, msg in ((["nope=1"], "no field 'nope'"), (["env.substeps=x"], "expected a number"),
                      (["env"], "KEY=VALUE"), (["adversarial=maybe"], "true or false"),
                      (["env.nav_speed=1"], "2 comma-separated values"), (["env.nav_speed=1,x"], "expected a number")):
