@@ -19,8 +19,11 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(HERE))
 V = os.path.join(ROOT, "docs", "validation")
+sys.path.insert(0, ROOT)
 sys.path.insert(0, V)
 from runs import EVALUATED  # noqa: E402
+
+from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 #: run folder -> (episodes folder, its row name): every trained run the validation screen evaluated
 RUNS = {e.run: (e.seen, e.row) for e in EVALUATED if e.run is not None}
@@ -28,8 +31,8 @@ COLS = ("episode/success", "step/reward_tracker", "tracker/entropy", "target/ent
 
 
 def validation_sr(folder: str, row: str) -> float:
-    with open(os.path.join(V, folder, "eval_cluttered_v2_episodes.csv")) as f:
-        s = [float(r["success"]) for r in csv.DictReader(f) if r["method"] == row]
+    eps = read_episodes([os.path.join(V, folder, "eval_cluttered_v2_episodes.csv")]).get(row, {})
+    s = np.concatenate([x[:, 2] for x in eps.values()]) if eps else np.zeros(0)
     if len(s) != 200:
         raise SystemExit(f"{folder}: {len(s)} episodes of {row}, expected 200")
     return float(np.mean(s))

@@ -33,8 +33,8 @@ SEEN = "eval_cluttered_v2_episodes.csv"
 ZERO = "eval_cluttered_v2_ablate_map-zero_episodes.csv"
 
 
-#: variant -> its seeds: (map-seen folder, row, map-zeros folder or None, row or None)
-VARIANTS = {v: [(e.seen, e.row, e.zeros, e.zeros_row) for e in EVALUATED if e.variant == v] for v in RECIPES}
+#: variant -> its seeds (runs.Evaluated)
+VARIANTS = {v: [e for e in EVALUATED if e.variant == v] for v in RECIPES}
 BASES = (HEAD, RULE)
 
 
@@ -58,7 +58,7 @@ def mean_sr(x: dict[str, np.ndarray]) -> float:
 
 
 def main() -> None:
-    seen = {v: stack([success(a, b, SEEN) for a, b, _, _ in seeds]) for v, seeds in VARIANTS.items()}
+    seen = {v: stack([success(e.seen, e.row, SEEN) for e in seeds]) for v, seeds in VARIANTS.items()}
     fams = list(seen[RULE])
     for v, x in seen.items():
         if list(x) != fams or any(x[f].shape[1] != seen[RULE][f].shape[1] for f in fams):
@@ -69,14 +69,14 @@ def main() -> None:
     for v, seeds in VARIANTS.items():
         x = seen[v]
         per_seed = [float(np.mean([x[f][s].mean() for f in fams])) for s in range(len(seeds))]
-        row = {"seeds": [b for _, b, _, _ in seeds], "per_seed": per_seed, "mean": mean_sr(x),
+        row = {"seeds": [e.row for e in seeds], "per_seed": per_seed, "mean": mean_sr(x),
                "interval": X.interval(boot[v])}
         for base in BASES:
             if base != v:
                 d = boot[v] - boot[base]
                 row[f"minus {base}"] = {"value": row["mean"] - mean_sr(seen[base]), "interval": X.interval(d)}
-        if all(z is not None for _, _, z, _ in seeds):
-            zero = stack([success(z, r, ZERO) for _, _, z, r in seeds])
+        if all(e.zeros is not None for e in seeds):
+            zero = stack([success(e.zeros, e.zeros_row, ZERO) for e in seeds])
             diff = {f: x[f] - zero[f] for f in fams}  # seed by seed, episode by episode
             dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), v + " (map)"))["mean"]
             row["zeros"] = mean_sr(zero)
