@@ -16,7 +16,8 @@ counterfactual action: the policy is memoryless, so this is exactly its decision
 and records a light trace: the detector's found flag, C_inv, the true in-fan flag, the true and
 estimated target position, the executed and the counterfactual action, and the map's content in
 the camera's fan (occupied / unknown cells) and around the target. ``raw/<name>_<cond>_<family>.npz``
-(not committed; ``run`` writes them again).
+(not committed; ``run`` writes them again, and skips one that exists: one made with other ``--set``
+overrides, which it records, is refused with one line).
 
 ``report`` counts, per policy and detector: how often the map flips the decision, split by the
 detector's state and by the map's density in the fan; and for the episodes the map loses (failed
@@ -146,6 +147,11 @@ def run(args):
             for cond in ("seen", "blank"):
                 out = os.path.join(RAW, f"{args.name}_{det}_{cond}_{E.family_label(fam)}.npz")
                 if os.path.exists(out):
+                    with np.load(out) as old:
+                        made = tuple(str(x) for x in old["overrides"]) if "overrides" in old else None
+                    if made is not None and made != spec.overrides:
+                        raise SystemExit(f"influence.py: {out} was made with other overrides ({' '.join(made)}); "
+                                         "delete it or give another --name")
                     print(f"{out} exists", flush=True)
                     continue
                 roll = jax.jit(rollout_fn(sys_, cfg.env.episode_length, cond == "blank"))
@@ -154,7 +160,7 @@ def run(args):
                 acc, trace = jax.device_get(roll((method.tracker_params, method.predictor_params), env_state0, k_roll))
                 stats = M.accumulator_stats(acc, max_length=cfg.env.episode_length)
                 np.savez_compressed(out, ar=np.asarray(stats.reward), el=np.asarray(stats.length),
-                                    success=np.asarray(stats.success),
+                                    success=np.asarray(stats.success), overrides=np.asarray(spec.overrides, dtype=str),
                                     **{k: np.asarray(v) for k, v in trace.items()})
                 print(f"{args.name} {det} {cond} {E.family_label(fam)}: {M.format_cell(M.summarize(stats))} -> {out}",
                       flush=True)

@@ -310,6 +310,20 @@ def protocol_notes(protocol: str, families: Sequence[str]) -> list[str]:
     return out
 
 
+def file_protocol(protocol: str, families: Sequence[str]) -> str:
+    """The protocol a table's files are named by: the one all ``families`` are evaluated under
+    (:func:`protocols.of_family`), or ``protocol`` (``--protocol``) when they are evaluated under
+    several (the notes of :func:`protocol_notes` then say which is which)."""
+    used = {protocols.of_family(fam).name for fam in families}
+    return used.pop() if len(used) == 1 else protocol
+
+
+def overrides_note(overrides: Sequence[str]) -> list[str]:
+    """One line saying that ``--set`` overrides change the protocol's settings (they apply after
+    it: e.g. ``env.nav_goal=hide`` under ``open_v1`` makes the target hide), or none."""
+    return [f"note: --set applies after the protocol and changes it: {', '.join(overrides)}"] if overrides else []
+
+
 def run(ns, methods: Sequence[Method], log=print) -> dict:
     """Evaluates, prints the table(s) and writes the outputs; returns the table."""
     out = ns.out or (os.path.join(run_dir_of(ns.checkpoint[0]), "eval") if ns.checkpoint
@@ -318,14 +332,14 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     name = "eval_noise" if ns.noise_table else "eval" + "".join(
         s for s, on in (("_depth", ns.depth_noise), ("_pose", ns.pose_noise)) if on)
     spec = spec_of(ns)
-    protocol = spec.protocol
+    protocol = file_protocol(spec.protocol, ns.families)
     name += "" if protocol == protocols.DEFAULT else "_" + protocol
     # an ablated table is never taken for a plain one: its rows and its files name the ablation
     name += "_ablate_" + ablate_lib.tag(spec.ablation) if spec.ablation else ""
     name += "_set_" + overrides_tag(spec.overrides) if spec.overrides else ""
     methods = [dataclasses.replace(m, label=m.label + ablation_label(spec)) for m in methods]
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
-    for line in protocol_notes(protocol, ns.families):
+    for line in protocol_notes(protocol, ns.families) + overrides_note(spec.overrides):
         log(line)
     table: dict = {}
     all_results: dict = {}

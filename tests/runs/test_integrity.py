@@ -425,6 +425,13 @@ def test_messages_say_what_is_wrong(tmp_path, capsys):
     assert notes == [f"note: {garage} is a family file of protocol cluttered_v2: it is evaluated under "
                      "cluttered_v2, not open_v1"]
     assert eval_cli.protocol_notes("cluttered_v2", [garage]) == []
+    # the files are named by the protocol the families are evaluated under, not by --protocol
+    room = os.path.join(REPO, "scenes", "families", "curriculum", "flexible_room.toml")
+    assert eval_cli.file_protocol("cluttered_v2", [room]) == "open_v1"
+    assert eval_cli.file_protocol("open_v1", [garage]) == "cluttered_v2"
+    assert eval_cli.file_protocol("open_v1", [garage, "garage"]) == "open_v1"  # mixed: as asked
+    assert eval_cli.overrides_note([]) == []
+    assert "env.nav_goal=hide" in eval_cli.overrides_note(["env.nav_goal=hide"])[0]
 
 
 # ----------------------------------------------------------------------------- clean edges
