@@ -55,22 +55,24 @@
 #                                    adversary lever: its env-steps/s against HEAD's in the logs)
 #   13: rspt_tgpose_s2, then the headline at 8192 envs, HEAD's code and 048d717's, one after the
 #       other in the time left ($OUT/headline_8192_{head,048d717}.json; carry .old/048d717 too)
-# Round 14 (in their own training game no tracker needs its map to keep the adversary, only for a
-# little reward a step: docs/maps/train_replay_map.json): a training game where keeping the target
-# needs the map, the scripted target that hides behind obstacles (cluttered_v2's target settings,
-# not its families, detector or scenes) in flexible_room_mid, instead of the adversary:
-#   14: rspt_hide_mid_s0, rspt_hide_mid_s1
-# Round 15 (the two findings together: the map's harm needs the imperfect detector, and training
-# never needs the map): the hiding target of round 14 under the DiMP-like detector, in flexible_room_mid
-#   15: rspt_hide_dimp_mid_s0, rspt_hide_dimp_mid_s1
-# In rounds 8-15 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+# Rounds 14-16 (in their own training game no tracker needs its map to keep the adversary, only for
+# a little reward a step: docs/maps/train_replay_map.json; and the map's harm needs the imperfect
+# detector): a training game where keeping the target needs the map, the scripted target that hides
+# behind obstacles (cluttered_v2's target settings, not its families, detector or scenes) in
+# flexible_room_mid, instead of the adversary; with the perfect detector and with the DiMP-like one.
+# Both ideas' seed 0 in one call (two new programs: ~250 s each from the compile-ahead's start-up,
+# BENCHMARKS.md), then seeds 1 and 2 of the one that leads:
+#   14: rspt_hide_mid_s0, rspt_hide_dimp_mid_s0
+#   15: rspt_hide_mid_s1, rspt_hide_mid_s2
+#   16: rspt_hide_dimp_mid_s1, rspt_hide_dimp_mid_s2
+# In rounds 8-16 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
 # $OUT/headline_2048_head.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-15; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-16; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -110,7 +112,7 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8|9|10|11|12|13|14|15)
+  8|9|10|11|12|13|14|15|16)
      case $round in
        8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
        9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
@@ -118,8 +120,9 @@ case $round in
        11) runs=(".old/head:rspt_dimp_s1 $S1 $D" ".old/head:rspt_dimp_s2 $S2 $D") ;;
        12) runs=(".old/head:rspt_tgpose_s0 $B $TGPOSE" ".old/head:rspt_tgpose_s1 $S1 $TGPOSE") ;;
        13) runs=(".old/head:rspt_tgpose_s2 $S2 $TGPOSE") ;;
-       14) runs=(".old/head:rspt_hide_mid_s0 $B $MID $HIDE" ".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE") ;;
-       15) runs=(".old/head:rspt_hide_dimp_mid_s0 $B $MID $HIDE $D" ".old/head:rspt_hide_dimp_mid_s1 $S1 $MID $HIDE $D") ;;
+       14) runs=(".old/head:rspt_hide_mid_s0 $B $MID $HIDE" ".old/head:rspt_hide_dimp_mid_s0 $B $MID $HIDE $D") ;;
+       15) runs=(".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE" ".old/head:rspt_hide_mid_s2 $S2 $MID $HIDE") ;;
+       16) runs=(".old/head:rspt_hide_dimp_mid_s1 $S1 $MID $HIDE $D" ".old/head:rspt_hide_dimp_mid_s2 $S2 $MID $HIDE $D") ;;
      esac
      MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
      # then the speed issue's headline in the time left, TREE:BENCH_MODULE:ENVS each (048d717's bench
@@ -134,5 +137,5 @@ case $round in
            timeout -s INT $(( $(left) - 5 )) python -m "$module" --stages train --num-envs "$envs" --depth-sizes 64 \
            --steps 32 --no-floors --json "$OUT/headline_${envs}_$tree.json" 2>&1 | grep -v -i warp | tail -3 )
      done ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 15)"; exit 2 ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 16)"; exit 2 ;;
 esac
