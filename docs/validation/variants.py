@@ -8,8 +8,11 @@ episode picks are shared by all rows of a draw; each row's seeds are drawn on th
 (`experiments.seed_draws`, keyed by the row's name). With three seeds the interval is conditional
 on few draws of a spread that is large (map dropout's seeds span 0.40): read it as "these seeds".
 
-The map's effect (seen − zeros) is paired seed by seed: each seed's map-zero evaluation against its
-own map-seen one, for the variants whose every seed was evaluated both ways.
+The map's effect is paired seed by seed: each seed's map-seen evaluation against its own with the
+map replaced by zeros (seen − zeros) and by the map of no information, every cell unobserved
+(seen − unknown: what a tracker sees before its first frame, and what map dropout trains on), for
+the variants whose every seed was evaluated both ways. The two blanks can disagree (a policy may
+read all-zeros as "all free"), so a map helps only where it beats both.
 
     python docs/validation/variants.py        # -> docs/validation/variants.{json,md}
 """
@@ -31,6 +34,9 @@ from runs import EVALUATED, HEAD, RULE, VARIANTS as RECIPES  # noqa: E402
 
 SEEN = "eval_cluttered_v2_episodes.csv"
 ZERO = "eval_cluttered_v2_ablate_map-zero_episodes.csv"
+UNKNOWN = "eval_cluttered_v2_ablate_map-unknown_episodes.csv"
+#: the blanks: (name in the outputs, the Evaluated field with its folder, its row property, its file)
+BLANKS = (("zeros", "zeros", "zeros_row", ZERO), ("unknown", "unknown", "unknown_row", UNKNOWN))
 
 
 #: variant -> its seeds (runs.Evaluated)
@@ -75,12 +81,16 @@ def main() -> None:
             if base != v:
                 d = boot[v] - boot[base]
                 row[f"minus {base}"] = {"value": row["mean"] - mean_sr(seen[base]), "interval": X.interval(d)}
-        if all(e.zeros is not None for e in seeds):
-            zero = stack([success(e.zeros, e.zeros_row, ZERO) for e in seeds])
-            diff = {f: x[f] - zero[f] for f in fams}  # seed by seed, episode by episode
-            dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), v + " (map)"))["mean"]
-            row["zeros"] = mean_sr(zero)
-            row["seen minus zeros"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
+        for blank, field, row_of, file in BLANKS:
+            if not all(getattr(e, field) is not None for e in seeds):
+                continue
+            other = stack([success(getattr(e, field), getattr(e, row_of), file) for e in seeds])
+            diff = {f: x[f] - other[f] for f in fams}  # seed by seed, episode by episode
+            # zeros keep the draws' name of before the second blank (their intervals unchanged)
+            tag = v + (" (map)" if blank == "zeros" else f" (map {blank})")
+            dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), tag))["mean"]
+            row[blank] = mean_sr(other)
+            row[f"seen minus {blank}"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
         rows[v] = row
     out = {"families": fams, "episodes": {f: int(seen[RULE][f].shape[1]) for f in fams},
            "draws": X.BOOT_DRAWS, "level": 0.95, "rows": rows}
@@ -92,14 +102,16 @@ def main() -> None:
         return f"{d['value']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
     lines = ["`python docs/validation/variants.py` (95 % bootstrap over seeds and episodes; "
-             "seen − zeros paired seed by seed)", "",
-             "| variant | seeds' SR | Mean SR | − HEAD | − VT+Rule | map zeros | seen − zeros |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "seen − zeros and seen − unknown paired seed by seed; unknown: the map of no information)", "",
+             "| variant | seeds' SR | Mean SR | − HEAD | − VT+Rule | map zeros | seen − zeros | map unknown | "
+             "seen − unknown |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for v, r in rows.items():
         mean = cell({"value": r["mean"], "interval": r["interval"]}, ".2f")
         lines.append(f"| {v} | {', '.join(f'{s:.2f}' for s in r['per_seed'])} | {mean} | "
                      + " | ".join(cell(r[f"minus {b}"]) if f"minus {b}" in r else "–" for b in BASES) + " | "
-                     + (f"{r['zeros']:.2f} | {cell(r['seen minus zeros'])}" if "zeros" in r else "– | –") + " |")
+                     + " | ".join(f"{r[b]:.2f} | {cell(r[f'seen minus {b}'])}" if b in r else "– | –"
+                                  for b, *_ in BLANKS) + " |")
     with open(os.path.join(HERE, "variants.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     print("\n".join(lines))
