@@ -26,7 +26,7 @@ from runs import EVALUATED  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 #: run folder -> (episodes folder, its row name): every trained run the validation screen evaluated
-RUNS = {e.run: (e.seen, e.row) for e in EVALUATED if e.run is not None}
+RUNS = {e.run: (e.validation.seen, e.row) for e in EVALUATED if e.run is not None}
 COLS = ("episode/success", "step/reward_tracker", "tracker/entropy", "target/entropy", "predictor/ade")
 
 

@@ -1,37 +1,46 @@
 """Every policy the validation screen evaluated, in one list: `variants.py` groups it by recipe,
 `docs/maps/ends_vs_validation.py` sets each trained run's training end beside its validation SR.
 
-A new screen run is one line here (after `bash docs/validation/evaluate_runs.sh NAME`).
+A new screen run is one line here (after `bash docs/validation/evaluate_runs.sh NAME`, and
+`bed_runs.sh NAME` for its evaluation in the hiding-target bed).
 """
 
 from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
-class Evaluated:
-    """One policy's validation evaluations (docs/validation/README.md)."""
+class Folders:
+    """Where one policy's evaluations of one setting are: folders under docs/validation holding
+    eval.py's per-episode files, with the tracker's map seen, replaced by zeros (`--ablate
+    map:zero`) and by the map of no information (`--ablate map:unknown`); None: not run."""
 
-    row: str  #: its row name in the episodes files
-    seen: str  #: folder under docs/validation with its map-seen episodes
-    zeros: str | None  #: folder with its map-zeros episodes (`--ablate map:zero`), None if not run
-    run: str | None  #: its training run's folder, from the repository root (None: nothing trained)
-    variant: str | None  #: the recipe it is a seed of in variants.py (None: in no recipe's row)
-    #: folder with its episodes under the map of no information (`--ablate map:unknown`), None if not run
+    seen: str
+    zeros: str | None = None
     unknown: str | None = None
 
-    @property
-    def zeros_row(self) -> str | None:
-        return f"{self.row} (ablate map:zero)" if self.zeros else None
 
-    @property
-    def unknown_row(self) -> str | None:
-        return f"{self.row} (ablate map:unknown)" if self.unknown else None
+def three(folder: str) -> Folders:
+    """The layout of evaluate_runs.sh and bed_runs.sh: FOLDER/{seen,blank,unknown}."""
+    return Folders(f"{folder}/seen", f"{folder}/blank", f"{folder}/unknown")
 
 
-def screen(name: str, variant: str, seeds=(0, 1, 2)) -> list[Evaluated]:
-    """The seeds of a map-screen recipe, evaluated by evaluate_runs.sh into screen/NAME_sS/{seen,blank,unknown}."""
-    return [Evaluated(f"{name}_s{s}", f"screen/{name}_s{s}/seen", f"screen/{name}_s{s}/blank",
-                      f"docs/maps/runs/{name}_s{s}", variant, f"screen/{name}_s{s}/unknown") for s in seeds]
+@dataclass(frozen=True)
+class Evaluated:
+    """One policy's evaluations (docs/validation/README.md)."""
+
+    row: str  #: its row name in the episodes files
+    validation: Folders  #: on the four validation families (cluttered_v2's holdout/)
+    run: str | None  #: its training run's folder, from the repository root (None: nothing trained)
+    variant: str | None  #: the recipe it is a seed of in variants.py (None: in no recipe's row)
+    #: in the hiding-target bed (the training rooms, cluttered_v2's hiding target; bed_runs.sh), None if not run
+    bed: Folders | None = None
+
+
+def screen(name: str, variant: str, seeds=(0, 1, 2), bed0: Folders | None = None) -> list[Evaluated]:
+    """The seeds of a map-screen recipe, evaluated by evaluate_runs.sh into screen/NAME_sS/ and by
+    bed_runs.sh into screen/NAME_sS/bed/ (seed 0's bed: ``bed0`` where the first bed screen has it)."""
+    return [Evaluated(f"{name}_s{s}", three(f"screen/{name}_s{s}"), f"docs/maps/runs/{name}_s{s}", variant,
+                      bed0 if s == 0 and bed0 else three(f"screen/{name}_s{s}/bed")) for s in seeds]
 
 
 HEAD = "HEAD (default config)"
@@ -40,18 +49,23 @@ RULE = "VT+Rule"
 VARIANTS = (HEAD, "map dropout 0.5", "flexible_room_mid", "the paper's map (target in it)",
             "drop rule (1 seed)", "DiMP-like detector (1 seed)", "older policy (1 run)", RULE)
 
+#: the first screen's policies in the bed: one eval.py call a condition, all in these folders
+ROOMS_LEARNED, ROOMS_SCREEN = three("planner/rooms_hide_learned"), three("planner/rooms_hide_screen")
+
 EVALUATED = [
-    Evaluated("rspt/seed0", "seen", "blank", "docs/results/runs/rspt/seed0", HEAD, "unknown"),
-    Evaluated("rspt/seed1", "seen_head_seeds", "blank_head_seeds", "docs/results/runs/rspt/seed1", HEAD,
-              "unknown_head_seeds"),
-    Evaluated("rspt/seed2", "seen_head_seeds", "blank_head_seeds", "docs/results/runs/rspt/seed2", HEAD,
-              "unknown_head_seeds"),
-    Evaluated("rspt_drop_s0", "seen", "blank", "docs/maps/runs/rspt_drop_s0", "drop rule (1 seed)", "unknown"),
-    Evaluated("rspt_dimp_s0", "seen", "blank", "docs/maps/runs/rspt_dimp_s0", "DiMP-like detector (1 seed)", "unknown"),
-    Evaluated("rspt_dimp_drop_s0_partial", "seen", None, "docs/maps/runs/rspt_dimp_drop_s0_partial", None),
-    Evaluated("gpu_rspt", "seen", "blank_older", "docs/runs/gpu_rspt", "older policy (1 run)", "unknown"),
-    *screen("rspt_mapdrop", "map dropout 0.5"),
+    Evaluated("rspt/seed0", Folders("seen", "blank", "unknown"), "docs/results/runs/rspt/seed0", HEAD, ROOMS_LEARNED),
+    Evaluated("rspt/seed1", Folders("seen_head_seeds", "blank_head_seeds", "unknown_head_seeds"),
+              "docs/results/runs/rspt/seed1", HEAD),
+    Evaluated("rspt/seed2", Folders("seen_head_seeds", "blank_head_seeds", "unknown_head_seeds"),
+              "docs/results/runs/rspt/seed2", HEAD),
+    Evaluated("rspt_drop_s0", Folders("seen", "blank", "unknown"), "docs/maps/runs/rspt_drop_s0", "drop rule (1 seed)"),
+    Evaluated("rspt_dimp_s0", Folders("seen", "blank", "unknown"), "docs/maps/runs/rspt_dimp_s0",
+              "DiMP-like detector (1 seed)", ROOMS_SCREEN),
+    Evaluated("rspt_dimp_drop_s0_partial", Folders("seen"), "docs/maps/runs/rspt_dimp_drop_s0_partial", None),
+    Evaluated("gpu_rspt", Folders("seen", "blank_older", "unknown"), "docs/runs/gpu_rspt", "older policy (1 run)",
+              ROOMS_LEARNED),
+    *screen("rspt_mapdrop", "map dropout 0.5", bed0=ROOMS_SCREEN),
     *screen("rspt_mid", "flexible_room_mid"),
-    *screen("rspt_paper_map", "the paper's map (target in it)"),
-    Evaluated(RULE, "vt_rule", None, None, RULE),
+    *screen("rspt_paper_map", "the paper's map (target in it)", bed0=ROOMS_SCREEN),
+    Evaluated(RULE, Folders("vt_rule"), None, RULE, Folders("planner/rooms_hide")),
 ]

@@ -15,11 +15,14 @@ the variants whose every seed was evaluated both ways. The two blanks can disagr
 read all-zeros as "all free"), so a map helps only where it beats both.
 
     python docs/validation/variants.py        # -> docs/validation/variants.{json,md}
+    python docs/validation/variants.py --bed  # the same in the hiding-target bed -> variants_bed.{json,md}
 """
 
+import argparse
 import json
 import os
 import sys
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,20 +30,38 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 
 from rspt_jax.evaluate import experiments as X  # noqa: E402
+from rspt_jax.evaluate.eval_cli import overrides_tag  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 sys.path.insert(0, HERE)
 from runs import EVALUATED, HEAD, RULE, VARIANTS as RECIPES  # noqa: E402
 
-SEEN = "eval_cluttered_v2_episodes.csv"
-ZERO = "eval_cluttered_v2_ablate_map-zero_episodes.csv"
-UNKNOWN = "eval_cluttered_v2_ablate_map-unknown_episodes.csv"
-#: the blanks: (name in the outputs, the Evaluated field with its folder, its row property, its file)
-BLANKS = (("zeros", "zeros", "zeros_row", ZERO), ("unknown", "unknown", "unknown_row", UNKNOWN))
+@dataclass(frozen=True)
+class Setting:
+    """Where the recipes are evaluated: the episodes files' names and rows, and each policy's folders."""
+
+    name: str  #: output stem (docs/validation/NAME.{json,md})
+    title: str  #: what the table's first line says the setting is
+    where: str  #: the runs.Evaluated field with each policy's runs.Folders
+    file: str  #: the per-episode file of the map seen; a blank's is ``file.replace(PLAIN, PLAIN + "_ablate_map-" + tag)``
+    plain: str  #: the file name's part before which eval.py puts an ablation's tag
+    suffix: str = ""  #: what eval.py's rows get after the ablation's label (the ``--set`` overrides)
+
+    def blank_file(self, tag: str) -> str:
+        return self.file.replace(self.plain, f"{self.plain}_ablate_map-{tag}", 1)
 
 
-#: variant -> its seeds (runs.Evaluated)
-VARIANTS = {v: [e for e in EVALUATED if e.variant == v] for v in RECIPES}
+# cluttered_v2's hiding target under open_v1, as docs/validation/bed_runs.sh sets it
+_HIDE = ("env.nav_goal=hide", "env.nav_speed=0.8,1.5", "env.nav_hide_prob=0.9", "env.nav_hide_offset=0.2,1.0")
+SETTINGS = {
+    "validation": Setting("variants", "the four validation families, cluttered_v2", "validation",
+                          "eval_cluttered_v2_episodes.csv", "eval_cluttered_v2"),
+    "bed": Setting("variants_bed", "the hiding-target bed: flexible_room and flexible_room_mid, open_v1 with "
+                   "cluttered_v2's hiding target, each run's own detector (`rspt_dimp_s0`: the DiMP-like one)", "bed",
+                   f"eval_set_{overrides_tag(_HIDE)}_episodes.csv", "eval", f" (set {', '.join(_HIDE)})"),
+}
+#: the blanks: (name in the outputs, the runs.Folders field, eval.py's ablation tag)
+BLANKS = (("zeros", "zeros", "zero"), ("unknown", "unknown", "unknown"))
 BASES = (HEAD, RULE)
 
 
@@ -63,8 +84,17 @@ def mean_sr(x: dict[str, np.ndarray]) -> float:
     return float(np.mean([v.mean() for v in x.values()]))
 
 
-def main() -> None:
-    seen = {v: stack([success(e.seen, e.row, SEEN) for e in seeds]) for v, seeds in VARIANTS.items()}
+def seeds_of(setting: Setting) -> dict[str, list]:
+    """variant -> its seeds (runs.Evaluated) evaluated in ``setting``; a variant with none is left out."""
+    out = {v: [e for e in EVALUATED if e.variant == v and getattr(e, setting.where) is not None] for v in RECIPES}
+    return {v: seeds for v, seeds in out.items() if seeds}
+
+
+def table(setting: Setting) -> list[str]:
+    """Writes docs/validation/<setting.name>.{json,md}; returns the markdown's lines."""
+    variants = seeds_of(setting)
+    seen = {v: stack([success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.file) for e in seeds])
+            for v, seeds in variants.items()}
     fams = list(seen[RULE])
     for v, x in seen.items():
         if list(x) != fams or any(x[f].shape[1] != seen[RULE][f].shape[1] for f in fams):
@@ -72,36 +102,41 @@ def main() -> None:
     picks = X.episode_draws({f: seen[RULE][f].shape[1] for f in fams})
     boot = {v: X.bootstrap_stats(x, picks, X.seed_draws(x[fams[0]].shape[0], v))["mean"] for v, x in seen.items()}
     rows = {}
-    for v, seeds in VARIANTS.items():
+    for v, seeds in variants.items():
         x = seen[v]
         per_seed = [float(np.mean([x[f][s].mean() for f in fams])) for s in range(len(seeds))]
         row = {"seeds": [e.row for e in seeds], "per_seed": per_seed, "mean": mean_sr(x),
                "interval": X.interval(boot[v])}
         for base in BASES:
-            if base != v:
+            if base != v and base in seen:
                 d = boot[v] - boot[base]
                 row[f"minus {base}"] = {"value": row["mean"] - mean_sr(seen[base]), "interval": X.interval(d)}
-        for blank, field, row_of, file in BLANKS:
-            if not all(getattr(e, field) is not None for e in seeds):
+        for blank, field, tag in BLANKS:
+            folders = [getattr(getattr(e, setting.where), field) for e in seeds]
+            if None in folders:
                 continue
-            other = stack([success(getattr(e, field), getattr(e, row_of), file) for e in seeds])
+            other = stack([success(d, f"{e.row} (ablate map:{tag}){setting.suffix}", setting.blank_file(tag))
+                           for d, e in zip(folders, seeds)])
             diff = {f: x[f] - other[f] for f in fams}  # seed by seed, episode by episode
             # zeros keep the draws' name of before the second blank (their intervals unchanged)
-            tag = v + (" (map)" if blank == "zeros" else f" (map {blank})")
-            dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), tag))["mean"]
+            dtag = v + (" (map)" if blank == "zeros" else f" (map {blank})")
+            dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), dtag))["mean"]
             row[blank] = mean_sr(other)
             row[f"seen minus {blank}"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
         rows[v] = row
-    out = {"families": fams, "episodes": {f: int(seen[RULE][f].shape[1]) for f in fams},
+    out = {"setting": setting.title, "families": fams, "episodes": {f: int(seen[RULE][f].shape[1]) for f in fams},
            "draws": X.BOOT_DRAWS, "level": 0.95, "rows": rows}
-    with open(os.path.join(HERE, "variants.json"), "w") as f:
+    if setting.where != "validation":
+        out["against validation"] = against_validation(setting)
+    with open(os.path.join(HERE, setting.name + ".json"), "w") as f:
         json.dump(out, f, indent=1)
 
     def cell(d, fmt="+.2f"):
         lo, hi = d["interval"]
         return f"{d['value']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
-    lines = ["`python docs/validation/variants.py` (95 % bootstrap over seeds and episodes; "
+    flag = "" if setting.name == "variants" else " --bed"
+    lines = [f"`python docs/validation/variants.py{flag}`: {setting.title} (95 % bootstrap over seeds and episodes; "
              "seen − zeros and seen − unknown paired seed by seed; unknown: the map of no information)", "",
              "| variant | seeds' SR | Mean SR | − HEAD | − VT+Rule | map zeros | seen − zeros | map unknown | "
              "seen − unknown |",
@@ -112,9 +147,36 @@ def main() -> None:
                      + " | ".join(cell(r[f"minus {b}"]) if f"minus {b}" in r else "–" for b in BASES) + " | "
                      + " | ".join(f"{r[b]:.2f} | {cell(r[f'seen minus {b}'])}" if b in r else "– | –"
                                   for b, *_ in BLANKS) + " |")
-    with open(os.path.join(HERE, "variants.md"), "w") as f:
+    if "against validation" in out:
+        a = out["against validation"]
+        lines += ["", f"Each trained run's mean SR (map seen) here against its validation SR: {a['runs']} runs, "
+                  f"Pearson r {a['pearson_r']:.2f}, {a['within_0.10']} of them within 0.10, the largest gap "
+                  f"{a['largest_gap']['gap']:+.2f} ({a['largest_gap']['run']})."]
+    with open(os.path.join(HERE, setting.name + ".md"), "w") as f:
         f.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    return lines
+
+
+def against_validation(setting: Setting) -> dict:
+    """Each trained run evaluated in ``setting``: its mean SR there and on the validation families
+    (map seen), their Pearson correlation and how many lie within 0.10 of each other."""
+    val = SETTINGS["validation"]
+    runs = {e.row: (mean_sr(success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.file)),
+                    mean_sr(success(e.validation.seen, e.row, val.file)))
+            for e in EVALUATED if e.run is not None and getattr(e, setting.where) is not None}
+    here, there = np.array(list(runs.values())).T
+    gap = here - there
+    worst = int(np.argmax(np.abs(gap)))
+    return {"sr": {r: {"here": a, "validation": b} for r, (a, b) in runs.items()}, "runs": len(runs),
+            "pearson_r": float(np.corrcoef(here, there)[0, 1]), "within_0.10": int(np.sum(np.abs(gap) <= 0.10 + 1e-9)),
+            "largest_gap": {"run": list(runs)[worst], "gap": float(gap[worst])}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--bed", action="store_true", help="the recipes in the hiding-target bed (bed_runs.sh) instead "
+                    "of on the validation families: docs/validation/variants_bed.{json,md}")
+    print("\n".join(table(SETTINGS["bed" if ap.parse_args().bed else "validation"])))
 
 
 if __name__ == "__main__":
