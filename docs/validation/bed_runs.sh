@@ -15,12 +15,14 @@
 set -eu
 cd "$(git rev-parse --show-toplevel)"
 R="scenes/families/flexible_room.toml scenes/families/curriculum/flexible_room_mid.toml"
-# cluttered_v2's target settings, from the protocol (one source; the README's HIDE)
-HIDE=$(python3 -c "from rspt_jax.evaluate.protocols import PROTOCOLS as P; p = P['cluttered_v2']; \
-print(f'env.nav_goal={p.nav_goal} env.nav_speed={p.nav_speed[0]},{p.nav_speed[1]} env.nav_hide_prob={p.nav_hide_prob} \
-env.nav_hide_offset={p.nav_hide_offset[0]},{p.nav_hide_offset[1]}')")
-LABEL=" (set ${HIDE// /, })"   # what eval.py's rows get for these overrides
-TAG=$(python3 -c "import sys; from rspt_jax.evaluate.eval_cli import overrides_tag; print(overrides_tag(sys.argv[1:]))" $HIDE)
+# cluttered_v2's target as --set overrides (protocols.target_overrides: the README's HIDE), the row
+# label eval.py gives them and its file-name part
+IFS=$'\t' read -r HIDE LABEL TAG < <(python3 -c "
+from rspt_jax.evaluate import protocols, eval_cli
+from rspt_jax.evaluate.evaluate import EvalSpec
+o = protocols.target_overrides('cluttered_v2')
+print(' '.join(o), eval_cli.ablation_label(EvalSpec(overrides=o)), eval_cli.overrides_tag(o), sep='\t')")
+[[ -n ${TAG:-} ]] || { echo "bed_runs.sh: cannot read cluttered_v2's target from rspt_jax (installed?)"; exit 2; }
 P=docs/validation/planner
 for name in "$@"; do
   run=docs/maps/runs/$name

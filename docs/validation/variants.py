@@ -30,7 +30,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 
 from rspt_jax.evaluate import experiments as X  # noqa: E402
-from rspt_jax.evaluate.eval_cli import overrides_tag  # noqa: E402
+from rspt_jax.evaluate import protocols  # noqa: E402
+from rspt_jax.evaluate.eval_cli import ablation_label, overrides_tag  # noqa: E402
+from rspt_jax.evaluate.evaluate import EvalSpec  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 sys.path.insert(0, HERE)
@@ -43,22 +45,25 @@ class Setting:
     name: str  #: output stem (docs/validation/NAME.{json,md})
     title: str  #: what the table's first line says the setting is
     where: str  #: the runs.Evaluated field with each policy's runs.Folders
-    file: str  #: the per-episode file of the map seen; a blank's is ``file.replace(PLAIN, PLAIN + "_ablate_map-" + tag)``
-    plain: str  #: the file name's part before which eval.py puts an ablation's tag
+    files: dict[str, str]  #: runs.Folders field (seen, zeros, unknown) -> eval.py's per-episode file in it
     suffix: str = ""  #: what eval.py's rows get after the ablation's label (the ``--set`` overrides)
 
-    def blank_file(self, tag: str) -> str:
-        return self.file.replace(self.plain, f"{self.plain}_ablate_map-{tag}", 1)
+
+def _files(stem: str, after: str = "") -> dict[str, str]:
+    """eval.py's per-episode files of table ``stem`` with the map seen and blanked (the ablation's tag
+    goes before ``after``, the overrides' part of the name)."""
+    return {"seen": f"{stem}{after}_episodes.csv", "zeros": f"{stem}_ablate_map-zero{after}_episodes.csv",
+            "unknown": f"{stem}_ablate_map-unknown{after}_episodes.csv"}
 
 
 # cluttered_v2's hiding target under open_v1, as docs/validation/bed_runs.sh sets it
-_HIDE = ("env.nav_goal=hide", "env.nav_speed=0.8,1.5", "env.nav_hide_prob=0.9", "env.nav_hide_offset=0.2,1.0")
+_HIDE = protocols.target_overrides("cluttered_v2")
 SETTINGS = {
     "validation": Setting("variants", "the four validation families, cluttered_v2", "validation",
-                          "eval_cluttered_v2_episodes.csv", "eval_cluttered_v2"),
+                          _files("eval_cluttered_v2")),
     "bed": Setting("variants_bed", "the hiding-target bed: flexible_room and flexible_room_mid, open_v1 with "
                    "cluttered_v2's hiding target, each run's own detector (`rspt_dimp_s0`: the DiMP-like one)", "bed",
-                   f"eval_set_{overrides_tag(_HIDE)}_episodes.csv", "eval", f" (set {', '.join(_HIDE)})"),
+                   _files("eval", "_set_" + overrides_tag(_HIDE)), ablation_label(EvalSpec(overrides=_HIDE))),
 }
 #: the blanks: (name in the outputs, the runs.Folders field, eval.py's ablation tag)
 BLANKS = (("zeros", "zeros", "zero"), ("unknown", "unknown", "unknown"))
@@ -93,7 +98,7 @@ def seeds_of(setting: Setting) -> dict[str, list]:
 def table(setting: Setting) -> list[str]:
     """Writes docs/validation/<setting.name>.{json,md}; returns the markdown's lines."""
     variants = seeds_of(setting)
-    seen = {v: stack([success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.file) for e in seeds])
+    seen = {v: stack([success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.files["seen"]) for e in seeds])
             for v, seeds in variants.items()}
     fams = list(seen[RULE])
     for v, x in seen.items():
@@ -115,7 +120,7 @@ def table(setting: Setting) -> list[str]:
             folders = [getattr(getattr(e, setting.where), field) for e in seeds]
             if None in folders:
                 continue
-            other = stack([success(d, f"{e.row} (ablate map:{tag}){setting.suffix}", setting.blank_file(tag))
+            other = stack([success(d, f"{e.row} (ablate map:{tag}){setting.suffix}", setting.files[field])
                            for d, e in zip(folders, seeds)])
             diff = {f: x[f] - other[f] for f in fams}  # seed by seed, episode by episode
             # zeros keep the draws' name of before the second blank (their intervals unchanged)
@@ -161,8 +166,8 @@ def against_validation(setting: Setting) -> dict:
     """Each trained run evaluated in ``setting``: its mean SR there and on the validation families
     (map seen), their Pearson correlation and how many lie within 0.10 of each other."""
     val = SETTINGS["validation"]
-    runs = {e.row: (mean_sr(success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.file)),
-                    mean_sr(success(e.validation.seen, e.row, val.file)))
+    runs = {e.row: (mean_sr(success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.files["seen"])),
+                    mean_sr(success(e.validation.seen, e.row, val.files["seen"])))
             for e in EVALUATED if e.run is not None and getattr(e, setting.where) is not None}
     here, there = np.array(list(runs.values())).T
     gap = here - there

@@ -339,7 +339,7 @@ def run(ns, methods: Sequence[Method], log=print) -> dict:
     name += "_set_" + overrides_tag(spec.overrides) if spec.overrides else ""
     methods = [dataclasses.replace(m, label=m.label + ablation_label(spec)) for m in methods]
     log(f"protocol {protocol}: {protocols.get(protocol).description}")
-    for line in protocol_notes(protocol, ns.families) + overrides_note(spec.overrides):
+    for line in protocol_notes(spec.protocol, ns.families) + overrides_note(spec.overrides):
         log(line)
     table: dict = {}
     all_results: dict = {}

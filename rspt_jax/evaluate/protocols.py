@@ -34,6 +34,7 @@ from collections.abc import Sequence
 
 from rspt_jax.perception.localize import DetectorConfig
 from rspt_jax.sim import scenes
+from rspt_jax.sim.env import EnvConfig
 
 DEFAULT = "open_v1"
 
@@ -183,6 +184,26 @@ def apply_config(cfg, protocol: str | Protocol):
         det = dataclasses.replace(p.detector, hfov_deg=env.camera.hfov_deg, camera_height=env.camera.mount_height)
         per = dataclasses.replace(per, localize=dataclasses.replace(per.localize, detector=det))
     return dataclasses.replace(cfg, env=env, perception=per)
+
+
+def target_overrides(protocol: str | Protocol) -> tuple[str, ...]:
+    """The protocol's scripted target as ``eval.py --set`` overrides (``KEY=VALUE``, tuples
+    comma-separated): its goal rule, speed, share of goals behind obstacles and their offset, and
+    the hiding spread and radius where they differ from ``EnvConfig``'s. They give an evaluation
+    under another protocol this one's target, e.g. cluttered_v2's hiding target in the training
+    rooms under ``open_v1`` (``docs/validation/bed_runs.sh``). Empty for a protocol that keeps the
+    config's target."""
+    p = get(protocol)
+    if p.nav_goal is None:
+        return ()
+    def fmt(v):
+        return ",".join(str(x) for x in v) if isinstance(v, tuple) else str(v)
+    out = [f"env.nav_goal={p.nav_goal}"] + ([f"env.nav_speed={fmt(tuple(p.nav_speed))}"] if p.nav_speed else [])
+    out += [f"env.nav_hide_prob={p.nav_hide_prob}", f"env.nav_hide_offset={fmt(tuple(p.nav_hide_offset))}"]
+    default = EnvConfig()
+    out += [f"env.{k}={getattr(p, k)}" for k in ("nav_hide_spread_deg", "nav_hide_radius")
+            if getattr(p, k) != getattr(default, k)]
+    return tuple(out)
 
 
 def apply_method(method, protocol: str | Protocol):

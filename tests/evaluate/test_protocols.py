@@ -62,6 +62,20 @@ def test_cluttered_v2_config_through_eval_config_only():
         protocols.family_path(CLUTTERED, "nope")
 
 
+def test_target_overrides_give_another_protocol_the_protocols_target():
+    from rspt_jax.runs.config_codec import apply_overrides
+    cfg = E.tiny_config()
+    sets = protocols.target_overrides(CLUTTERED)
+    room = protocols.family_path("open_v1", "flexible_room")
+    moved = E.eval_config(cfg, room, E.EvalSpec(protocol="open_v1", overrides=sets)).env
+    own = protocols.apply_config(cfg, CLUTTERED).env  # the protocol's own target settings
+    keys = ("nav_goal", "nav_speed", "nav_hide_prob", "nav_hide_offset", "nav_hide_spread_deg", "nav_hide_radius")
+    assert {k: getattr(moved, k) for k in keys} == {k: getattr(own, k) for k in keys}
+    assert moved.nav_goal == "hide" != cfg.env.nav_goal and moved.family == room  # the room stays
+    assert apply_overrides(cfg, sets).env.nav_speed == (0.8, 1.5)
+    assert protocols.target_overrides("open_v1") == ()
+
+
 def test_a_held_out_family_is_evaluated_under_its_protocol_and_in_no_table():
     """scenes/families/cluttered/holdout/: the protocol's held-out families (the check of a fix on
     a family nobody tuned on) get cluttered_v2's target and detector, their own slots and a seed of
