@@ -65,14 +65,17 @@
 #   14: rspt_hide_mid_s0, rspt_hide_dimp_mid_s0
 #   15: rspt_hide_mid_s1, rspt_hide_mid_s2
 #   16: rspt_hide_dimp_mid_s1, rspt_hide_dimp_mid_s2
-# In rounds 8-16 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+#   17: rspt_hide_mid_s1, rspt_hide_dimp_mid_s1 (seed 1 of both, when the device lends before the
+#       first look at seed 0 has said which leads; then seed 2 of the leader or of both)
+#   18: rspt_hide_mid_s2, rspt_hide_dimp_mid_s2
+# In rounds 8-18 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
 # $OUT/headline_2048_head.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-16; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-18; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -112,7 +115,7 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8|9|10|11|12|13|14|15|16)
+  8|9|10|11|12|13|14|15|16|17|18)
      case $round in
        8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
        9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
@@ -123,6 +126,8 @@ case $round in
        14) runs=(".old/head:rspt_hide_mid_s0 $B $MID $HIDE" ".old/head:rspt_hide_dimp_mid_s0 $B $MID $HIDE $D") ;;
        15) runs=(".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE" ".old/head:rspt_hide_mid_s2 $S2 $MID $HIDE") ;;
        16) runs=(".old/head:rspt_hide_dimp_mid_s1 $S1 $MID $HIDE $D" ".old/head:rspt_hide_dimp_mid_s2 $S2 $MID $HIDE $D") ;;
+       17) runs=(".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE" ".old/head:rspt_hide_dimp_mid_s1 $S1 $MID $HIDE $D") ;;
+       18) runs=(".old/head:rspt_hide_mid_s2 $S2 $MID $HIDE" ".old/head:rspt_hide_dimp_mid_s2 $S2 $MID $HIDE $D") ;;
      esac
      MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
      # then the speed issue's headline in the time left, TREE:BENCH_MODULE:ENVS each (048d717's bench
@@ -137,5 +142,5 @@ case $round in
            timeout -s INT $(( $(left) - 5 )) python -m "$module" --stages train --num-envs "$envs" --depth-sizes 64 \
            --steps 32 --no-floors --json "$OUT/headline_${envs}_$tree.json" 2>&1 | grep -v -i warp | tail -3 )
      done ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 16)"; exit 2 ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 18)"; exit 2 ;;
 esac

@@ -36,17 +36,22 @@ class Evaluated:
     bed: Folders | None = None
 
 
-def screen(name: str, variant: str, seeds=(0, 1, 2), bed0: Folders | None = None) -> list[Evaluated]:
-    """The seeds of a map-screen recipe, evaluated by evaluate_runs.sh into screen/NAME_sS/ and by
-    bed_runs.sh into screen/NAME_sS/bed/ (seed 0's bed: ``bed0`` where the first bed screen has it)."""
-    return [Evaluated(f"{name}_s{s}", three(f"screen/{name}_s{s}"), f"docs/maps/runs/{name}_s{s}", variant,
-                      bed0 if s == 0 and bed0 else three(f"screen/{name}_s{s}/bed")) for s in seeds]
+def screen(name: str, variant: str, seeds=(0, 1, 2), bed0: Folders | None = None,
+           bed_seeds=(0, 1, 2)) -> list[Evaluated]:
+    """The seeds of a map-screen recipe, evaluated by evaluate_runs.sh into screen/NAME_sS/ and, for
+    the seeds in ``bed_seeds``, by bed_runs.sh into screen/NAME_sS/bed/ (seed 0's bed: ``bed0`` where
+    the first bed screen has it)."""
+    def bed(s):
+        return (bed0 if s == 0 and bed0 else three(f"screen/{name}_s{s}/bed")) if s in bed_seeds else None
+    return [Evaluated(f"{name}_s{s}", three(f"screen/{name}_s{s}"), f"docs/maps/runs/{name}_s{s}", variant, bed(s))
+            for s in seeds]
 
 
 HEAD = "HEAD (default config)"
 RULE = "VT+Rule"
 #: the recipes, in the order variants.md lists them
-VARIANTS = (HEAD, "map dropout 0.5", "flexible_room_mid", "the paper's map (target in it)",
+HIDE, HIDE_DIMP = "hiding target in flexible_room_mid", "hiding target in flexible_room_mid, DiMP-like"
+VARIANTS = (HEAD, "map dropout 0.5", "flexible_room_mid", "the paper's map (target in it)", HIDE, HIDE_DIMP,
             "drop rule (1 seed)", "DiMP-like detector (1 seed)", "older policy (1 run)", RULE)
 
 #: the first screen's policies in the bed: one eval.py call a condition, all in these folders
@@ -67,5 +72,9 @@ EVALUATED = [
     *screen("rspt_mapdrop", "map dropout 0.5", bed0=ROOMS_SCREEN),
     *screen("rspt_mid", "flexible_room_mid"),
     *screen("rspt_paper_map", "the paper's map (target in it)", bed0=ROOMS_SCREEN),
+    # trained in the bed's second room against the bed's target: the bed is their training game, no
+    # first look, so not run there
+    *screen("rspt_hide_mid", HIDE, bed_seeds=()),
+    *screen("rspt_hide_dimp_mid", HIDE_DIMP, bed_seeds=()),
     Evaluated(RULE, Folders("vt_rule"), None, RULE, Folders("planner/rooms_hide")),
 ]

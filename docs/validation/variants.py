@@ -16,6 +16,11 @@ read all-zeros as "all free"), so a map helps only where it beats both.
 
     python docs/validation/variants.py        # -> docs/validation/variants.{json,md}
     python docs/validation/variants.py --bed  # the same in the hiding-target bed -> variants_bed.{json,md}
+    python docs/validation/variants.py --metric ar   # accumulated reward instead of SR -> variants_ar.{json,md}
+
+AR is what SR cannot show once a recipe's SR nears 1: how well the tracker holds the ideal distance
+and angle, step by step (the tracker's reward, max(1 − Δρ/ρ_scale − |Δθ|/θ_scale, −1) a step, summed
+over the episode: rspt_jax/sim/env.py).
 """
 
 import argparse
@@ -70,12 +75,17 @@ BLANKS = (("zeros", "zeros", "zero"), ("unknown", "unknown", "unknown"))
 BASES = (HEAD, RULE)
 
 
-def success(folder: str, row: str, file: str) -> dict[str, np.ndarray]:
-    """family -> (episodes,) success of one row."""
+#: eval.py's per-episode columns (reward, length, success): the metric's index
+COLUMN = {"ar": 0, "sr": 2}
+METRIC = {"sr": "SR", "ar": "AR"}
+
+
+def success(folder: str, row: str, file: str, metric: str = "sr") -> dict[str, np.ndarray]:
+    """family -> (episodes,) success (or ``metric``: "ar", accumulated reward) of one row."""
     eps = read_episodes([os.path.join(HERE, folder, file)])
     if row not in eps:
         raise SystemExit(f"{folder}/{file}: no row {row!r} (rows: {', '.join(sorted(eps))})")
-    return {f: x[:, 2] for f, x in eps[row].items()}
+    return {f: x[:, COLUMN[metric]] for f, x in eps[row].items()}
 
 
 def stack(per_seed: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -95,10 +105,12 @@ def seeds_of(setting: Setting) -> dict[str, list]:
     return {v: seeds for v, seeds in out.items() if seeds}
 
 
-def table(setting: Setting) -> list[str]:
-    """Writes docs/validation/<setting.name>.{json,md}; returns the markdown's lines."""
+def table(setting: Setting, metric: str = "sr") -> list[str]:
+    """Writes docs/validation/<setting.name>.{json,md} (``metric`` "ar": <setting.name>_ar.{json,md},
+    accumulated reward in place of SR); returns the markdown's lines."""
     variants = seeds_of(setting)
-    seen = {v: stack([success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.files["seen"]) for e in seeds])
+    seen = {v: stack([success(getattr(e, setting.where).seen, e.row + setting.suffix, setting.files["seen"], metric)
+                      for e in seeds])
             for v, seeds in variants.items()}
     fams = list(seen[RULE])
     for v, x in seen.items():
@@ -120,7 +132,7 @@ def table(setting: Setting) -> list[str]:
             folders = [getattr(getattr(e, setting.where), field) for e in seeds]
             if None in folders:
                 continue
-            other = stack([success(d, f"{e.row} (ablate map:{tag}){setting.suffix}", setting.files[field])
+            other = stack([success(d, f"{e.row} (ablate map:{tag}){setting.suffix}", setting.files[field], metric)
                            for d, e in zip(folders, seeds)])
             diff = {f: x[f] - other[f] for f in fams}  # seed by seed, episode by episode
             # zeros keep the draws' name of before the second blank (their intervals unchanged)
@@ -129,35 +141,39 @@ def table(setting: Setting) -> list[str]:
             row[blank] = mean_sr(other)
             row[f"seen minus {blank}"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
         rows[v] = row
-    out = {"setting": setting.title, "families": fams, "episodes": {f: int(seen[RULE][f].shape[1]) for f in fams},
+    out = {"setting": setting.title, "metric": metric, "families": fams, "episodes": {f: int(seen[RULE][f].shape[1]) for f in fams},
            "draws": X.BOOT_DRAWS, "level": 0.95, "rows": rows}
-    if setting.where != "validation":
+    if setting.where != "validation" and metric == "sr":
         out["against validation"] = against_validation(setting)
-    with open(os.path.join(HERE, setting.name + ".json"), "w") as f:
+    stem = setting.name + ("" if metric == "sr" else f"_{metric}")
+    with open(os.path.join(HERE, stem + ".json"), "w") as f:
         json.dump(out, f, indent=1)
 
-    def cell(d, fmt="+.2f"):
+    dec = 2 if metric == "sr" else 0
+
+    def cell(d, fmt=f"+.{dec}f"):
         lo, hi = d["interval"]
         return f"{d['value']:{fmt}} [{lo:{fmt}}, {hi:{fmt}}]"
 
-    flag = "" if setting.name == "variants" else " --bed"
-    lines = [f"`python docs/validation/variants.py{flag}`: {setting.title} (95 % bootstrap over seeds and episodes; "
+    flag = ("" if setting.name == "variants" else " --bed") + ("" if metric == "sr" else f" --metric {metric}")
+    m = METRIC[metric]
+    lines = [f"`python docs/validation/variants.py{flag}`: {setting.title}, {m} (95 % bootstrap over seeds and episodes; "
              "seen − zeros and seen − unknown paired seed by seed; unknown: the map of no information)", "",
-             "| variant | seeds' SR | Mean SR | − HEAD | − VT+Rule | map zeros | seen − zeros | map unknown | "
+             f"| variant | seeds' {m} | Mean {m} | − HEAD | − VT+Rule | map zeros | seen − zeros | map unknown | "
              "seen − unknown |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for v, r in rows.items():
-        mean = cell({"value": r["mean"], "interval": r["interval"]}, ".2f")
-        lines.append(f"| {v} | {', '.join(f'{s:.2f}' for s in r['per_seed'])} | {mean} | "
+        mean = cell({"value": r["mean"], "interval": r["interval"]}, f".{dec}f")
+        lines.append(f"| {v} | {', '.join(f'{s:.{dec}f}' for s in r['per_seed'])} | {mean} | "
                      + " | ".join(cell(r[f"minus {b}"]) if f"minus {b}" in r else "–" for b in BASES) + " | "
-                     + " | ".join(f"{r[b]:.2f} | {cell(r[f'seen minus {b}'])}" if b in r else "– | –"
+                     + " | ".join(f"{r[b]:.{dec}f} | {cell(r[f'seen minus {b}'])}" if b in r else "– | –"
                                   for b, *_ in BLANKS) + " |")
     if "against validation" in out:
         a = out["against validation"]
         lines += ["", f"Each trained run's mean SR (map seen) here against its validation SR: {a['runs']} runs, "
                   f"Pearson r {a['pearson_r']:.2f}, {a['within_0.10']} of them within 0.10, the largest gap "
                   f"{a['largest_gap']['gap']:+.2f} ({a['largest_gap']['run']})."]
-    with open(os.path.join(HERE, setting.name + ".md"), "w") as f:
+    with open(os.path.join(HERE, stem + ".md"), "w") as f:
         f.write("\n".join(lines) + "\n")
     return lines
 
@@ -181,7 +197,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--bed", action="store_true", help="the recipes in the hiding-target bed (bed_runs.sh) instead "
                     "of on the validation families: docs/validation/variants_bed.{json,md}")
-    print("\n".join(table(SETTINGS["bed" if ap.parse_args().bed else "validation"])))
+    ap.add_argument("--metric", choices=sorted(COLUMN), default="sr", help="sr (success rate, the default) or "
+                    "ar (accumulated reward): docs/validation/<name>_ar.{json,md}")
+    ns = ap.parse_args()
+    print("\n".join(table(SETTINGS["bed" if ns.bed else "validation"], ns.metric)))
 
 
 if __name__ == "__main__":
