@@ -68,14 +68,19 @@
 #   17: rspt_hide_mid_s1, rspt_hide_dimp_mid_s1 (seed 1 of both, when the device lends before the
 #       first look at seed 0 has said which leads; then seed 2 of the leader or of both)
 #   18: rspt_hide_mid_s2, rspt_hide_dimp_mid_s2
-# In rounds 8-18 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+# Rounds 19-20 (the hiding-target recipe, perfect detector, led on the validation families: RESULTS.md):
+# the rows without a map or a prediction under the same recipe, three seeds a call (no adversary
+# to train, so a run of 24 M steps takes ~170 s; no headline after three runs: a call returns 8 files):
+#   19: vist_hide_mid_s0, s1, s2 (--method vist)
+#   20: vt_rl_hide_mid_s0, s1, s2 (--method vt_rl)
+# In rounds 8-20 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
 # $OUT/headline_2048_head.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-18; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-20; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -115,7 +120,7 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8|9|10|11|12|13|14|15|16|17|18)
+  8|9|10|11|12|13|14|15|16|17|18|19|20)
      case $round in
        8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
        9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
@@ -128,8 +133,13 @@ case $round in
        16) runs=(".old/head:rspt_hide_dimp_mid_s1 $S1 $MID $HIDE $D" ".old/head:rspt_hide_dimp_mid_s2 $S2 $MID $HIDE $D") ;;
        17) runs=(".old/head:rspt_hide_mid_s1 $S1 $MID $HIDE" ".old/head:rspt_hide_dimp_mid_s1 $S1 $MID $HIDE $D") ;;
        18) runs=(".old/head:rspt_hide_mid_s2 $S2 $MID $HIDE" ".old/head:rspt_hide_dimp_mid_s2 $S2 $MID $HIDE $D") ;;
+       19|20) m=$([[ $round == 19 ]] && echo vist || echo vt_rl)
+           runs=(".old/head:${m}_hide_mid_s0 --method $m $B $MID $HIDE" ".old/head:${m}_hide_mid_s1 --method $m $S1 $MID $HIDE"
+                 ".old/head:${m}_hide_mid_s2 --method $m $S2 $MID $HIDE") ;;
      esac
-     MIN_RUN_S=205 bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
+     # a run is started with at least MIN_RUN_S left: ~205 s for RSPT, ~150 s for the map-less rows
+     MIN_RUN_S=$( (( round >= 19 )) && echo 150 || echo 205 ) bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
+     (( ${#runs[@]} <= 2 )) || exit 0  # 3 runs + call output + cache: the call's 8 files
      # then the speed issue's headline in the time left, TREE:BENCH_MODULE:ENVS each (048d717's bench
      # module was rspt_jax.evaluate.bench); round 13 times HEAD's code against 048d717's at 8192 envs
      heads=(head:rspt_jax.bench.bench:2048)
@@ -142,5 +152,5 @@ case $round in
            timeout -s INT $(( $(left) - 5 )) python -m "$module" --stages train --num-envs "$envs" --depth-sizes 64 \
            --steps 32 --no-floors --json "$OUT/headline_${envs}_$tree.json" 2>&1 | grep -v -i warp | tail -3 )
      done ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 18)"; exit 2 ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 20)"; exit 2 ;;
 esac
