@@ -26,10 +26,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 
 from rspt_jax.evaluate import experiments as X  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
+from rspt_jax.sim.scenes import UNSEEN_FAMILIES  # noqa: E402
 
 #: the paper tables' rows compared against: (name in the outputs, docs/results/cells/ folder)
 CELLS = (("RSPT (default config)", "rspt"), ("VisT", "vist"), ("VT+RL", "vt_rl"), ("VT+Rule", "rule"))
-FAMILIES = ("urban_city", "urban_road", "garage", "garage_plus", "garden", "snow_forest")
+FAMILIES = UNSEEN_FAMILIES  # the six, in the tables' order
 #: eval.py's per-episode columns and the cells' keys of each metric
 METRICS = {"sr": (2, "sr"), "ar": (0, "ar")}
 
