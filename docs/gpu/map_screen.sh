@@ -73,14 +73,21 @@
 # to train, so a run of 24 M steps takes ~170 s; no headline after three runs: a call returns 8 files):
 #   19: vist_hide_mid_s0, s1, s2 (--method vist)
 #   20: vt_rl_hide_mid_s0, s1, s2 (--method vt_rl)
-# In rounds 8-20 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
+# Rounds 21-22 (the hiding-target recipe drops the paper's adversary): the mixed game, the paper's
+# adversary in half the episodes and cluttered_v2's hiding target in the others, drawn per episode
+# (--env.target-mode mixed, EnvConfig.mixed_scripted_prob 0.5), flexible_room_mid, perfect
+# detector; the adversary learns from its own episodes only. Two runs a call (the adversary is
+# trained again, ~205 s a run):
+#   21: rspt_mixhide_mid_s0, rspt_mixhide_mid_s1
+#   22: rspt_mixhide_mid_s2
+# In rounds 8-22 a run is started only with 205 s left (MIN_RUN_S, train_queue.sh), and the time
 # left after the runs goes to the speed issue's headline (`bench --stages train` at 2048 envs,
 # $OUT/headline_2048_head.json) when at least 100 s remain.
 #
 # .old/head is `git archive HEAD rspt_jax train.py scenes pyproject.toml` (docs/gpu/README.md), so
 # the runs train the committed code whatever the working tree holds.
 set -u
-[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-20; the header says what each trains)"; exit 2; }
+[[ $# -ge 1 ]] || { echo "usage: bash docs/gpu/map_screen.sh ROUND [BUDGET_S]   (ROUND 1-22; the header says what each trains)"; exit 2; }
 round=$1; budget=${2:-570}
 here=$(dirname "$0")
 start=$(date +%s)
@@ -95,9 +102,11 @@ DENSE="--env.family scenes/families/curriculum/flexible_room_dense.toml"
 MID="--env.family scenes/families/curriculum/flexible_room_mid.toml"
 TGPOSE="--target-net.no-use-map"
 # cluttered_v2's scripted hiding target as training's target (its settings from the protocol, one source)
-HIDE=$(python3 -c "from rspt_jax.evaluate.protocols import PROTOCOLS as P; p = P['cluttered_v2']; \
-print('--no-adversarial --env.target-mode navigate --env.nav-goal', p.nav_goal, '--env.nav-speed', *p.nav_speed, \
+NAV=$(python3 -c "from rspt_jax.evaluate.protocols import PROTOCOLS as P; p = P['cluttered_v2']; \
+print('--env.nav-goal', p.nav_goal, '--env.nav-speed', *p.nav_speed, \
 '--env.nav-hide-prob', p.nav_hide_prob, '--env.nav-hide-offset', *p.nav_hide_offset)") || exit
+HIDE="--no-adversarial --env.target-mode navigate $NAV"
+MIXHIDE="--env.target-mode mixed --env.mixed-scripted-prob 0.5 $NAV"  # the adversary in the other half
 S1="${B%--seed 0} --seed 1"; S2="${B%--seed 0} --seed 2"
 echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader | head -1); $(date -u +%FT%TZ)"
 left() { echo $(( budget - ($(date +%s) - start) )); }
@@ -120,7 +129,7 @@ case $round in
   6) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_paper_map_s0 $B $PAPER" \
        ".old/head:rspt_dimp_mapdrop_s0 $B $D $MDROP" ;;
   7) bash "$here/train_queue.sh" "$budget" ".old/head:rspt_mapdrop_s1 $S1 $MDROP" ".old/head:rspt_mapdrop_s2 $S2 $MDROP" ;;
-  8|9|10|11|12|13|14|15|16|17|18|19|20)
+  8|9|10|11|12|13|14|15|16|17|18|19|20|21|22)
      case $round in
        8) runs=(".old/head:rspt_mid_s0 $B $MID" ".old/head:rspt_mid_s1 $S1 $MID") ;;
        9) runs=(".old/head:rspt_mid_s2 $S2 $MID" ".old/head:rspt_paper_map_s0 $B $PAPER") ;;
@@ -136,9 +145,11 @@ case $round in
        19|20) m=$([[ $round == 19 ]] && echo vist || echo vt_rl)
            runs=(".old/head:${m}_hide_mid_s0 --method $m $B $MID $HIDE" ".old/head:${m}_hide_mid_s1 --method $m $S1 $MID $HIDE"
                  ".old/head:${m}_hide_mid_s2 --method $m $S2 $MID $HIDE") ;;
+      21) runs=(".old/head:rspt_mixhide_mid_s0 $B $MID $MIXHIDE" ".old/head:rspt_mixhide_mid_s1 $S1 $MID $MIXHIDE") ;;
+      22) runs=(".old/head:rspt_mixhide_mid_s2 $S2 $MID $MIXHIDE") ;;
      esac
      # a run is started with at least MIN_RUN_S left: ~205 s for RSPT, ~150 s for the map-less rows
-     MIN_RUN_S=$( (( round >= 19 )) && echo 150 || echo 205 ) bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
+     MIN_RUN_S=$( (( round == 19 || round == 20 )) && echo 150 || echo 205 ) bash "$here/train_queue.sh" "$(( budget - 10 ))" "${runs[@]}"
      (( ${#runs[@]} <= 2 )) || exit 0  # 3 runs + call output + cache: the call's 8 files
      # then the speed issue's headline in the time left, TREE:BENCH_MODULE:ENVS each (048d717's bench
      # module was rspt_jax.evaluate.bench); round 13 times HEAD's code against 048d717's at 8192 envs
@@ -152,5 +163,5 @@ case $round in
            timeout -s INT $(( $(left) - 5 )) python -m "$module" --stages train --num-envs "$envs" --depth-sizes 64 \
            --steps 32 --no-floors --json "$OUT/headline_${envs}_$tree.json" 2>&1 | grep -v -i warp | tail -3 )
      done ;;
-  *) echo "map_screen.sh: unknown round '$round' (1 to 20)"; exit 2 ;;
+  *) echo "map_screen.sh: unknown round '$round' (1 to 22)"; exit 2 ;;
 esac

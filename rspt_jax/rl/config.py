@@ -74,7 +74,8 @@ class TrainConfig:
         whose run has it; the paper does not say). Off: found whenever the target is inside the
         camera fan, even behind a wall (TS's teacher: the privileged one, see
         :mod:`rspt_jax.rl.distill`).
-      adversarial: train the target by PPO (asymmetric dueling); False = scripted target.
+      adversarial: train the target by PPO (asymmetric dueling); False = scripted target. With
+        ``env.target_mode="mixed"`` the adversary plays only some episodes and learns from those.
       num_envs: parallel environments (2048 default scale).
       rollout_steps: control steps per env per update (T).
       total_env_steps: stop after this many env steps (num_envs x T x updates).
@@ -202,12 +203,13 @@ def learn_shards(cfg: TrainConfig, num_devices: int) -> int:
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     """Raises ValueError with a message that says what to change (before any compile)."""
     methods.get(cfg.method)  # a registered method, else ValueError
-    if cfg.adversarial and cfg.env.target_mode != "policy":
-        raise ValueError("adversarial training needs env.target_mode='policy'; pass --no-adversarial "
-                         "to train against a scripted target")
-    if not cfg.adversarial and cfg.env.target_mode == "policy":
-        raise ValueError("without --adversarial the target must be scripted: set --env.target-mode "
-                         "navigate or random_walk")
+    if cfg.adversarial and cfg.env.target_mode not in ("policy", "mixed"):
+        raise ValueError("adversarial training needs --env.target-mode policy (or mixed: the adversary in some "
+                         "episodes, the navigating target in the others); pass --no-adversarial to train against "
+                         "a scripted target")
+    if not cfg.adversarial and cfg.env.target_mode in ("policy", "mixed"):
+        raise ValueError(f"without --adversarial the target must be scripted (--env.target-mode "
+                         f"{cfg.env.target_mode} needs the adversary): set --env.target-mode navigate or random_walk")
     if cfg.num_envs < 1 or cfg.rollout_steps < 1:
         raise ValueError("--num-envs and --rollout-steps must be positive")
     cam = cfg.env.camera

@@ -13,7 +13,10 @@ Method variants (paper ablations) are config: ``method`` picks what the tracker 
 (``vist``: Vis_t only; ``vist_rs``: + map; ``vist_pt``: + predicted trajectory; ``rspt``:
 all), ``predictor.kind`` the predictor (``mdn`` | ``kf`` | ``regression``), ``gt_target``
 replaces the localised target by the ground truth ("RSPT with GT"), and ``adversarial=False``
-trains against the scripted target of ``env.target_mode``.
+trains against the scripted target of ``env.target_mode``. ``env.target_mode="mixed"`` plays
+both games in one batch, env by env: each episode's target is either the adversary or the
+scripted navigating target (``EnvConfig.mixed_scripted_prob``); the tracker learns from every
+episode, the adversary only from its own (:func:`agent_batch`).
 
 The env batch can be sharded over devices: put the runner state with
 :func:`shard_runner`; jit then partitions every stage over the env axis and the PPO and
@@ -72,6 +75,8 @@ class StepRecord:
       episode_length: (T, N) int32 episode length when the step ended an episode.
       map_blank: (T, N) bool the tracker read the map of no information instead of ``local_map``
         at this step (``TrainConfig.map_dropout``); None without map dropout.
+      target_scripted: (T, N) bool the step's episode has the scripted target, not the adversary
+        (``env.target_mode="mixed"``, ``TargetScript.scripted``); None in every other mode.
     """
 
     obs: Observation
@@ -89,6 +94,7 @@ class StepRecord:
     episode_return: jax.Array
     episode_length: jax.Array
     map_blank: jax.Array | None = None
+    target_scripted: jax.Array | None = None
 
 
 @struct.dataclass
@@ -193,11 +199,36 @@ def blank_maps(local_map: jax.Array, blank: jax.Array) -> jax.Array:
     return jnp.where(blank[..., None, None, None], unknown_map(local_map), local_map)
 
 
+def agent_batch(rec: StepRecord, last_value: jax.Array, i: int, obs, pcfg: ppo.PPOConfig) -> ppo.Transition:
+    """Agent ``i``'s (0 tracker, 1 target) PPO batch of a rollout: GAE of its rewards and values
+    (:func:`ppo.compute_gae`), the truncated steps masked out, and for the target also the steps of
+    episodes whose target was scripted (``rec.target_scripted``: its actions were not taken
+    there). Episode boundaries cut the GAE traces, so no scripted episode's reward reaches an
+    adversary episode's advantage."""
+    with jax.named_scope("gae"):
+        adv, ret = ppo.compute_gae(rec.reward[..., i], rec.value[..., i], rec.terminated, rec.truncated,
+                                   last_value, pcfg.gamma, pcfg.gae_lambda)
+    mask = 1.0 - rec.truncated.astype(jnp.float32)
+    if i == 1 and rec.target_scripted is not None:
+        mask = mask * (1.0 - rec.target_scripted.astype(jnp.float32))
+    return ppo.Transition(obs=obs, action=rec.action[..., i], log_prob=rec.log_prob[..., i],
+                          value=rec.value[..., i], advantage=adv, returns=ret, mask=mask)
+
+
 def episode_metrics(rec: StepRecord) -> dict[str, jax.Array]:
-    """The rollout's episode and step metrics every update logs (the episodes that ended in it)."""
+    """The rollout's episode and step metrics every update logs (the episodes that ended in it);
+    with the mixed game also the share of them with the scripted target and the success rate of
+    each kind (``episode/scripted``, ``episode/success_scripted``, ``episode/success_adversary``)."""
     done = (rec.terminated | rec.truncated).astype(jnp.float32)
     n_done = done.sum()
-    return {
+    mixed = {}
+    if rec.target_scripted is not None:
+        s = rec.target_scripted.astype(jnp.float32)
+        ok = rec.truncated.astype(jnp.float32)
+        mixed = {"episode/scripted": (done * s).sum() / jnp.maximum(n_done, 1),
+                 "episode/success_scripted": (ok * s).sum() / jnp.maximum((done * s).sum(), 1),
+                 "episode/success_adversary": (ok * (1 - s)).sum() / jnp.maximum((done * (1 - s)).sum(), 1)}
+    return mixed | {
         "episodes": n_done,
         "episode/return_tracker": (rec.episode_return[..., 0] * done).sum() / jnp.maximum(n_done, 1),
         "episode/return_target": (rec.episode_return[..., 1] * done).sum() / jnp.maximum(n_done, 1),
@@ -275,16 +306,9 @@ def make_train_parts(cfg: TrainConfig, shards: int = 1, sensor_with: dict | None
             reward=stepped.reward, terminated=stepped.terminated, truncated=stepped.truncated,
             target_world=es.data.qpos[:, 3:5], tracker_pose=es.data.qpos[:, 0:3], est_world=est_world,
             found=runner.percept.found, local_map=runner.percept.local_map,
-            episode_return=stepped.episode_return, episode_length=stepped.t, map_blank=blank)
+            episode_return=stepped.episode_return, episode_length=stepped.t, map_blank=blank,
+            target_scripted=es.script.scripted)
         return runner.replace(env=sense.env, percept_state=sense.percept_state, percept=sense.percept), record
-
-    def agent_batch(rec: StepRecord, last_value, i: int, obs, pcfg: ppo.PPOConfig):
-        with jax.named_scope("gae"):
-            adv, ret = ppo.compute_gae(rec.reward[..., i], rec.value[..., i], rec.terminated, rec.truncated,
-                                       last_value, pcfg.gamma, pcfg.gae_lambda)
-        return ppo.Transition(obs=obs, action=rec.action[..., i], log_prob=rec.log_prob[..., i],
-                              value=rec.value[..., i], advantage=adv, returns=ret,
-                              mask=1.0 - rec.truncated.astype(jnp.float32))
 
     def predictor_step(pred_state, rec: StepRecord, key):
         # nothing to learn for a predictor without parameters (the Kalman filter), nor for a tracker

@@ -7,7 +7,9 @@ Brax-style and functional: ``env.reset(key) -> EnvState`` and
 the target's entry is used only when ``EnvConfig.target_mode == "policy"``, else the
 scripted target drives itself (``navigate``: random goals around obstacles at 0.5-1.2 m/s,
 or with ``nav_goal="hide"`` goals mostly just behind an obstacle as seen from the tracker;
-``random_walk``: random actions held for a random number of steps).
+``random_walk``: random actions held for a random number of steps). ``mixed`` draws at each
+reset which of the two an episode has: the navigating target with probability
+``mixed_scripted_prob``, else the policy's actions (``TargetScript.scripted`` says which).
 
 One env step is one 0.1 s control step of both agents: the commanded (v, w) of each agent
 is turned into planar joint velocities in the world frame and imposed before each of
@@ -52,7 +54,7 @@ from rspt_jax.sim.model import (
     build_model,
 )
 
-TARGET_MODES = ("policy", "navigate", "random_walk")
+TARGET_MODES = ("policy", "navigate", "random_walk", "mixed")
 NAV_GOALS = ("uniform", "hide")
 
 
@@ -91,7 +93,13 @@ class EnvConfig:
       reward_distance_scale: m dividing |rho - rho*| in r0 (2.5, AD-VAT+).
       reward_angle_scale_deg: degrees dividing |theta| in r0 (45, AD-VAT+).
       pzr_weight: w of the target's partial zero-sum penalty (1, AD-VAT+).
-      target_mode: "policy" (adversary acts), "navigate" or "random_walk" (scripted).
+      target_mode: "policy" (adversary acts), "navigate" or "random_walk" (scripted), or
+        "mixed": each episode, drawn at its reset, either the navigating target ("navigate",
+        with ``nav_goal``'s goals; probability ``mixed_scripted_prob``) or the policy's
+        (the adversary's game and a scripted target's, env by env in one batch).
+      mixed_scripted_prob: with ``target_mode="mixed"``, the probability that an episode's
+        target is the navigating one (0-1; 0.5). It is drawn from a key of its own, so at 1
+        the episodes are those of "navigate" and at 0 those of "policy", draw for draw.
       target_speed_scale: the adversary's action table is the tracker's scaled by this
         (0.8: forward 1.2 m/s, the gym-unrealcv target top speed).
       nav_speed: (min, max) speed of the navigating target, m/s (0.5-1.2, gym-unrealcv).
@@ -133,6 +141,7 @@ class EnvConfig:
     reward_angle_scale_deg: float = 45.0
     pzr_weight: float = 1.0
     target_mode: str = "navigate"
+    mixed_scripted_prob: float = 0.5
     target_speed_scale: float = 0.8
     nav_speed: tuple[float, float] = (0.5, 1.2)
     nav_goal_radius: float = 1.0
@@ -151,7 +160,7 @@ class EnvConfig:
         "control_dt": POS, "fan_radius": POS, "fan_half_angle_deg": HALF_TURN, "expected_distance": POS,
         "reward_distance_scale": POS, "reward_angle_scale_deg": POS, "pzr_weight": NONNEG,
         "target_speed_scale": NONNEG, "nav_speed": NONNEG, "nav_goal_radius": POS, "nav_avoid_distance": NONNEG,
-        "nav_hide_prob": PROB}
+        "nav_hide_prob": PROB, "mixed_scripted_prob": PROB}
     INT_MIN: ClassVar[dict[str, int | None]] = {"num_box_slots": 0, "num_cylinder_slots": 0}
 
     def __post_init__(self):
@@ -161,6 +170,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.nav_goal must be one of {NAV_GOALS}, got {self.nav_goal!r}")
         if not 0.0 <= self.nav_hide_prob <= 1.0:
             raise ValueError(f"EnvConfig.nav_hide_prob must be in [0, 1], got {self.nav_hide_prob}")
+        if not 0.0 <= self.mixed_scripted_prob <= 1.0:
+            raise ValueError(f"EnvConfig.mixed_scripted_prob must be in [0, 1], got {self.mixed_scripted_prob}")
         for name in ("substeps", "episode_length", "lost_steps", "num_box_slots", "num_cylinder_slots",
                      "solver_iterations", "ls_iterations"):
             value = getattr(self, name)
@@ -181,6 +192,9 @@ class TargetScript:
       stall: () int32 steps since ``best_dist`` last improved by 0.1 m.
       walk_action: () int32 random-walk action being held.
       walk_left: () int32 steps left to hold it.
+      scripted: () bool, with ``target_mode="mixed"``: this episode's target is the navigating
+        one (the policy's action is ignored); None in every other mode, where the mode says it
+        (the state of those modes has no such leaf).
     """
 
     goal: jax.Array
@@ -189,6 +203,7 @@ class TargetScript:
     stall: jax.Array
     walk_action: jax.Array
     walk_left: jax.Array
+    scripted: jax.Array | None = None
 
 
 @struct.dataclass
@@ -393,8 +408,11 @@ class TrackingEnv:
         u = jax.random.uniform(k_draw, (n + 2,))
         goal, speed, dist = self._new_goal(u[:n], layout.target_pose[:2], layout, layout.tracker_pose[:2])
         walk_action, walk_left = self._walk_draw(u[n:])
+        scripted = None
+        if self.cfg.target_mode == "mixed":  # a key of its own: the other draws stay those of the pure modes
+            scripted = jax.random.bernoulli(jax.random.fold_in(k_draw, 1), self.cfg.mixed_scripted_prob)
         script = TargetScript(goal=goal, speed=speed, best_dist=dist, stall=jnp.int32(0),
-                              walk_action=walk_action, walk_left=walk_left)
+                              walk_action=walk_action, walk_left=walk_left, scripted=scripted)
         rho, theta = relative_polar(layout.tracker_pose, layout.target_pose)
         return EnvState(
             data=data, layout=layout, script=script, key=k_next,
@@ -464,9 +482,11 @@ class TrackingEnv:
         script = state.script
         if cfg.target_mode == "policy":
             target_cmd = self._actions[action[1]] * cfg.target_speed_scale
-        elif cfg.target_mode == "navigate":
+        elif cfg.target_mode in ("navigate", "mixed"):
             script, target_cmd = self._navigate(jax.random.uniform(k_draw, (self._goal_draws,)), script, state.layout,
                                                 pose_target, state.data.qpos[0:2])
+            if cfg.target_mode == "mixed":  # the navigator's state advances either way; only its command is dropped
+                target_cmd = jnp.where(script.scripted, target_cmd, self._actions[action[1]] * cfg.target_speed_scale)
         else:
             script, target_cmd = self._random_walk(jax.random.uniform(k_draw, (2,)), script)
         data = self.physics(state.data, state.layout, jnp.stack([tracker_cmd, target_cmd]))
