@@ -8,7 +8,9 @@
 #   bash docs/validation/evaluate_runs.sh NAME [NAME ...]     # e.g. rspt_general_drop_s0
 #
 # Writes docs/validation/screen/NAME/{seen,blank,unknown}/ (eval.py's tables and per-episode files) and
-# docs/validation/screen/NAME/{paired_seen,paired_map}/paired.{json,md}. CPU: about 3 minutes of
+# docs/validation/screen/NAME/{paired_seen,paired_map}/paired.{json,md}. A run whose method reads no
+# map (VisT, VT+RL: the run's config.json) is evaluated with its inputs only (seen, paired_seen): the
+# map ablations have nothing to blank there. CPU: about 3 minutes of
 # evaluation per run and condition on 2 cores (the holdout families' 200 episodes).
 # EPISODES (default 50) and SCREEN (default docs/validation/screen) change the size and the folder,
 # for a try of the commands: with other than 50 episodes there is no pairing with the committed
@@ -26,13 +28,17 @@ for name in "$@"; do
   fi
   out=${SCREEN:-$V/screen}/$name
   python eval.py --checkpoint "$run" --protocol cluttered_v2 --families $F --episodes "${EPISODES:-50}" --out "$out/seen"
-  python eval.py --checkpoint "$run" --protocol cluttered_v2 --families $F --episodes "${EPISODES:-50}" --ablate map --out "$out/blank"
-  python eval.py --checkpoint "$run" --protocol cluttered_v2 --families $F --episodes "${EPISODES:-50}" --ablate map:unknown --out "$out/unknown"
+  reads_map=$(python -c "import sys; from rspt_jax.runs.checkpoint import load_config; print(int(load_config(sys.argv[1]).use_map))" "$run")
+  if (( reads_map )); then
+    python eval.py --checkpoint "$run" --protocol cluttered_v2 --families $F --episodes "${EPISODES:-50}" --ablate map --out "$out/blank"
+    python eval.py --checkpoint "$run" --protocol cluttered_v2 --families $F --episodes "${EPISODES:-50}" --ablate map:unknown --out "$out/unknown"
+  fi
   if [[ ${EPISODES:-50} == 50 ]]; then
     python -m rspt_jax.evaluate.paired --files "$out/seen/eval_cluttered_v2_episodes.csv" \
       $V/seen/eval_cluttered_v2_episodes.csv $V/vt_rule/eval_cluttered_v2_episodes.csv \
       --base "$name" --rows rspt/seed0 gpu_rspt VT+Rule --out "$out/paired_seen"
   fi
+  (( reads_map )) || continue
   python -m rspt_jax.evaluate.paired --files "$out/seen/eval_cluttered_v2_episodes.csv" \
     "$out/blank/eval_cluttered_v2_ablate_map-zero_episodes.csv" "$out/unknown/eval_cluttered_v2_ablate_map-unknown_episodes.csv" \
     --base "$name" --rows "$name (ablate map:zero)" "$name (ablate map:unknown)" --out "$out/paired_map"

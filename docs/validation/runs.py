@@ -37,22 +37,28 @@ class Evaluated:
 
 
 def screen(name: str, variant: str, seeds=(0, 1, 2), bed0: Folders | None = None,
-           bed_seeds=(0, 1, 2)) -> list[Evaluated]:
+           bed_seeds=(0, 1, 2), reads_map: bool = True) -> list[Evaluated]:
     """The seeds of a map-screen recipe, evaluated by evaluate_runs.sh into screen/NAME_sS/ and, for
     the seeds in ``bed_seeds``, by bed_runs.sh into screen/NAME_sS/bed/ (seed 0's bed: ``bed0`` where
-    the first bed screen has it)."""
+    the first bed screen has it). ``reads_map`` False: a method without a map (VisT, VT+RL), which
+    evaluate_runs.sh evaluates with its inputs only (seen/)."""
     def bed(s):
         return (bed0 if s == 0 and bed0 else three(f"screen/{name}_s{s}/bed")) if s in bed_seeds else None
-    return [Evaluated(f"{name}_s{s}", three(f"screen/{name}_s{s}"), f"docs/maps/runs/{name}_s{s}", variant, bed(s))
-            for s in seeds]
+
+    def validation(s):
+        return three(f"screen/{name}_s{s}") if reads_map else Folders(f"screen/{name}_s{s}/seen")
+    return [Evaluated(f"{name}_s{s}", validation(s), f"docs/maps/runs/{name}_s{s}", variant, bed(s)) for s in seeds]
 
 
 HEAD = "HEAD (default config)"
 RULE = "VT+Rule"
 #: the recipes, in the order variants.md lists them
 HIDE, HIDE_DIMP = "hiding target in flexible_room_mid", "hiding target in flexible_room_mid, DiMP-like"
+#: VisT (no map, no prediction) under HIDE's recipe; and RSPT in the mixed game (the adversary in half
+#: the episodes, HIDE's target in the others)
+VIST_HIDE, MIXHIDE = "VisT, hiding target in flexible_room_mid", "mixed game: adversary + hiding target"
 VARIANTS = (HEAD, "map dropout 0.5", "flexible_room_mid", "the paper's map (target in it)", HIDE, HIDE_DIMP,
-            "drop rule (1 seed)", "DiMP-like detector (1 seed)", "older policy (1 run)", RULE)
+            MIXHIDE, VIST_HIDE, "drop rule (1 seed)", "DiMP-like detector (1 seed)", "older policy (1 run)", RULE)
 
 #: the first screen's policies in the bed: one eval.py call a condition, all in these folders
 ROOMS_LEARNED, ROOMS_SCREEN = three("planner/rooms_hide_learned"), three("planner/rooms_hide_screen")
@@ -76,5 +82,8 @@ EVALUATED = [
     # first look, so not run there
     *screen("rspt_hide_mid", HIDE, bed_seeds=()),
     *screen("rspt_hide_dimp_mid", HIDE_DIMP, bed_seeds=()),
+    # partly trained against the bed's target in the bed's second room: not run there either
+    *screen("rspt_mixhide_mid", MIXHIDE, bed_seeds=()),
+    *screen("vist_hide_mid", VIST_HIDE, bed_seeds=(), reads_map=False),
     Evaluated(RULE, Folders("vt_rule"), None, RULE, Folders("planner/rooms_hide")),
 ]

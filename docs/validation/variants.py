@@ -41,7 +41,7 @@ from rspt_jax.evaluate.evaluate import EvalSpec  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 sys.path.insert(0, HERE)
-from runs import EVALUATED, HEAD, RULE, VARIANTS as RECIPES  # noqa: E402
+from runs import EVALUATED, HEAD, HIDE, RULE, VARIANTS as RECIPES  # noqa: E402
 
 @dataclass(frozen=True)
 class Setting:
@@ -72,7 +72,9 @@ SETTINGS = {
 }
 #: the blanks: (name in the outputs, the runs.Folders field, eval.py's ablation tag)
 BLANKS = (("zeros", "zeros", "zero"), ("unknown", "unknown", "unknown"))
-BASES = (HEAD, RULE)
+#: the rows every recipe is set against (−), and their names in the markdown's header: the default
+#: config, the rule follower, and the chosen recipe (RSPT against the hiding target)
+BASES = {HEAD: "HEAD", RULE: "VT+Rule", HIDE: "hiding target"}
 
 
 #: eval.py's per-episode columns (reward, length, success): the metric's index
@@ -159,9 +161,9 @@ def table(setting: Setting, metric: str = "sr") -> list[str]:
     m = METRIC[metric]
     lines = [f"`python docs/validation/variants.py{flag}`: {setting.title}, {m} (95 % bootstrap over seeds and episodes; "
              "seen − zeros and seen − unknown paired seed by seed; unknown: the map of no information)", "",
-             f"| variant | seeds' {m} | Mean {m} | − HEAD | − VT+Rule | map zeros | seen − zeros | map unknown | "
-             "seen − unknown |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             f"| variant | seeds' {m} | Mean {m} | " + "".join(f"− {b} | " for b in BASES.values())
+             + "map zeros | seen − zeros | map unknown | seen − unknown |",
+             "|" + " --- |" * (7 + len(BASES))]
     for v, r in rows.items():
         mean = cell({"value": r["mean"], "interval": r["interval"]}, f".{dec}f")
         lines.append(f"| {v} | {', '.join(f'{s:.{dec}f}' for s in r['per_seed'])} | {mean} | "
