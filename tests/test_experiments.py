@@ -1,5 +1,6 @@
 """The experiment driver (rspt_jax/evaluate/experiments.py): intervals, resumable planning, one real cell."""
 
+import dataclasses
 import json
 import os
 from types import SimpleNamespace
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from rspt_jax.evaluate import experiments as X
+from rspt_jax.sim import scenes
 
 
 # ----------------------------------------------------------------------------- intervals
@@ -234,6 +236,50 @@ def test_train_command_is_a_valid_train_py_command_line(tmp_path):
     assert cli.parse(X.train_command(plan, "rspt_kf", "new")[3:])[0].predictor.kind == "kf"
     gt = cli.parse(X.train_command(plan, "rspt_gt", "new")[3:])[0]
     assert gt.gt_target and gt.gt_occlusion
+
+
+def test_a_recipe_reaches_every_run_and_a_runs_own_scene_wins(tmp_path):
+    """--recipe puts its flags before each run's: under "mixed" every run trains in the recipe's room
+    against the mixed game, AD-VAT's first stage still in its empty room; under "hide" without the
+    adversary; the flags parse and pass train.py's checks."""
+    from rspt_jax.evaluate import recipes
+    from rspt_jax.runs import cli
+
+    for name in ("mixed", "hide"):
+        plan = X.Plan(out=str(tmp_path), seeds=1, num_envs=128, total_env_steps=10_000, recipe=name)
+        for run in ("rspt", "vist", "vt_rl", "rspt_dimp", "advat"):
+            if run in recipes.NEEDS_ADVERSARY and name == "hide":
+                continue
+            cfg, run_args = cli.parse(X.train_command(plan, run, "new")[3:])
+            cli.check(cfg, run_args, 1)
+            assert cfg.env.nav_goal == "hide" and cfg.env.nav_speed == (0.8, 1.5)
+            assert cfg.env.target_mode == ("mixed" if name == "mixed" else "navigate")
+            assert cfg.adversarial == (name == "mixed")
+            assert cfg.env.family == (X.EMPTY_ROOM if run == "advat" else recipes.MID_ROOM)
+        rspt_dimp = cli.parse(X.train_command(plan, "rspt_dimp", "new")[3:])[0]
+        assert rspt_dimp.perception.localize.detector.noise_enabled  # the run's own flags are kept
+    paper = cli.parse(X.train_command(X.Plan(out=str(tmp_path)), "rspt", "new")[3:])[0]
+    assert paper.env.target_mode == "policy" and paper.env.family == scenes.TRAIN_FAMILY
+
+
+def test_one_folder_holds_one_recipe_and_hide_refuses_the_adversarial_rows(tmp_path, monkeypatch):
+    states, started, run_cmd = _fake_training(monkeypatch, "")
+    out = str(tmp_path / "exp")
+    with pytest.raises(ValueError, match="advat"):
+        X.drive(X.Plan(out=out, families=("garage",), tables=("table1",), recipe="hide"), run_cmd,
+                lambda *a: None, log=lambda *_: None)
+    assert not started and not os.path.exists(out)  # refused before anything ran or was written
+    plan = X.Plan(out=out, families=("garage",), tables=("table2",), recipe="mixed")
+    X.drive(plan, run_cmd, lambda *a: None, log=lambda *_: None)
+    with open(os.path.join(out, "recipe.json")) as f:
+        assert json.load(f)["recipe"] == "mixed"
+    with open(os.path.join(out, "paper_tables.json")) as f:
+        assert json.load(f)["recipe"] == "mixed"
+    with pytest.raises(ValueError, match="--recipe mixed"):
+        X.drive(dataclasses.replace(plan, recipe="paper"), run_cmd, lambda *a: None, log=lambda *_: None)
+    os.makedirs(tmp_path / "old" / "runs")  # a folder from before the record: the paper's recipe
+    assert X.recorded_recipe(str(tmp_path / "old")) == "paper"
+    assert X.main(["paper", "--out", out, "--recipe", "hide", "--no-train"]) == 2
 
 
 # ----------------------------------------------------------------------------- one real cell

@@ -102,9 +102,7 @@ DENSE="--env.family scenes/families/curriculum/flexible_room_dense.toml"
 MID="--env.family scenes/families/curriculum/flexible_room_mid.toml"
 TGPOSE="--target-net.no-use-map"
 # cluttered_v2's scripted hiding target as training's target (its settings from the protocol, one source)
-NAV=$(python3 -c "from rspt_jax.evaluate.protocols import PROTOCOLS as P; p = P['cluttered_v2']; \
-print('--env.nav-goal', p.nav_goal, '--env.nav-speed', *p.nav_speed, \
-'--env.nav-hide-prob', p.nav_hide_prob, '--env.nav-hide-offset', *p.nav_hide_offset)") || exit
+NAV=$(python3 -c "from rspt_jax.evaluate.recipes import nav_flags; print(*nav_flags())") || exit
 HIDE="--no-adversarial --env.target-mode navigate $NAV"
 MIXHIDE="--env.target-mode mixed --env.mixed-scripted-prob 0.5 $NAV"  # the adversary in the other half
 S1="${B%--seed 0} --seed 1"; S2="${B%--seed 0} --seed 2"

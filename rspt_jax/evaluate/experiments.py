@@ -50,6 +50,12 @@ Actions: the trained policies act greedily (the argmax of their logits) unless `
 trained row (``"actions": "greedy" | "sampled"``) and into the tables, which refuse to mix modes,
 so one experiment folder holds one mode too. The paper does not say how its trackers choose
 actions at test time; greedy is the default because it is the deterministic policy.
+
+Training recipe: ``--recipe`` (``rspt_jax.evaluate.recipes``; default ``paper``: flexible_room and
+the adversary, the paper's training) puts the recipe's train.py flags (training scene, target)
+before every run's own, so every trained row shares it; ``OUT/recipe.json`` records it at the first
+call and a later call with another recipe is refused (one experiment folder, one recipe; a folder
+with runs and no record holds the ``paper`` recipe). The tables say which.
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ from rspt_jax.cli_style import UsageError, check_choices, parse
 from rspt_jax.evaluate import ablate as ablate_lib
 from rspt_jax.evaluate import evaluate as E
 from rspt_jax.evaluate import protocols
+from rspt_jax.evaluate import recipes
 from rspt_jax.evaluate.evaluate import family_label
 from rspt_jax.methods import METHODS
 from rspt_jax.runs import checkpoint as ckpt
@@ -356,8 +363,8 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
     RSPT − row over the same draws. ``sample``: the action mode the trained rows' cells must have
     (:func:`actions_mode`)."""
     mode = actions_mode(sample)
-    result: dict = {"protocol": protocol, "actions": mode, "families": list(families), "bootstrap_draws": draws,
-                    "tables": {}}
+    result: dict = {"protocol": protocol, "actions": mode, "recipe": recorded_recipe(out) or "paper",
+                    "families": list(families), "bootstrap_draws": draws, "tables": {}}
     versions = set()
     cells: dict[str, dict[str, dict]] = {}  # row.evaluates -> family -> cell
     for row in rows:
@@ -450,7 +457,8 @@ def markdown(result: dict) -> str:
     """The tables as Markdown: cells ``AR/EL/SR [SR low-high]``; '–' where not evaluated; the
     paired difference of mean SR to RSPT with its interval."""
     fams = result["families"]
-    lines = [(f"Protocol `{result['protocol']}`; {result['actions']} actions; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
+    lines = [(f"Protocol `{result['protocol']}`; {result['actions']} actions; training recipe "
+              f"`{result.get('recipe', 'paper')}`; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
               "[95 % interval of SR]; Mean: the mean of the family means; RSPT − row: paired difference of "
               "mean SR over the same episodes [95 %]; seeds x episodes per family in the last column."), ""]
     for t in result["tables"].values():
@@ -647,6 +655,7 @@ class Plan:
     protocol: str = PROTOCOL
     train: bool = True
     sample: bool = False
+    recipe: str = "paper"
 
     @property
     def spec(self) -> E.EvalSpec:
@@ -699,7 +708,8 @@ def train_command(plan: Plan, run: str, state: str) -> list:
     if state == "partial":
         return base + ["--resume", run_dir(plan.out, run)] + common
     flags = [f.format(**{r: run_dir(plan.out, r) for r in RUNS}) if "{" in f else f for f in RUNS[run]]
-    return base + flags + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
+    # the recipe first: a run's own flags (AD-VAT's empty room) come after it and win
+    return base + list(recipes.get(plan.recipe).flags) + flags + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
                                      "--total-env-steps", str(plan.total_env_steps), "--name", run,
                                      "--runs-dir", os.path.join(plan.out, "runs")] + list(plan.train_extra) + common
 
@@ -711,12 +721,44 @@ def cell_command(plan: Plan, row: Row, family: str) -> list:
             + (["--sample"] if plan.sample else []))
 
 
+RECIPE_FILE = "recipe.json"
+
+
+def recorded_recipe(out: str) -> str | None:
+    """The training recipe an experiment folder holds: ``OUT/recipe.json``'s, else "paper" where it
+    has runs (folders from before the record), else None (nothing trained yet)."""
+    path = os.path.join(out, RECIPE_FILE)
+    if os.path.exists(path):
+        with open(path) as f:
+            return json.load(f)["recipe"]
+    return "paper" if os.path.isdir(os.path.join(out, "runs")) else None
+
+
+def claim_recipe(plan: Plan) -> None:
+    """Checks the plan's recipe against its runs and its folder (ValueError that says what to do)
+    and records it in ``OUT/recipe.json`` (with its flags)."""
+    recipe = recipes.get(plan.recipe)
+    recipes.check_runs(recipe, plan.runs())
+    held = recorded_recipe(plan.out)
+    if held is not None and held != recipe.name:
+        raise ValueError(f"{plan.out} holds runs of the {held!r} recipe, not {recipe.name!r}: pass --recipe {held} "
+                         "or use another --out folder")
+    path = os.path.join(plan.out, RECIPE_FILE)
+    if not os.path.exists(path):
+        os.makedirs(plan.out, exist_ok=True)
+        with open(path, "w") as f:
+            json.dump({"recipe": recipe.name, "description": recipe.description, "flags": list(recipe.flags)}, f,
+                      indent=1)
+
+
 def drive(plan: Plan, run_cmd: Runner = _run_process, run_cells: Callable | None = None,
           clock: Callable[[], float] = time.monotonic, log=print) -> dict:
     """One ``paper`` call: train, then evaluate the cells whose runs are done, then the tables.
-    Returns ``{"trained": [...], "cells": [...], "left": [...]}``."""
+    Returns ``{"trained": [...], "cells": [...], "left": [...]}``. ValueError (before anything runs)
+    for a recipe the folder or the runs refuse (:func:`claim_recipe`)."""
     import shutil
 
+    claim_recipe(plan)
     t0 = clock()
 
     def left() -> float:
@@ -855,6 +897,8 @@ class PaperArgs(CommonArgs):
       train_extra: further train.py flags for every run (last on the line: everything after it).
       train: train the runs that are not done (--no-train: evaluate only what is trained, e.g. on
         a CPU with the runs a GPU trained copied into OUT/runs/).
+      recipe: the training recipe every run shares (rspt_jax.evaluate.recipes: paper, hide, mixed);
+        one per --out folder.
     """
 
     seeds: int = Plan.seeds  # the defaults are Plan's (one place)
@@ -865,6 +909,7 @@ class PaperArgs(CommonArgs):
     tables: tuple[str, ...] = Plan.tables
     train_extra: Annotated[tuple[str, ...], tyro.conf.arg(metavar="FLAG ...")] = ()
     train: bool = Plan.train
+    recipe: str = Plan.recipe
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -915,6 +960,8 @@ def parse_args(argv: Sequence[str] | None = None):
         ns = dataclasses.replace(ns, train_extra=tuple(extra))
     check_choices("--protocol", ns.protocol, sorted(protocols.PROTOCOLS))
     check_choices("--tables", getattr(ns, "tables", ()), ALL_TABLES)
+    if hasattr(ns, "recipe"):
+        check_choices("--recipe", ns.recipe, list(recipes.RECIPES))
     return ns
 
 
@@ -947,8 +994,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     plan = Plan(out=ns.out, seeds=ns.seeds, episodes=ns.episodes, families=tuple(ns.families), num_envs=ns.num_envs,
                 total_env_steps=ns.total_env_steps, train_extra=tuple(ns.train_extra),
                 episode_length=ns.episode_length, budget_s=ns.budget, jobs=ns.jobs, tables=tuple(ns.tables),
-                protocol=ns.protocol, train=ns.train, sample=ns.sample)
-    report = drive(plan)
+                protocol=ns.protocol, train=ns.train, sample=ns.sample, recipe=ns.recipe)
+    try:
+        report = drive(plan)
+    except ValueError as e:  # a recipe the folder or the runs refuse (nothing ran), cells of another protocol
+        print(f"experiments: error: {e}", file=sys.stderr)
+        return 2
     print(f"[experiments] trained {report['trained']}; {len(report['cells'])} cells written; "
           f"{len(report['left'])} steps left" + (" (call again to go on)" if report["left"] else " (all done)"))
     return 0
