@@ -98,6 +98,22 @@ def test_paired_difference_shares_the_episode_draws(tmp_path):
     assert hi - lo > 1.0  # the row's own interval still carries the episodes' spread
 
 
+def test_mean_draws_are_the_tables_draws_and_pair_rows_over_the_same_episodes():
+    """The scripts' helper (docs/results/candidate.py, docs/validation/variants.py) gives the rows'
+    Mean replicates of :func:`bootstrap_stats` under each row's key, so a shifted copy differs from
+    its original by the shift in every draw (seeds identical across the rows' own seed draws)."""
+    rng = np.random.default_rng(5)
+    fams = ("garage", "garden")
+    a = {f: np.repeat(rng.uniform(0, 1, (1, n)), 3, axis=0) for f, n in zip(fams, (6, 10))}
+    b = {f: x - 0.25 for f, x in a.items()}
+    picks = X.episode_draws({f: x.shape[1] for f, x in a.items()})
+    draws = X.mean_draws({"a": a, "b": b}, picks, {"b": "key of b"})
+    np.testing.assert_allclose(draws["a"] - draws["b"], 0.25, atol=1e-12)
+    ref = X.bootstrap_stats(b, picks, X.seed_draws(3, "key of b"))["mean"]
+    np.testing.assert_array_equal(draws["b"], ref)
+    assert X.family_mean(a) == pytest.approx(np.mean([a[f].mean() for f in fams]))
+
+
 def test_rows_are_unique_and_shared_cells_are_the_same_evaluation():
     keys = [r.key for r in X.ROWS]
     assert len(keys) == len(set(keys))

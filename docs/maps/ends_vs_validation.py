@@ -1,6 +1,6 @@
 """Does how a run's training game ends tell how its tracker does on the validation families?
 
-Every RSPT run trained against the adversary with a validation SR (docs/validation: the same 200
+Every RSPT run trained against the adversary (in every episode) with a validation SR (docs/validation: the same 200
 episodes of the four held-out families, map seen) beside the last tenth of its logged training updates: the tracker's success,
 its reward per step, the two agents' policy entropies and the predictor's ADE. Then the rank
 correlation (Spearman's rho, ties averaged) of each against the validation SR, and a permutation
@@ -26,14 +26,15 @@ from runs import EVALUATED  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 def adversarial(run: str) -> bool:
-    """Whether the run trained against the adversary (its config.json; every run of before the
-    hiding-target screen did). The others have no target policy, so no target entropy, and
-    another training game: they are left out."""
+    """Whether the run trained against the adversary in every episode (its config.json; every run
+    of before the hiding-target screen did). The others have no target policy (so no target
+    entropy) or play it in some episodes only (the mixed game): another training game, left out."""
     path = os.path.join(ROOT, run, "config.json")
     if not os.path.exists(path):  # a seed of a multi-seed run: the config is its parent's
         path = os.path.join(ROOT, os.path.dirname(run), "config.json")
     with open(path) as f:
-        return bool(json.load(f).get("adversarial", True))
+        cfg = json.load(f)
+    return bool(cfg.get("adversarial", True)) and cfg.get("env", {}).get("target_mode", "policy") == "policy"
 
 
 #: run folder -> (episodes folder, its row name): every trained run the validation screen evaluated

@@ -17,6 +17,7 @@ with `--zeros`, the candidate's map effect paired seed by seed (seen − the map
 import argparse
 import json
 import os
+import shlex
 import sys
 
 import numpy as np
@@ -66,9 +67,7 @@ def episodes(path: str, rows: list[str], metric: str) -> dict[str, np.ndarray]:
     return {fam: np.stack([eps[r][fam][:, col] for r in rows]) for fam in FAMILIES}
 
 
-def mean(x: dict[str, np.ndarray]) -> float:
-    """The tables' Mean: over families of the mean over seeds and episodes."""
-    return float(np.mean([v.mean() for v in x.values()]))
+mean = X.family_mean  # the tables' Mean
 
 
 def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray] | None,
@@ -78,8 +77,7 @@ def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray
     # tables' rows get their intervals of paper_tables.json
     key = {label: label, **{name: folder for name, folder in CELLS}}
     picks = X.episode_draws({f: seen[f].shape[1] for f in FAMILIES})
-    boot = {r: X.bootstrap_stats(x, picks, X.seed_draws(x[FAMILIES[0]].shape[0], key[r]))["mean"]
-            for r, x in rows.items()}
+    boot = X.mean_draws(rows, picks, key)
     out = {}
     for r, x in rows.items():
         out[r] = {"seeds": int(x[FAMILIES[0]].shape[0]), "families": {f: float(x[f].mean()) for f in FAMILIES},
@@ -88,7 +86,7 @@ def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray
             out[r]["candidate minus row"] = {"value": mean(seen) - mean(x), "interval": X.interval(boot[label] - boot[r])}
     if zeros is not None:
         diff = {f: seen[f] - zeros[f] for f in FAMILIES}
-        dboot = X.bootstrap_stats(diff, picks, X.seed_draws(seen[FAMILIES[0]].shape[0], label + " (map)"))["mean"]
+        dboot = X.mean_draws({label + " (map)": diff}, picks)[label + " (map)"]
         out[label]["map zeros"] = {"families": {f: float(zeros[f].mean()) for f in FAMILIES}, "mean": mean(zeros)}
         out[label]["seen minus zeros"] = {"value": mean(diff), "interval": X.interval(dboot)}
     return out
@@ -107,7 +105,7 @@ def main() -> None:
         raise SystemExit(f"--label {ns.label!r} is the name of a row it is compared with: give the recipe another")
     res = {"label": ns.label, "protocol": "cluttered_v2", "families": list(FAMILIES), "level": 0.95,
            "draws": X.BOOT_DRAWS, "files": {"seen": ns.seen, "zeros": ns.zeros}, "rows_in_files": ns.rows,
-           "command": "python docs/results/candidate.py " + " ".join(sys.argv[1:])}
+           "command": "python docs/results/candidate.py " + shlex.join(sys.argv[1:])}
     lines = [f"`{res['command']}`", "",
              "Six unseen families, cluttered_v2, 50 episodes each, the same episodes for every row; "
              "95 % bootstrap over seeds and episodes.", ""]

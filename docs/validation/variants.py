@@ -96,9 +96,7 @@ def stack(per_seed: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {f: np.stack([s[f] for s in per_seed]) for f in fams}
 
 
-def mean_sr(x: dict[str, np.ndarray]) -> float:
-    """The tables' Mean: the mean over families of the mean over seeds and episodes."""
-    return float(np.mean([v.mean() for v in x.values()]))
+mean_sr = X.family_mean  # the tables' Mean
 
 
 def seeds_of(setting: Setting) -> dict[str, list]:
@@ -119,7 +117,7 @@ def table(setting: Setting, metric: str = "sr") -> list[str]:
         if list(x) != fams or any(x[f].shape[1] != seen[RULE][f].shape[1] for f in fams):
             raise SystemExit(f"{v}: other families or episode counts than VT+Rule's")
     picks = X.episode_draws({f: seen[RULE][f].shape[1] for f in fams})
-    boot = {v: X.bootstrap_stats(x, picks, X.seed_draws(x[fams[0]].shape[0], v))["mean"] for v, x in seen.items()}
+    boot = X.mean_draws(seen, picks)
     rows = {}
     for v, seeds in variants.items():
         x = seen[v]
@@ -139,7 +137,7 @@ def table(setting: Setting, metric: str = "sr") -> list[str]:
             diff = {f: x[f] - other[f] for f in fams}  # seed by seed, episode by episode
             # zeros keep the draws' name of before the second blank (their intervals unchanged)
             dtag = v + (" (map)" if blank == "zeros" else f" (map {blank})")
-            dboot = X.bootstrap_stats(diff, picks, X.seed_draws(len(seeds), dtag))["mean"]
+            dboot = X.mean_draws({dtag: diff}, picks)[dtag]
             row[blank] = mean_sr(other)
             row[f"seen minus {blank}"] = {"value": mean_sr(diff), "interval": X.interval(dboot)}
         rows[v] = row

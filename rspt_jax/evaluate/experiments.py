@@ -251,6 +251,23 @@ def bootstrap_stats(per_family: dict[str, np.ndarray], picks: dict[str, np.ndarr
     return out
 
 
+def family_mean(per_family: dict[str, np.ndarray]) -> float:
+    """The tables' Mean of one row: the mean over families of the mean over its seeds and episodes
+    (family -> ``(seeds, episodes)``)."""
+    return float(np.mean([np.mean(x) for x in per_family.values()]))
+
+
+def mean_draws(rows: dict[str, dict[str, np.ndarray]], picks: dict[str, np.ndarray],
+               keys: dict[str, str] | None = None) -> dict[str, np.ndarray]:
+    """Row -> ``(draws,)`` bootstrap replicates of its Mean (:func:`bootstrap_stats`), the episode
+    picks shared by every row and each row's seeds drawn by :func:`seed_draws` under its key
+    (``keys[row]``, default the row's name): a difference of two rows' replicates is their paired
+    difference over the same episodes. ``rows``: row -> family -> ``(seeds, episodes)``."""
+    keys = keys or {}
+    return {r: bootstrap_stats(x, picks, seed_draws(next(iter(x.values())).shape[0], keys.get(r, r)))["mean"]
+            for r, x in rows.items()}
+
+
 def interval(stats: np.ndarray, level: float = 0.95) -> list[float]:
     """Percentile interval of bootstrap replicates."""
     lo, hi = np.quantile(stats, [(1 - level) / 2, (1 + level) / 2])
