@@ -717,6 +717,18 @@ def _run_process(cmd: list, timeout_s: float) -> int:
         return 130
 
 
+def run_flags(run: str, recipe: str = "paper", out: str = ".") -> list[str]:
+    """train.py flags of one of :data:`RUNS` under a training recipe (``rspt_jax.evaluate.recipes``):
+    the recipe's first, so that the run's own (AD-VAT's empty room) come after them and win; a run
+    that starts from another (``{advat}``) gets that run's folder under ``out``. What the driver
+    trains, and what a GPU script passes to train.py for one row::
+
+        python -c "from rspt_jax.evaluate.experiments import run_flags; print(*run_flags('vist', 'mixed'))"
+    """
+    own = [f.format(**{r: run_dir(out, r) for r in RUNS}) if "{" in f else f for f in RUNS[run]]
+    return list(recipes.get(recipe).flags) + own
+
+
 def train_command(plan: Plan, run: str, state: str) -> list:
     """The train.py command line that starts or continues ``run`` (train.py's command from the
     package, ``python -m rspt_jax.runs.train_cli``, so an installed wheel drives it too)."""
@@ -724,9 +736,7 @@ def train_command(plan: Plan, run: str, state: str) -> list:
     common = ["--no-progress", "--log-every", "10"]
     if state == "partial":
         return base + ["--resume", run_dir(plan.out, run)] + common
-    flags = [f.format(**{r: run_dir(plan.out, r) for r in RUNS}) if "{" in f else f for f in RUNS[run]]
-    # the recipe first: a run's own flags (AD-VAT's empty room) come after it and win
-    return base + list(recipes.get(plan.recipe).flags) + flags + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
+    return base + run_flags(run, plan.recipe, plan.out) + ["--num-seeds", str(plan.seeds), "--num-envs", str(plan.num_envs),
                                      "--total-env-steps", str(plan.total_env_steps), "--name", run,
                                      "--runs-dir", os.path.join(plan.out, "runs")] + list(plan.train_extra) + common
 
