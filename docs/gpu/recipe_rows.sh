@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# Paper rows' runs under a training recipe (rspt_jax/evaluate/recipes.py), one process at a time in
+# one device call (docs/gpu/train_queue.sh: the compilation cache shared, at most 3 runs a call).
+#
+#   bash docs/gpu/recipe_rows.sh RECIPE BUDGET_S RUN:SEEDS [RUN:SEEDS ...]   # e.g. mixed 570 vist:0,1,2
+#
+# RUN is one of experiments.RUNS (vist, vt_rl, rspt, rspt_dimp, ...); each seed k trains
+# RUN_RECIPE_s<k> with `experiments.run_flags(RUN, RECIPE)` (the recipe's scene and target, then the
+# run's own flags), 24 M env steps at 2048 envs, `--seed k`, with the train.py of TREE (default
+# .old/head: `git archive HEAD rspt_jax train.py scenes pyproject.toml`, docs/gpu/README.md). $OUT
+# gets RUN_RECIPE_s<k>.{log,tgz} and jaxcache.tgz. Back here: unpack into docs/maps/runs/, then
+# `bash docs/validation/evaluate_runs.sh NAME ...`. MIN_RUN_S (default 150) is passed on.
+# Run from the repository root after the wheel install.
+set -u
+[[ $# -ge 3 ]] || { echo "usage: bash docs/gpu/recipe_rows.sh RECIPE BUDGET_S RUN:SEEDS [RUN:SEEDS ...]"; exit 2; }
+recipe=$1; budget=$2; shift 2
+tree=${TREE:-.old/head}
+[[ -d $tree ]] || { echo "recipe_rows.sh: no source tree $tree (make .old/head, docs/gpu/README.md)"; exit 2; }
+specs=()
+for item in "$@"; do
+  run=${item%%:*}; seeds=${item#*:}
+  [[ $seeds == "$item" ]] && seeds=0
+  # the flags from the tree that trains them, so that they match its train.py
+  flags=$(cd "$tree" && PYTHONPATH=$PWD:${PYTHONPATH:-} python3 -c "
+import sys
+from rspt_jax.evaluate.experiments import RUNS, run_flags
+run, recipe = sys.argv[1:]
+if run not in RUNS:
+    sys.exit(f'unknown run {run!r}: known {\", \".join(RUNS)}')
+print(*run_flags(run, recipe))" "$run" "$recipe" 2>&1) || {
+    msg=${flags##*$'\n'}; msg=${msg#ValueError: }
+    [[ $msg == *run_flags* || $msg == *recipes* ]] && msg="$tree is older than the recipes: re-make .old/head at HEAD"
+    echo "recipe_rows.sh: $msg"; exit 2; }
+  for k in ${seeds//,/ }; do
+    specs+=("$tree:${run}_${recipe}_s$k $flags --num-envs 2048 --total-env-steps 24000000 --seed $k")
+  done
+done
+MIN_RUN_S=${MIN_RUN_S:-150} bash "$(dirname "$0")/train_queue.sh" "$budget" "${specs[@]}"
