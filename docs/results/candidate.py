@@ -9,9 +9,11 @@ SR and AR of each family, the Mean with its 95 % bootstrap over seeds and episod
 (`experiments.bootstrap_stats`, as the tables' intervals: the episode picks shared by every row,
 each row's seeds drawn on their own), the candidate − row difference over the same draws; and,
 with `--zeros`, the candidate's map effect paired seed by seed (seen − the map replaced by zeros).
+``--extra LABEL FILE ROW [ROW ...]`` (repeatable) adds a row of eval.py per-episode rows, e.g. another
+method trained under the same recipe.
 
     python docs/results/candidate.py --label LABEL --seen SEEN_EPISODES.csv --rows ROW [ROW ...] \\
-        [--zeros ZEROS_EPISODES.csv] --out DIR         # -> DIR/candidate.{json,md}
+        [--zeros ZEROS_EPISODES.csv] [--extra LABEL FILE ROW ...] --out DIR   # -> DIR/candidate.{json,md}
 """
 
 import argparse
@@ -71,10 +73,10 @@ mean = X.family_mean  # the tables' Mean
 
 
 def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray] | None,
-            metric: str) -> dict:
-    rows = {label: seen, **{name: cells(folder, metric) for name, folder in CELLS}}
+            metric: str, extra: dict[str, dict[str, np.ndarray]] | None = None) -> dict:
+    rows = {label: seen, **(extra or {}), **{name: cells(folder, metric) for name, folder in CELLS}}
     # each row's seed draws keyed as experiments.tables() keys them (the cells' folder), so the
-    # tables' rows get their intervals of paper_tables.json
+    # tables' rows get their intervals of paper_tables.json; the extra rows' by their label
     key = {label: label, **{name: folder for name, folder in CELLS}}
     picks = X.episode_draws({f: seen[f].shape[1] for f in FAMILIES})
     boot = X.mean_draws(rows, picks, key)
@@ -99,12 +101,20 @@ def main() -> None:
     ap.add_argument("--rows", nargs="+", required=True, help="its seeds' row names in that file (and, with "
                     "' (ablate map:zero)' after them, in --zeros)")
     ap.add_argument("--zeros", help="eval.py per-episode file of its seeds with --ablate map (zeros)")
+    ap.add_argument("--extra", nargs="+", action="append", default=[], metavar="LABEL FILE ROW",
+                    help="another row: its label, an eval.py per-episode file and its rows there (one per seed)")
     ap.add_argument("--out", required=True)
     ns = ap.parse_args()
-    if ns.label in {name for name, _ in CELLS} | {folder for _, folder in CELLS}:
-        raise SystemExit(f"--label {ns.label!r} is the name of a row it is compared with: give the recipe another")
+    taken = {name for name, _ in CELLS} | {folder for _, folder in CELLS}
+    for label in [ns.label] + [e[0] for e in ns.extra]:
+        if label in taken:
+            raise SystemExit(f"label {label!r} is the name of another row: give it another")
+        taken.add(label)
+    if any(len(e) < 3 for e in ns.extra):
+        raise SystemExit("--extra takes LABEL FILE ROW [ROW ...]")
     res = {"label": ns.label, "protocol": "cluttered_v2", "families": list(FAMILIES), "level": 0.95,
            "draws": X.BOOT_DRAWS, "files": {"seen": ns.seen, "zeros": ns.zeros}, "rows_in_files": ns.rows,
+           **({"extra": [{"label": e[0], "file": e[1], "rows": e[2:]} for e in ns.extra]} if ns.extra else {}),
            "command": "python docs/results/candidate.py " + shlex.join(sys.argv[1:])}
     lines = [f"`{res['command']}`", "",
              "Six unseen families, cluttered_v2, 50 episodes each, the same episodes for every row; "
@@ -112,7 +122,8 @@ def main() -> None:
     for metric in METRICS:
         seen = episodes(ns.seen, ns.rows, metric)
         zeros = episodes(ns.zeros, [f"{r} (ablate map:zero)" for r in ns.rows], metric) if ns.zeros else None
-        res[metric] = compare(ns.label, seen, zeros, metric)
+        extra = {e[0]: episodes(e[1], e[2:], metric) for e in ns.extra}
+        res[metric] = compare(ns.label, seen, zeros, metric, extra)
         dec = 2 if metric == "sr" else 0
         lines += [f"| row ({metric.upper()}) | seeds | " + " | ".join(FAMILIES) + f" | Mean | {ns.label} − row |",
                   "| --- | ---: | " + " | ".join("---" for _ in FAMILIES) + " | --- | --- |"]
