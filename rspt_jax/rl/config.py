@@ -20,7 +20,7 @@ from rspt_jax.ranges import Range
 from rspt_jax.rl import ppo
 from rspt_jax.rl.networks import TargetNetConfig, TrackerNetConfig
 from rspt_jax.sensing import sensing
-from rspt_jax.sim.env import EnvConfig
+from rspt_jax.sim.env import ADVERSARY_MODES, EnvConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,11 +203,11 @@ def learn_shards(cfg: TrainConfig, num_devices: int) -> int:
 def validate(cfg: TrainConfig, num_devices: int = 1) -> None:
     """Raises ValueError with a message that says what to change (before any compile)."""
     methods.get(cfg.method)  # a registered method, else ValueError
-    if cfg.adversarial and cfg.env.target_mode not in ("policy", "mixed"):
+    if cfg.adversarial and cfg.env.target_mode not in ADVERSARY_MODES:
         raise ValueError("adversarial training needs --env.target-mode policy (or mixed: the adversary in some "
                          "episodes, the navigating target in the others); pass --no-adversarial to train against "
                          "a scripted target")
-    if not cfg.adversarial and cfg.env.target_mode in ("policy", "mixed"):
+    if not cfg.adversarial and cfg.env.target_mode in ADVERSARY_MODES:
         raise ValueError(f"without --adversarial the target must be scripted (--env.target-mode "
                          f"{cfg.env.target_mode} needs the adversary): set --env.target-mode navigate or random_walk")
     if cfg.num_envs < 1 or cfg.rollout_steps < 1:

@@ -55,6 +55,9 @@ from rspt_jax.sim.model import (
 )
 
 TARGET_MODES = ("policy", "navigate", "random_walk", "mixed")
+#: the modes in which the policy's target action is taken (in every episode, or in some): the ones
+#: that need an adversary to train (``TrainConfig.adversarial``)
+ADVERSARY_MODES = ("policy", "mixed")
 NAV_GOALS = ("uniform", "hide")
 
 
