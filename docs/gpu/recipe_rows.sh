@@ -35,4 +35,5 @@ print(*run_flags(run, recipe))" "$run" "$recipe" 2>&1) || {
     specs+=("$tree:${run}_${recipe}_s$k $flags --num-envs 2048 --total-env-steps 24000000 --seed $k")
   done
 done
+echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1); $(date -u +%FT%TZ)"
 MIN_RUN_S=${MIN_RUN_S:-150} bash "$(dirname "$0")/train_queue.sh" "$budget" "${specs[@]}"

@@ -22,20 +22,22 @@ import statistics
 
 def run_row(call_txt: str, run_dir: str, label: str) -> dict:
     text = open(call_txt).read()
-    day = re.search(r"card: .*; (\d{4}-\d\d-\d\d)T(\d\d:\d\d:\d\d)", text)
-    if day is None:
-        raise SystemExit(f"{call_txt}: no 'card: ...; DATE' line (not a map_screen / train_queue call output)")
     name = run_dir.rstrip("/").split("/")[-1]
     launch = re.search(rf"train_queue: {re.escape(name)} under \d+ s \((\d\d:\d\d:\d\d)\)", text)
     if launch is None:
         raise SystemExit(f"{call_txt}: no 'train_queue: {name} under ...' line")
-    start = datetime.datetime.fromisoformat(f"{day[1]}T{launch[1]}+00:00")
-    if launch[1] < day[2]:  # launched after midnight of the call's first day (HH:MM:SS sort as text)
-        start += datetime.timedelta(days=1)
-    launch_day, start = start.date().isoformat(), start.timestamp()
     rows = list(csv.DictReader(open(f"{run_dir}/metrics.csv")))
     if len(rows) < 2:
         raise SystemExit(f"{run_dir}/metrics.csv: fewer than two progress lines")
+    first_line = datetime.datetime.fromtimestamp(float(rows[0]["wall_time"]), datetime.timezone.utc)
+    # the launch's day: the call's `card: ...; DATE` line where it has one, else the first progress
+    # line's (the launch precedes it by the start-up, minutes at most)
+    day = re.search(r"card: .*; (\d{4}-\d\d-\d\d)T(\d\d:\d\d:\d\d)", text)
+    day = (day[1], day[2]) if day else (first_line.date().isoformat(), launch[1])
+    start = datetime.datetime.fromisoformat(f"{day[0]}T{launch[1]}+00:00")
+    if launch[1] < day[1] or start > first_line:  # launched on the day before (HH:MM:SS sort as text)
+        start += datetime.timedelta(days=1 if launch[1] < day[1] else -1)
+    launch_day, start = start.date().isoformat(), start.timestamp()
     sps = statistics.median(float(r["env_steps_per_s"]) for r in rows[1:])
     first, last = float(rows[0]["wall_time"]), float(rows[-1]["wall_time"])
     in_first = float(rows[0]["env_steps"]) / sps

@@ -139,7 +139,7 @@ class Row:
 
 
 #: the empty training room of AD-VAT's first stage
-EMPTY_ROOM = os.path.join(scenes.FAMILIES_DIR, "curriculum", "flexible_room_empty.toml")
+EMPTY_ROOM = "curriculum/flexible_room_empty"  # a shipped name (scenes.family_path)
 
 #: trained runs: train.py flags (besides --num-seeds / --name / --runs-dir and the scale flags): one
 #: run per registered method (rspt_jax/methods.py), named as it, and the paper's RSPT variants
@@ -770,9 +770,15 @@ def claim_recipe(plan: Plan) -> None:
     if held is not None and held != recipe.name:
         raise ValueError(f"{plan.out} holds runs of the {held!r} recipe, not {recipe.name!r}: pass --recipe {held} "
                          "or use another --out folder")
-    path = os.path.join(plan.out, RECIPE_FILE)
+    record_recipe(plan.out, recipe.name)
+
+
+def record_recipe(out: str, name: str) -> None:
+    """Writes ``OUT/recipe.json`` for recipe ``name`` (with its flags) where it is not yet written."""
+    recipe = recipes.get(name)
+    path = os.path.join(out, RECIPE_FILE)
     if not os.path.exists(path):
-        os.makedirs(plan.out, exist_ok=True)
+        os.makedirs(out, exist_ok=True)
         with open(path, "w") as f:
             json.dump({"recipe": recipe.name, "description": recipe.description, "flags": list(recipe.flags)}, f,
                       indent=1)

@@ -20,13 +20,12 @@ what it was trained with.
 from __future__ import annotations
 
 import dataclasses
-import os
 
 from rspt_jax.evaluate import protocols
-from rspt_jax.sim import scenes
 
-#: the training room with about twice flexible_room's obstacle cover (0.13 against 0.07)
-MID_ROOM = os.path.join(scenes.FAMILIES_DIR, "curriculum", "flexible_room_mid.toml")
+#: the training room with about twice flexible_room's obstacle cover (0.13 against 0.07); a shipped
+#: name (scenes.family_path), so a run's config is the same on every machine
+MID_ROOM = "curriculum/flexible_room_mid"
 
 #: the driver's runs whose paper row is defined by training against the adversary (AD-VAT: "the
 #: target learns to escape from the tracker"; AD-VAT+ is its second stage)

@@ -209,10 +209,14 @@ _GROUP_KEYS = {f.name for f in dataclasses.fields(Group)}
 
 
 def family_path(name_or_path: str) -> str:
-    """Resolves a family name (``garage``) or a path to a TOML file."""
-    if os.path.sep in name_or_path or name_or_path.endswith(".toml"):
-        return name_or_path
-    return os.path.join(FAMILIES_DIR, name_or_path + ".toml")
+    """Resolves a family name or a path to a TOML file. A name is a shipped file's path under
+    ``scenes/families`` without ``.toml`` (``garage``, ``curriculum/flexible_room_mid``), so that a
+    run's config names its family the same way on every machine; anything else is a path."""
+    if not name_or_path.endswith(".toml"):
+        shipped = os.path.join(FAMILIES_DIR, name_or_path + ".toml")
+        if os.path.sep not in name_or_path or os.path.isfile(shipped):
+            return shipped
+    return name_or_path
 
 
 def available_families() -> list[str]:

@@ -37,3 +37,24 @@ def test_the_training_variants_load_and_the_denser_rooms_are_denser():
     mid, _ = layout_coverage(os.path.join(cur, "flexible_room_mid.toml"), 8)
     plain, _ = layout_coverage(scenes.TRAIN_FAMILY, 8)
     assert 0.16 < dense < 0.25 and 0.10 < mid < 0.155 and 0.04 < plain < 0.09, (dense, mid, plain)
+
+
+def test_a_shipped_name_resolves_from_any_folder_and_a_path_stays_a_path(tmp_path, monkeypatch):
+    """Shipped families are named by their path under scenes/families without .toml (the training
+    variants too: the recipes' rooms), the same on every machine and from every working folder;
+    a path (with .toml, or a folder that ships no such file) is used as given."""
+    import os
+
+    from rspt_jax.evaluate import recipes
+    from rspt_jax.evaluate import experiments as X
+
+    monkeypatch.chdir(tmp_path)
+    for name in (recipes.MID_ROOM, X.EMPTY_ROOM, "garage"):
+        assert not os.path.isabs(name) and not name.endswith(".toml")
+        path = scenes.family_path(name)
+        assert os.path.isfile(path) and path == os.path.join(scenes.FAMILIES_DIR, name + ".toml")
+        assert scenes.load_family(name).name == os.path.basename(name)
+    (tmp_path / "curriculum").mkdir()
+    assert scenes.family_path("curriculum/mine.toml") == "curriculum/mine.toml"
+    assert scenes.family_path("curriculum") == os.path.join(scenes.FAMILIES_DIR, "curriculum.toml")
+    assert scenes.family_path("mine/room") == "mine/room"  # no shipped file: a path, its error names it
