@@ -10,6 +10,9 @@
 # .old/head: `git archive HEAD rspt_jax train.py scenes pyproject.toml`, docs/gpu/README.md). $OUT
 # gets RUN_RECIPE_s<k>.{log,tgz} and jaxcache.tgz. Back here: unpack into docs/maps/runs/, then
 # `bash docs/validation/evaluate_runs.sh NAME ...`. MIN_RUN_S (default 150) is passed on.
+# A variant of the recipe, to screen on the validation families before it may become one:
+# EXTRA="train.py flags" go after the run's own, TAG names it (RUN_RECIPE_TAG_s<k>), e.g.
+#   EXTRA=--target-net.no-use-map TAG=tgpose bash docs/gpu/recipe_rows.sh mixed 570 rspt:0,1
 # Run from the repository root after the wheel install.
 set -u
 [[ $# -ge 3 ]] || { echo "usage: bash docs/gpu/recipe_rows.sh RECIPE BUDGET_S RUN:SEEDS [RUN:SEEDS ...]"; exit 2; }
@@ -31,8 +34,9 @@ print(*run_flags(run, recipe))" "$run" "$recipe" 2>&1) || {
     msg=${flags##*$'\n'}; msg=${msg#ValueError: }
     [[ $msg == *run_flags* || $msg == *recipes* ]] && msg="$tree is older than the recipes: re-make .old/head at HEAD"
     echo "recipe_rows.sh: $msg"; exit 2; }
+  [[ -n ${EXTRA:-} && -z ${TAG:-} ]] && { echo "recipe_rows.sh: EXTRA needs a TAG to name its runs by"; exit 2; }
   for k in ${seeds//,/ }; do
-    specs+=("$tree:${run}_${recipe}_s$k $flags --num-envs 2048 --total-env-steps 24000000 --seed $k")
+    specs+=("$tree:${run}_${recipe}${TAG:+_$TAG}_s$k $flags ${EXTRA:-} --num-envs 2048 --total-env-steps 24000000 --seed $k")
   done
 done
 echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1); $(date -u +%FT%TZ)"

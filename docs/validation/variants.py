@@ -41,7 +41,7 @@ from rspt_jax.evaluate.evaluate import EvalSpec  # noqa: E402
 from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
 
 sys.path.insert(0, HERE)
-from runs import EVALUATED, HEAD, HIDE, RULE, VARIANTS as RECIPES  # noqa: E402
+from runs import EVALUATED, HEAD, HIDE, MIXHIDE, RULE, VARIANTS as RECIPES  # noqa: E402
 
 @dataclass(frozen=True)
 class Setting:
@@ -74,7 +74,7 @@ SETTINGS = {
 BLANKS = (("zeros", "zeros", "zero"), ("unknown", "unknown", "unknown"))
 #: the rows every recipe is set against (−), and their names in the markdown's header: the default
 #: config, the rule follower, and the chosen recipe (RSPT against the hiding target)
-BASES = {HEAD: "HEAD", RULE: "VT+Rule", HIDE: "hiding target"}
+BASES = {HEAD: "HEAD", RULE: "VT+Rule", HIDE: "hiding target", MIXHIDE: "mixed game"}
 
 
 #: eval.py's per-episode columns (reward, length, success): the metric's index
