@@ -8,12 +8,13 @@ against the cells of RSPT (the default config's three seeds), VisT, VT+RL and VT
 SR and AR of each family, the Mean with its 95 % bootstrap over seeds and episodes
 (`experiments.bootstrap_stats`, as the tables' intervals: the episode picks shared by every row,
 each row's seeds drawn on their own), the candidate − row difference over the same draws; and,
-with `--zeros`, the candidate's map effect paired seed by seed (seen − the map replaced by zeros).
+with `--zeros` / `--unknown`, the candidate's map effect paired seed by seed (seen − the map replaced
+by zeros / by the map of no information).
 ``--extra LABEL FILE ROW [ROW ...]`` (repeatable) adds a row of eval.py per-episode rows, e.g. another
 method trained under the same recipe.
 
     python docs/results/candidate.py --label LABEL --seen SEEN_EPISODES.csv --rows ROW [ROW ...] \\
-        [--zeros ZEROS_EPISODES.csv] [--extra LABEL FILE ROW ...] --out DIR   # -> DIR/candidate.{json,md}
+        [--zeros ZEROS_EPISODES.csv] [--unknown UNKNOWN_EPISODES.csv] [--extra LABEL FILE ROW ...] --out DIR   # -> DIR/candidate.{json,md}
 """
 
 import argparse
@@ -72,8 +73,13 @@ def episodes(path: str, rows: list[str], metric: str) -> dict[str, np.ndarray]:
 mean = X.family_mean  # the tables' Mean
 
 
+#: the map blanks a candidate may be paired with: name -> (eval.py's ablation, its flag here)
+BLANKS = {"zeros": ("map:zero", "--zeros"), "unknown": ("map:unknown", "--unknown")}
+
+
 def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray] | None,
-            metric: str, extra: dict[str, dict[str, np.ndarray]] | None = None) -> dict:
+            metric: str, extra: dict[str, dict[str, np.ndarray]] | None = None,
+            unknown: dict[str, np.ndarray] | None = None) -> dict:
     rows = {label: seen, **(extra or {}), **{name: cells(folder, metric) for name, folder in CELLS}}
     # each row's seed draws keyed as experiments.tables() keys them (the cells' folder), so the
     # tables' rows get their intervals of paper_tables.json; the extra rows' by their label
@@ -86,11 +92,13 @@ def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray
                   "mean": mean(x), "interval": X.interval(boot[r])}
         if r != label:
             out[r]["candidate minus row"] = {"value": mean(seen) - mean(x), "interval": X.interval(boot[label] - boot[r])}
-    if zeros is not None:
-        diff = {f: seen[f] - zeros[f] for f in FAMILIES}
+    for name, blank in (("zeros", zeros), ("unknown", unknown)):
+        if blank is None:
+            continue
+        diff = {f: seen[f] - blank[f] for f in FAMILIES}
         dboot = X.mean_draws({label + " (map)": diff}, picks)[label + " (map)"]
-        out[label]["map zeros"] = {"families": {f: float(zeros[f].mean()) for f in FAMILIES}, "mean": mean(zeros)}
-        out[label]["seen minus zeros"] = {"value": mean(diff), "interval": X.interval(dboot)}
+        out[label][f"map {name}"] = {"families": {f: float(blank[f].mean()) for f in FAMILIES}, "mean": mean(blank)}
+        out[label][f"seen minus {name}"] = {"value": mean(diff), "interval": X.interval(dboot)}
     return out
 
 
@@ -101,6 +109,8 @@ def main() -> None:
     ap.add_argument("--rows", nargs="+", required=True, help="its seeds' row names in that file (and, with "
                     "' (ablate map:zero)' after them, in --zeros)")
     ap.add_argument("--zeros", help="eval.py per-episode file of its seeds with --ablate map (zeros)")
+    ap.add_argument("--unknown", help="eval.py per-episode file of its seeds with --ablate map:unknown "
+                    "(the map of no information; rows with ' (ablate map:unknown)' after them)")
     ap.add_argument("--extra", nargs="+", action="append", default=[], metavar="LABEL FILE ROW",
                     help="another row: its label, an eval.py per-episode file and its rows there (one per seed)")
     ap.add_argument("--out", required=True)
@@ -113,7 +123,7 @@ def main() -> None:
     if any(len(e) < 3 for e in ns.extra):
         raise SystemExit("--extra takes LABEL FILE ROW [ROW ...]")
     res = {"label": ns.label, "protocol": "cluttered_v2", "families": list(FAMILIES), "level": 0.95,
-           "draws": X.BOOT_DRAWS, "files": {"seen": ns.seen, "zeros": ns.zeros}, "rows_in_files": ns.rows,
+           "draws": X.BOOT_DRAWS, "files": {"seen": ns.seen, "zeros": ns.zeros, **({"unknown": ns.unknown} if ns.unknown else {})}, "rows_in_files": ns.rows,
            **({"extra": [{"label": e[0], "file": e[1], "rows": e[2:]} for e in ns.extra]} if ns.extra else {}),
            "command": "python docs/results/candidate.py " + shlex.join(sys.argv[1:])}
     lines = [f"`{res['command']}`", "",
@@ -121,9 +131,10 @@ def main() -> None:
              "95 % bootstrap over seeds and episodes.", ""]
     for metric in METRICS:
         seen = episodes(ns.seen, ns.rows, metric)
-        zeros = episodes(ns.zeros, [f"{r} (ablate map:zero)" for r in ns.rows], metric) if ns.zeros else None
+        blanks = {name: episodes(path, [f"{r} (ablate {BLANKS[name][0]})" for r in ns.rows], metric) if path else None
+                  for name, path in (("zeros", ns.zeros), ("unknown", ns.unknown))}
         extra = {e[0]: episodes(e[1], e[2:], metric) for e in ns.extra}
-        res[metric] = compare(ns.label, seen, zeros, metric, extra)
+        res[metric] = compare(ns.label, seen, blanks["zeros"], metric, extra, blanks["unknown"])
         dec = 2 if metric == "sr" else 0
         lines += [f"| row ({metric.upper()}) | seeds | " + " | ".join(FAMILIES) + f" | Mean | {ns.label} − row |",
                   "| --- | ---: | " + " | ".join("---" for _ in FAMILIES) + " | --- | --- |"]
@@ -133,10 +144,12 @@ def main() -> None:
             dcell = f"{d['value']:+.{dec}f} [{d['interval'][0]:+.{dec}f}, {d['interval'][1]:+.{dec}f}]" if d else "–"
             lines.append(f"| {r} | {v['seeds']} | " + " | ".join(f"{v['families'][f]:.{dec}f}" for f in FAMILIES)
                          + f" | {v['mean']:.{dec}f} [{lo:.{dec}f}, {hi:.{dec}f}] | {dcell} |")
-            if "map zeros" in v:
-                z, e = v["map zeros"], v["seen minus zeros"]
-                lines.append(f"| {r}, map zeros | {v['seeds']} | " + " | ".join(f"{z['families'][f]:.{dec}f}" for f in FAMILIES)
-                             + f" | {z['mean']:.{dec}f} | seen − zeros {e['value']:+.{dec}f} "
+            for name in BLANKS:
+                if f"map {name}" not in v:
+                    continue
+                z, e = v[f"map {name}"], v[f"seen minus {name}"]
+                lines.append(f"| {r}, map {name} | {v['seeds']} | " + " | ".join(f"{z['families'][f]:.{dec}f}" for f in FAMILIES)
+                             + f" | {z['mean']:.{dec}f} | seen − {name} {e['value']:+.{dec}f} "
                              f"[{e['interval'][0]:+.{dec}f}, {e['interval'][1]:+.{dec}f}] |")
         lines.append("")
     os.makedirs(ns.out, exist_ok=True)

@@ -610,7 +610,8 @@ def _draw_table(ax, key: str, t: dict, result: dict) -> dict:
     ax.set_ylim(0, 1.28)  # room for the legend above SR 1 and its label
     ax.set_yticks(np.linspace(0, 1, 6))
     ax.set_ylabel(f"mean SR ({n_fam} families)", fontsize=8)
-    ax.set_title(f"{t['title']} (protocol {result['protocol']}, {result['actions']} actions)", fontsize=9)
+    ax.set_title(f"{t['title']} (protocol {result['protocol']}, {result['actions']} actions, "
+                 f"training recipe {result.get('recipe', 'paper')})", fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     if got or have_p:
         ax.legend(fontsize=7, loc="upper right", ncol=2, framealpha=0.8)
