@@ -2,8 +2,8 @@
 
 A variant is a training recipe; its seeds are draws of it. Per variant: each seed's mean SR, the
 mean over seeds with a 95 % bootstrap interval that resamples both the seeds and the episodes
-(`experiments.bootstrap_stats`, as the paper tables' intervals), and the difference to HEAD's
-recipe and to VT+Rule. Every row met the same 200 episodes (docs/validation/README.md), so the
+(`experiments.bootstrap_stats`, as the paper tables' intervals), and the difference to each row
+of `BASES`: HEAD's recipe, VT+Rule, the hiding-target recipe and the mixed game (the chosen one). Every row met the same 200 episodes (docs/validation/README.md), so the
 episode picks are shared by all rows of a draw; each row's seeds are drawn on their own
 (`experiments.seed_draws`, keyed by the row's name). With three seeds the interval is conditional
 on few draws of a spread that is large (map dropout's seeds span 0.40): read it as "these seeds".
