@@ -333,6 +333,29 @@ def test_a_cell_under_another_protocol_evaluates_that_protocols_family_file(tmp_
     assert X.tables(str(tmp_path), ("garage",), [row], protocol="cluttered_v2")["protocol"] == "cluttered_v2"
 
 
+def test_a_validation_familys_cell_has_eval_pys_seed_for_the_same_list(tmp_path, monkeypatch):
+    """Families given by path take their seed from their place in the table's list, as eval.py
+    --families gives them (so the driver's cells of validation families are eval.py's episodes);
+    the list reaches the cell processes through cell_command; a named family keeps its own seed."""
+    from rspt_jax.evaluate import evaluate as E
+
+    hold = [f"scenes/families/cluttered/holdout/{n}.toml" for n in ("warehouse", "market", "office")]
+    seen = []
+    monkeypatch.setattr(E, "evaluate_family", lambda m, fam, spec, seed_index: seen.append(seed_index)
+                        or _Fake(spec.episodes))
+    row = next(r for r in X.ROWS if r.baseline == "rule")
+    plan = X.Plan(out=str(tmp_path), families=tuple(hold), episodes=2)
+    for fam in hold:
+        ns = X.parse_args(X.cell_command(plan, row, fam)[3:])
+        X.evaluate_cell(ns.out, row, ns.family, E.EvalSpec(protocol=ns.protocol, episodes=ns.episodes), False,
+                        ns.families)
+    spec = E.EvalSpec()
+    assert seen == [spec.family_seed(f, hold) for f in hold] == [len(E.FAMILY_ORDER) + i for i in range(3)]
+    X.evaluate_cell(str(tmp_path), row, "garage", E.EvalSpec(episodes=2), families=hold)
+    assert seen[-1] == E.FAMILY_ORDER.index("garage")
+    assert "--families" not in X.cell_command(X.Plan(out=str(tmp_path)), row, "garage")
+
+
 class _Fake:
     """What evaluate_family returns, as far as a cell reads it."""
 

@@ -325,16 +325,20 @@ def code_version() -> str:
 
 
 # ----------------------------------------------------------------------------- one cell
-def evaluate_cell(out: str, row: Row, family: str, spec: E.EvalSpec, sample: bool = False) -> dict:
+def evaluate_cell(out: str, row: Row, family: str, spec: E.EvalSpec, sample: bool = False,
+                  families: Sequence[str] = ()) -> dict:
     """Evaluates one (row, family) cell in this process under ``spec`` (its protocol, episodes,
     seed and length; the noise switches and the ablation are the row's) and writes its JSON
     (returned).
     ``sample``: the trained policies' actions are drawn from the policy, not the argmax
-    (recorded as the cell's ``actions``; a baseline's cell records None)."""
+    (recorded as the cell's ``actions``; a baseline's cell records None).
+    ``families``: the table's families; a family given by path among them takes its seed from its
+    place in that list, as in ``eval.py --families`` (so a table of validation families holds
+    eval.py's episodes of the same list); a named family's seed is its own either way."""
     if row.missing:
         raise ValueError(f"row {row.label!r} cannot run: {row.missing}")
     spec = dataclasses.replace(spec.with_noise(row.depth_noise, row.pose_noise), ablate=tuple(row.ablate))
-    seed_index = spec.family_seed(family)
+    seed_index = spec.family_seed(family, list(families) if family in families else None)
     if row.baseline:
         methods = [("baseline", E.baseline(row.baseline))]
     else:
@@ -744,7 +748,8 @@ def train_command(plan: Plan, run: str, state: str) -> list:
 
 def cell_command(plan: Plan, row: Row, family: str) -> list:
     cmd = [sys.executable, "-m", "rspt_jax.evaluate.experiments", "cell", "--out", plan.out, "--row", row.key,
-           "--family", family, "--episodes", str(plan.episodes), "--protocol", plan.protocol]
+           "--family", family, *(["--families", *plan.families] if plan.families else []),
+           "--episodes", str(plan.episodes), "--protocol", plan.protocol]
     return (cmd + (["--episode-length", str(plan.episode_length)] if plan.episode_length else [])
             + (["--sample"] if plan.sample else []))
 
@@ -1012,7 +1017,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if cmd == "cell":
         enable_compilation_cache()
         spec = E.EvalSpec(protocol=ns.protocol, episodes=ns.episodes, episode_length=ns.episode_length)
-        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, spec, ns.sample)
+        evaluate_cell(ns.out, _row_by_key(ns.row), ns.family, spec, ns.sample, ns.families)
         return 0
     if cmd == "status":
         print("\n".join(status(ns.out, ns.families)))
