@@ -19,6 +19,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from rspt_jax.rl.config import TrainConfig
+from rspt_jax.sim import scenes
 from rspt_jax.runs.runfiles import CONFIG_FILE, CheckpointError, atomic_write
 
 
@@ -169,12 +170,30 @@ def _legacy_conv(d: dict) -> dict:
     return d
 
 
+def _portable_family(d: dict) -> dict:
+    """``d`` with an ``env.family`` that is the absolute path of a shipped family on another
+    machine (``/elsewhere/scenes/families/curriculum/flexible_room_mid.toml``, no such file here)
+    read as that family's name (``curriculum/flexible_room_mid``), when this checkout ships it."""
+    env = d.get("env")
+    fam = env.get("family") if isinstance(env, dict) else None
+    if not (isinstance(fam, str) and os.path.isabs(fam) and fam.endswith(".toml")) or os.path.exists(fam):
+        return d
+    marker = "/scenes/families/"
+    if marker not in fam:
+        return d
+    name = fam.rsplit(marker, 1)[1][: -len(".toml")]
+    if not os.path.isfile(os.path.join(scenes.FAMILIES_DIR, name + ".toml")):
+        return d
+    return {**d, "env": {**env, "family": name}}
+
+
 def config_from_dict(d: dict) -> TrainConfig:
     """Inverse of :func:`config_to_dict`. Fields missing from ``d`` take today's defaults,
     except those of :data:`LEGACY_DEFAULTS`, which take the value older runs were trained with;
-    the old names of :data:`LEGACY_RENAMES` are read as their new ones, and the old per-network
-    conv fields as the run's ``conv`` (:data:`LEGACY_CONV`)."""
-    d = _legacy_conv(dict(d))
+    the old names of :data:`LEGACY_RENAMES` are read as their new ones, the old per-network
+    conv fields as the run's ``conv`` (:data:`LEGACY_CONV`), and a shipped family named by
+    another machine's absolute path as its name (:func:`_portable_family`)."""
+    d = _portable_family(_legacy_conv(dict(d)))
     for (section, old), new in LEGACY_RENAMES.items():
         if isinstance(d.get(section), dict) and old in d[section]:
             sec = dict(d[section])

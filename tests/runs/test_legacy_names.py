@@ -94,3 +94,38 @@ def test_old_per_network_conv_fields_read_as_the_one_conv_config(tmp_path):
     assert got.conv == ConvConfig("im2col", "bfloat16") and got.predictor.conv.impl == "im2col"
     with pytest.raises(cli.UsageError, match="--conv.impl is one value"):
         cli.parse(["--tracker-net.conv-impl", "im2col", "--predictor.conv-impl", "lax"])
+
+
+def test_a_shipped_family_named_by_another_machines_path_reads_as_its_name(tmp_path):
+    """A run trained in another checkout records its shipped family by that checkout's absolute
+    path (the committed mixed-game VisT and VT+RL runs do): it loads as the family's name, so the
+    run evaluates here; a path to a family that is not shipped, or to a file that exists, stays."""
+    import glob
+    import os
+
+    from rspt_jax.sim import scenes
+
+    cfg = TrainConfig()
+    d = codec.config_to_dict(cfg)
+    elsewhere = "/nowhere/checkout/scenes/families/curriculum/flexible_room_mid.toml"
+    d["env"]["family"] = elsewhere
+    assert not os.path.exists(elsewhere)
+    back = codec.config_from_dict(d)
+    assert back.env.family == "curriculum/flexible_room_mid"
+    assert os.path.isfile(scenes.family_path(back.env.family))
+    for kept in ("/nowhere/checkout/scenes/families/no_such_family.toml", "/nowhere/mine.toml",
+                 str(tmp_path / "scenes" / "families" / "mine.toml")):
+        if kept.startswith(str(tmp_path)):
+            os.makedirs(os.path.dirname(kept))
+            open(kept, "w").close()
+        d["env"]["family"] = kept
+        assert codec.config_from_dict(d).env.family == kept
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    moved = 0
+    for p in sorted(glob.glob(os.path.join(root, "docs", "results", "mixed", "runs", "*", "seed*", "policy",
+                                           "config.json"))):
+        with open(p) as f:
+            fam = json.load(f)["env"]["family"]
+        moved += os.path.isabs(fam) and not os.path.exists(fam)
+        assert os.path.isfile(scenes.family_path(ckpt.load_config(os.path.dirname(p)).env.family)), p
+    assert moved
