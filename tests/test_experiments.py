@@ -336,7 +336,8 @@ def test_a_cell_under_another_protocol_evaluates_that_protocols_family_file(tmp_
 def test_a_validation_familys_cell_has_eval_pys_seed_for_the_same_list(tmp_path, monkeypatch):
     """Families given by path take their seed from their place in the table's list, as eval.py
     --families gives them (so the driver's cells of validation families are eval.py's episodes);
-    the list reaches the cell processes through cell_command; a named family keeps its own seed."""
+    the list reaches the cell processes through cell_command; a named family keeps its own seed.
+    The tables head such a family's column by its name."""
     from rspt_jax.evaluate import evaluate as E
 
     hold = [f"scenes/families/cluttered/holdout/{n}.toml" for n in ("warehouse", "market", "office")]
@@ -351,6 +352,8 @@ def test_a_validation_familys_cell_has_eval_pys_seed_for_the_same_list(tmp_path,
                         ns.families)
     spec = E.EvalSpec()
     assert seen == [spec.family_seed(f, hold) for f in hold] == [len(E.FAMILY_ORDER) + i for i in range(3)]
+    md = X.markdown(X.tables(str(tmp_path), hold, [row]))
+    assert "| Method | warehouse | market | office | Mean |" in md and ".toml" not in md
     X.evaluate_cell(str(tmp_path), row, "garage", E.EvalSpec(episodes=2), families=hold)
     assert seen[-1] == E.FAMILY_ORDER.index("garage")
     assert "--families" not in X.cell_command(X.Plan(out=str(tmp_path)), row, "garage")

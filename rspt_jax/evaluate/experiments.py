@@ -476,14 +476,16 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
 
 def markdown(result: dict) -> str:
     """The tables as Markdown: cells ``AR/EL/SR [SR low-high]``; '–' where not evaluated; the
-    paired difference of mean SR to RSPT with its interval."""
+    paired difference of mean SR to RSPT with its interval. A family given by path heads its column
+    by its name (``warehouse`` for ``scenes/families/cluttered/holdout/warehouse.toml``)."""
     fams = result["families"]
     lines = [(f"Protocol `{result['protocol']}`; {result['actions']} actions; training recipe "
               f"`{result.get('recipe', 'paper')}`; code {', '.join(result['code']) or '-'}. Cells: AR/EL/SR "
               "[95 % interval of SR]; Mean: the mean of the family means; RSPT − row: paired difference of "
               "mean SR over the same episodes [95 %]; seeds x episodes per family in the last column."), ""]
     for t in result["tables"].values():
-        lines += [f"### {t['title']}", "", "| Method | " + " | ".join(fams) + " | Mean | RSPT − row | seeds x episodes |",
+        lines += [f"### {t['title']}", "",
+                  "| Method | " + " | ".join(family_label(f) for f in fams) + " | Mean | RSPT − row | seeds x episodes |",
                   "| --- | " + " | ".join("---" for _ in fams) + " | --- | --- | --- |"]
         for label, e in t["rows"].items():
             if e["missing"]:
