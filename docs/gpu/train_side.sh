@@ -12,13 +12,15 @@
 #
 # Compile once per kind of card: the processes share JAX's persistent compilation cache in
 # .jaxcache/ (carry it when it exists: a cache made on another card, jax version or program is
-# not used, its entries simply miss), and the call packs it into $OUT/jaxcache.tgz; back here,
-# `rm -rf .jaxcache && mkdir .jaxcache && tar xzf <files_at>/jaxcache.tgz -C .jaxcache`
+# not used, its entries simply miss), and the call packs the entries it wrote into
+# $OUT/jaxcache.tgz (as train_queue.sh does: the whole cache outgrows a returned file's 16 MiB);
+# back here, add them to the cache you carry: `tar xzf <files_at>/jaxcache.tgz -C .jaxcache`
 # (ignored by git) for the next call.
 # A call returns at most 8 files from $OUT: N runs give 2 N + 2 (logs, archives, dmon.txt,
 # jaxcache.tgz), so three runs leave no room for anything else the command writes there.
 set -u
 mkdir -p .jaxcache
+stamp=$(mktemp)  # cache entries newer than this file are the call's own
 export JAX_COMPILATION_CACHE_DIR=$PWD/.jaxcache
 limit=$1; shift
 n=$#
@@ -34,5 +36,6 @@ for spec in "$@"; do
 done
 wait
 pkill -f "nvidia-smi dmon" || true
-tar czf "$OUT/jaxcache.tgz" -C .jaxcache . && du -sh .jaxcache
+( cd .jaxcache && find . -type f -newer "$stamp" -print0 | tar czf "$OUT/jaxcache.tgz" --null -T - ) \
+  && echo "train_side: jaxcache.tgz: $(du -h "$OUT/jaxcache.tgz" | cut -f1) of new entries"
 ls -la "$OUT"
