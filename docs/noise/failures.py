@@ -6,6 +6,10 @@ classifier of the failed ones.
     python docs/noise/failures.py classify --conditions clean sample   # -> failures_clean_sample.*
     python docs/noise/failures.py gif --family urban_road --episode 19 --conditions clean sample depth
 
+``--dir DIR`` keeps another policy's traces and tables apart (``DIR/raw/``, ``DIR/failures*``),
+e.g. ``run --checkpoint docs/results/mixed/runs/rspt/seed0/policy --episodes 50 --conditions clean
+depth pose depthpose --dir docs/noise/mixed_s0`` (50 episodes: the paper tables' cells' episodes).
+
 ``run`` replays exactly what ``eval.py --checkpoint docs/runs/gpu_rspt --protocol cluttered_v2``
 evaluates (same seeds: ``evaluate.evaluate_family``'s key derivation, the same jitted
 ``sensing.step``), but records per step only what a failure needs: both true poses, the
@@ -40,7 +44,11 @@ from rspt_jax.evaluate import protocols
 from rspt_jax.sim import actions, scenes
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-RAW = os.path.join(HERE, "raw")
+
+
+def raw_dir(args) -> str:
+    """Where the traces of ``args.dir`` live: ``DIR/raw`` (the default: docs/noise/raw)."""
+    return os.path.join(args.dir, "raw")
 CONDITIONS = {  # name: (depth noise, pose noise, sample)
     "clean": (False, False, False), "depth": (True, False, False), "pose": (False, True, False),
     "depthpose": (True, True, False), "sample": (False, False, True),
@@ -80,12 +88,12 @@ def light_rollout(sys_, num_steps: int, sample: bool):
 
 
 def run(args):
-    os.makedirs(RAW, exist_ok=True)
+    os.makedirs(raw_dir(args), exist_ok=True)
     method = E.load_trained(args.checkpoint)
     for cond in args.conditions:
         depth, pose, sample = CONDITIONS[cond]
         for fam in args.families:
-            out = os.path.join(RAW, f"{cond}_{fam}.npz")
+            out = os.path.join(raw_dir(args), f"{cond}_{fam}.npz")
             if os.path.exists(out) and not args.force:
                 print(f"{out} exists", flush=True)
                 continue
@@ -216,7 +224,7 @@ def label(f: dict) -> str:
 
 def classify(args):
     rows, summary = [], {}
-    for p in sorted(glob.glob(os.path.join(RAW, "*.npz"))):
+    for p in sorted(glob.glob(os.path.join(raw_dir(args), "*.npz"))):
         cond, fam = os.path.basename(p)[:-4].split("_", 1)
         if args.conditions and cond not in args.conditions:
             continue
@@ -290,9 +298,9 @@ def classify(args):
                      + f" | {s.get('fb_dither_at_ghost', 0)} | {s['losses_10_recovered']}/{s['losses_10']} |")
     table = "\n".join(lines)
     tag = "" if not args.conditions else "_" + "_".join(args.conditions)
-    with open(os.path.join(HERE, f"failures{tag}.md"), "w") as fh:
+    with open(os.path.join(args.dir, f"failures{tag}.md"), "w") as fh:
         fh.write(table + "\n")
-    with open(os.path.join(HERE, f"failures{tag}.json"), "w") as fh:
+    with open(os.path.join(args.dir, f"failures{tag}.json"), "w") as fh:
         json.dump(out, fh, indent=1)
     print(table)
     print("families under every condition:", common)
@@ -318,7 +326,7 @@ def gif(args):
     layout = jax.device_get(jax.tree_util.tree_map(lambda x: x[args.episode], states.layout))
     arena = tuple(sys_.env.family.arena)
     e = args.episode
-    traces = {c: dict(np.load(os.path.join(RAW, f"{c}_{args.family}.npz"))) for c in args.conditions}
+    traces = {c: dict(np.load(os.path.join(raw_dir(args), f"{c}_{args.family}.npz"))) for c in args.conditions}
     T = int(traces[args.conditions[0]]["el"][e])
     t0 = max(0, T - args.steps)
 
@@ -371,6 +379,9 @@ def main(argv=None):
     g.add_argument("--conditions", nargs="+", default=["clean", "sample"])
     g.add_argument("--steps", type=int, default=150, help="the clean episode's last steps shown")
     g.add_argument("--out", default=os.path.join(HERE, "episode.gif"))
+    for p in (r, c, g):
+        p.add_argument("--dir", default=HERE, help="folder of the traces (DIR/raw/) and of failures*.json/.md "
+                       "(default docs/noise: the older policy's)")
     args = ap.parse_args(argv)
     {"run": run, "classify": classify, "gif": gif}[args.cmd](args)
 
