@@ -337,7 +337,7 @@ def test_a_validation_familys_cell_has_eval_pys_seed_for_the_same_list(tmp_path,
     """Families given by path take their seed from their place in the table's list, as eval.py
     --families gives them (so the driver's cells of validation families are eval.py's episodes);
     the list reaches the cell processes through cell_command; a named family keeps its own seed.
-    The tables head such a family's column by its name."""
+    The tables head such a family's column by its name, and Table 1's title names the families."""
     from rspt_jax.evaluate import evaluate as E
 
     hold = [f"scenes/families/cluttered/holdout/{n}.toml" for n in ("warehouse", "market", "office")]
@@ -354,6 +354,8 @@ def test_a_validation_familys_cell_has_eval_pys_seed_for_the_same_list(tmp_path,
     assert seen == [spec.family_seed(f, hold) for f in hold] == [len(E.FAMILY_ORDER) + i for i in range(3)]
     md = X.markdown(X.tables(str(tmp_path), hold, [row]))
     assert "| Method | warehouse | market | office | Mean |" in md and ".toml" not in md
+    assert "### Table 1: methods on warehouse, market, office" in md
+    assert X.table_title("table1", X.scenes.UNSEEN_FAMILIES) == X.TABLES["table1"]
     X.evaluate_cell(str(tmp_path), row, "garage", E.EvalSpec(episodes=2), families=hold)
     assert seen[-1] == E.FAMILY_ORDER.index("garage")
     assert "--families" not in X.cell_command(X.Plan(out=str(tmp_path)), row, "garage")

@@ -372,6 +372,15 @@ def actions_mode(sample: bool) -> str:
 
 
 # ----------------------------------------------------------------------------- tables
+def table_title(table: str, families: Sequence[str]) -> str:
+    """The title of ``table``; Table 1 on other families than the six unseen ones names them
+    ("Table 1: methods on warehouse, market, ...")."""
+    title = ALL_TABLES[table]
+    if tuple(family_label(f) for f in families) != tuple(scenes.UNSEEN_FAMILIES):
+        title = title.replace("the unseen families", ", ".join(family_label(f) for f in families))
+    return title
+
+
 def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protocol: str = PROTOCOL,
            draws: int = BOOT_DRAWS, sample: bool = False) -> dict:
     """Reads every cell under ``out`` and writes ``paper_tables.{json,md}`` and the SR chart.
@@ -439,7 +448,7 @@ def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protoc
                 point[ev][k]["mean"] = float(np.mean([point[ev][k][f] for f in families]))
     ref = "rspt" if "rspt" in boot and boot["rspt"] else None
     for row in rows:
-        t = result["tables"].setdefault(row.table, {"title": ALL_TABLES[row.table], "rows": {}})
+        t = result["tables"].setdefault(row.table, {"title": table_title(row.table, families), "rows": {}})
         entry: dict = {"run": row.run, "baseline": row.baseline, "depth_noise": row.depth_noise,
                        "pose_noise": row.pose_noise, "missing": row.missing or None, "families": {}}
         if row.ablate:  # a diagnostic row; the paper's rows are plain
