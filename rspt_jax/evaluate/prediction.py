@@ -362,6 +362,9 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     results["average"] = {m: {k_: float(np.mean([results["families"][f][m][k_] for f in cfg.families]))
                               for k_ in METRICS + ("min_ade_comp", "min_fde_comp")} for m in METHODS}
     results["config"] = dataclasses.asdict(cfg)
+    # what the rollouts ran with (the env and perception defaults of this code), for the record
+    results["env_config"] = dataclasses.asdict(EnvConfig(family=cfg.train_family, target_mode="navigate", camera=cam))
+    results["perception_config"] = dataclasses.asdict(pcfg)
     results["train_history"] = train_hist
     results["metric_notes"] = (
         "nll: masked mean negative log-likelihood per future step (nats, positions in metres); "
@@ -377,7 +380,7 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
         with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
-            json.dump(results, fh, indent=1)
+            json.dump(results, fh, indent=1, default=str)
     return results
 
 

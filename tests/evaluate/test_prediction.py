@@ -52,4 +52,8 @@ def test_tiny_end_to_end(tmp_path):
     with open(tmp_path / "metrics.json") as fh:
         saved = json.load(fh)
     assert set(saved["families"]["garage"]) == set(E.METHODS)
+    # the record says what the rollouts ran with: the training family, the camera, the map's rule
+    assert saved["env_config"]["family"] == cfg.train_family and saved["env_config"]["camera"]["height"] == cfg.camera
+    assert saved["perception_config"]["history_length"] == cfg.history_len
+    assert "map_excludes_target" in saved["perception_config"]
     assert "| MDN-RNN |" in res["markdown"]
