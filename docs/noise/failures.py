@@ -44,15 +44,15 @@ from rspt_jax.evaluate import protocols
 from rspt_jax.sim import actions, scenes
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+CONDITIONS = {  # name: (depth noise, pose noise, sample)
+    "clean": (False, False, False), "depth": (True, False, False), "pose": (False, True, False),
+    "depthpose": (True, True, False), "sample": (False, False, True),
+}
 
 
 def raw_dir(args) -> str:
     """Where the traces of ``args.dir`` live: ``DIR/raw`` (the default: docs/noise/raw)."""
     return os.path.join(args.dir, "raw")
-CONDITIONS = {  # name: (depth noise, pose noise, sample)
-    "clean": (False, False, False), "depth": (True, False, False), "pose": (False, True, False),
-    "depthpose": (True, True, False), "sample": (False, False, True),
-}
 
 
 def light_rollout(sys_, num_steps: int, sample: bool):

@@ -73,8 +73,8 @@ def episodes(path: str, rows: list[str], metric: str) -> dict[str, np.ndarray]:
 mean = X.family_mean  # the tables' Mean
 
 
-#: the map blanks a candidate may be paired with: name -> (eval.py's ablation, its flag here)
-BLANKS = {"zeros": ("map:zero", "--zeros"), "unknown": ("map:unknown", "--unknown")}
+#: the map blanks a candidate may be paired with (each its flag here): name -> eval.py's ablation
+BLANKS = {"zeros": "map:zero", "unknown": "map:unknown"}
 
 
 def compare(label: str, seen: dict[str, np.ndarray], zeros: dict[str, np.ndarray] | None,
@@ -131,7 +131,7 @@ def main() -> None:
              "95 % bootstrap over seeds and episodes.", ""]
     for metric in METRICS:
         seen = episodes(ns.seen, ns.rows, metric)
-        blanks = {name: episodes(path, [f"{r} (ablate {BLANKS[name][0]})" for r in ns.rows], metric) if path else None
+        blanks = {name: episodes(path, [f"{r} (ablate {BLANKS[name]})" for r in ns.rows], metric) if path else None
                   for name, path in (("zeros", ns.zeros), ("unknown", ns.unknown))}
         extra = {e[0]: episodes(e[1], e[2:], metric) for e in ns.extra}
         res[metric] = compare(ns.label, seen, blanks["zeros"], metric, extra, blanks["unknown"])

@@ -375,10 +375,10 @@ def actions_mode(sample: bool) -> str:
 def table_title(table: str, families: Sequence[str]) -> str:
     """The title of ``table``; Table 1 on other families than the six unseen ones names them
     ("Table 1: methods on warehouse, market, ...")."""
-    title = ALL_TABLES[table]
-    if tuple(family_label(f) for f in families) != tuple(scenes.UNSEEN_FAMILIES):
-        title = title.replace("the unseen families", ", ".join(family_label(f) for f in families))
-    return title
+    labels = [family_label(f) for f in families]
+    if labels == list(scenes.UNSEEN_FAMILIES):
+        return ALL_TABLES[table]
+    return ALL_TABLES[table].replace("the unseen families", ", ".join(labels))
 
 
 def tables(out: str, families: Sequence[str], rows: Sequence[Row] = ROWS, protocol: str = PROTOCOL,

@@ -326,9 +326,12 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     pcfg = perception.PerceptionConfig(history_length=cfg.history_len)
     cam = CameraConfig(height=cfg.camera, width=cfg.camera)
 
+    def env_config(family):  # every rollout's env: the scripted navigating target, this camera
+        return EnvConfig(family=family, target_mode="navigate", camera=cam)
+
     def rollout(family, k):
         t0 = time.time()
-        env = TrackingEnv(EnvConfig(family=family, target_mode="navigate", camera=cam))
+        env = TrackingEnv(env_config(family))
         rec = make_collect(env, pcfg, cfg.num_envs, cfg.steps)(k)
         rec = jax.tree_util.tree_map(np.asarray, rec)
         w, stats = windows_of(rec, cfg.history_len, cfg.future_len)
@@ -363,7 +366,7 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
                               for k_ in METRICS + ("min_ade_comp", "min_fde_comp")} for m in METHODS}
     results["config"] = dataclasses.asdict(cfg)
     # what the rollouts ran with (the env and perception defaults of this code), for the record
-    results["env_config"] = dataclasses.asdict(EnvConfig(family=cfg.train_family, target_mode="navigate", camera=cam))
+    results["env_config"] = dataclasses.asdict(env_config(cfg.train_family))
     results["perception_config"] = dataclasses.asdict(pcfg)
     results["train_history"] = train_hist
     results["metric_notes"] = (

@@ -182,7 +182,7 @@ def _portable_family(d: dict) -> dict:
     if marker not in fam:
         return d
     name = fam.rsplit(marker, 1)[1][: -len(".toml")]
-    if not os.path.isfile(os.path.join(scenes.FAMILIES_DIR, name + ".toml")):
+    if not os.path.isfile(scenes.family_path(name)):  # the one rule of what a name stands for
         return d
     return {**d, "env": {**env, "family": name}}
 

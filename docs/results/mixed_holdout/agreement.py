@@ -10,12 +10,16 @@ episode (the reset seeds are the same).
     python docs/results/mixed_holdout/agreement.py    # -> docs/results/mixed_holdout/agreement.{json,md}
 """
 
-import csv
 import json
 import os
+import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(HERE)))
+sys.path.insert(0, ROOT)
+
+from rspt_jax.evaluate.paired import read_episodes  # noqa: E402
+
 FAMILIES = ("warehouse", "market", "office", "construction")
 #: (row label, cells folder, the seed keys of its cells, eval.py episode files (one per seed), their method)
 ROWS = (
@@ -29,14 +33,14 @@ ROWS = (
 
 
 def episodes(folder: str, family: str, method: str | None) -> list[tuple[int, int]]:
-    """(success, length) per episode of one family in an eval.py folder (its only method if None)."""
-    with open(os.path.join(ROOT, folder, "eval_cluttered_v2_episodes.csv")) as f:
-        rows = [r for r in csv.DictReader(f) if r["family"] == family]
-    methods = {r["method"] for r in rows}
-    if method is None and len(methods) != 1:
-        raise SystemExit(f"agreement: {folder} holds {sorted(methods)}: name the method")
-    return [(int(float(r["success"])), int(float(r["length"]))) for r in rows
-            if method is None or r["method"] == method]
+    """(success, length) per episode of one family in an eval.py folder (its only method if None),
+    read by the paired comparison's reader (``paired.read_episodes``)."""
+    by_label = read_episodes([os.path.join(ROOT, folder, "eval_cluttered_v2_episodes.csv")])
+    if method is None:
+        if len(by_label) != 1:
+            raise SystemExit(f"agreement: {folder} holds {sorted(by_label)}: name the method")
+        (method,) = by_label
+    return [(int(r[2]), int(r[1])) for r in by_label[method][family]]
 
 
 def cell(run: str, family: str, seed: str) -> list[tuple[int, int]]:
