@@ -13,30 +13,43 @@
 # A variant of the recipe, to screen on the validation families before it may become one:
 # EXTRA="train.py flags" go after the run's own, TAG names it (RUN_RECIPE_TAG_s<k>), e.g.
 #   EXTRA=--target-net.no-use-map TAG=tgpose bash docs/gpu/recipe_rows.sh mixed 570 rspt:0,1
+# A run that starts from another (AD-VAT+ from AD-VAT, TS's student from its teacher:
+# experiments.RUN_NEEDS) starts from that run's seed k of the same recipe and tag, trained earlier
+# in the same call or brought along under TREE/runs/ (its NAME.tgz unpacked there), e.g.
+#   bash docs/gpu/recipe_rows.sh mixed 570 advat:0 advat_plus:0
 # Run from the repository root after the wheel install.
 set -u
 [[ $# -ge 3 ]] || { echo "usage: bash docs/gpu/recipe_rows.sh RECIPE BUDGET_S RUN:SEEDS [RUN:SEEDS ...]"; exit 2; }
 recipe=$1; budget=$2; shift 2
 tree=${TREE:-.old/head}
 [[ -d $tree ]] || { echo "recipe_rows.sh: no source tree $tree (make .old/head, docs/gpu/README.md)"; exit 2; }
-specs=()
+specs=(); names=()
 for item in "$@"; do
   run=${item%%:*}; seeds=${item#*:}
   [[ $seeds == "$item" ]] && seeds=0
   # the flags from the tree that trains them, so that they match its train.py
   flags=$(cd "$tree" && PYTHONPATH=$PWD:${PYTHONPATH:-} python3 -c "
 import sys
-from rspt_jax.evaluate.experiments import RUNS, run_flags
+from rspt_jax.evaluate.experiments import RUN_NEEDS, RUNS, run_flags
 run, recipe = sys.argv[1:]
 if run not in RUNS:
     sys.exit(f'unknown run {run!r}: known {\", \".join(RUNS)}')
-print(*run_flags(run, recipe))" "$run" "$recipe" 2>&1) || {
+print(RUN_NEEDS.get(run, '-'), *run_flags(run, recipe, '@@'))" "$run" "$recipe" 2>&1) || {
     msg=${flags##*$'\n'}; msg=${msg#ValueError: }
     [[ $msg == *run_flags* || $msg == *recipes* ]] && msg="$tree is older than the recipes: re-make .old/head at HEAD"
     echo "recipe_rows.sh: $msg"; exit 2; }
   [[ -n ${EXTRA:-} && -z ${TAG:-} ]] && { echo "recipe_rows.sh: EXTRA needs a TAG to name its runs by"; exit 2; }
+  dep=${flags%% *}; flags=${flags#* }
   for k in ${seeds//,/ }; do
-    specs+=("$tree:${run}_${recipe}${TAG:+_$TAG}_s$k $flags ${EXTRA:-} --num-envs 2048 --total-env-steps 24000000 --seed $k")
+    own=$flags
+    if [[ $dep != - ]]; then  # the run it starts from: this recipe's seed k of it, trained first
+      from=${dep}_${recipe}${TAG:+_$TAG}_s$k
+      [[ " ${names[*]:-} " == *" $from "* || -d $tree/runs/$from ]] || {
+        echo "recipe_rows.sh: $run:$k starts from $from: put $dep:$k before it, or unpack $from.tgz into $tree/runs/"; exit 2; }
+      own=${own//@@\/runs\/$dep/runs\/$from}
+    fi
+    names+=("${run}_${recipe}${TAG:+_$TAG}_s$k")
+    specs+=("$tree:${run}_${recipe}${TAG:+_$TAG}_s$k $own ${EXTRA:-} --num-envs 2048 --total-env-steps 24000000 --seed $k")
   done
 done
 echo "card: $(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1); $(date -u +%FT%TZ)"
