@@ -369,10 +369,13 @@ class TrackingEnv:
     def _hide_goal(self, u, uniform_goal, layout: scenes.Layout, tracker_xy, p):
         """A point behind a random active obstacle near the target at ``p`` seen from
         ``tracker_xy``, or ``uniform_goal``: u[0] picks the obstacle, u[1] the turn, u[2] the
-        offset, u[3] < ``nav_hide_prob`` decides."""
+        offset, u[3] < ``nav_hide_prob`` decides. A family without obstacle slots (AD-VAT's empty
+        room) has nothing to hide behind: ``uniform_goal``."""
         cfg = self.cfg
         nw = scenes.NUM_WALLS
         centres = jnp.concatenate([layout.box_pos[nw:, :2], layout.cyl_pos[:, :2]], 0)
+        if centres.shape[0] == 0:
+            return uniform_goal
         foot = jnp.concatenate([jnp.linalg.norm(layout.box_half[nw:, :2], axis=-1), layout.cyl_size[:, 0]])
         active = jnp.concatenate([layout.box_active[nw:], layout.cyl_active])
         near = jnp.linalg.norm(centres - p, axis=-1) - foot <= cfg.nav_hide_radius

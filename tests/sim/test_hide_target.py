@@ -78,3 +78,19 @@ def test_bad_nav_goal_is_rejected():
         EnvConfig(nav_goal="sideways")
     with pytest.raises(ValueError, match="nav_hide_prob"):
         EnvConfig(nav_hide_prob=1.5)
+
+
+def test_a_family_without_obstacles_hides_nowhere_and_goes_to_its_uniform_goals():
+    """AD-VAT's empty room under a recipe whose scripted target hides: every goal is the one the
+    same draws give without hiding (the arena's interior), none fails to build."""
+    cfg = EnvConfig(family="curriculum/flexible_room_empty", target_mode="navigate", nav_goal="hide",
+                    nav_hide_prob=1.0)
+    env = TrackingEnv(cfg)
+    assert env.slots["cylinder"] == 0 and env.sample_layout(jax.random.PRNGKey(0)).box_pos[scenes.NUM_WALLS:].size == 0
+    keys = jax.random.split(jax.random.PRNGKey(3), 16)
+    st = jax.jit(jax.vmap(env.reset))(keys)
+    goals = np.asarray(st.script.goal, np.float64)
+    half, m = env._arena_half, env.family.spawn_margin
+    for key, g in zip(keys, goals):
+        u = np.asarray(jax.random.uniform(jax.random.split(jax.random.split(key)[1])[0], (9,)), np.float64)
+        np.testing.assert_allclose(g, -half + m + u[:2] * 2 * (half - m), atol=1e-4)
