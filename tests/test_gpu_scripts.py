@@ -63,5 +63,5 @@ def test_a_run_whose_first_stage_is_missing_is_refused_in_one_line(recipe_rows):
     rc, out, specs = recipe_rows("mixed", "570", "advat:0", "advat_plus:1")
     assert rc == 2 and specs == []
     assert out.strip().splitlines() == [
-        "recipe_rows.sh: advat_plus:1 starts from advat_mixed_s1: put advat:1 before it, or unpack "
-        "advat_mixed_s1.tgz into ./runs/"]
+        "recipe_rows.sh: advat_plus:1 starts from advat_mixed_s1: put advat:1 before it, or copy its run "
+        "folder (docs/maps/runs/advat_mixed_s1) into ./runs/"]

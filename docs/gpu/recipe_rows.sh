@@ -15,7 +15,7 @@
 #   EXTRA=--target-net.no-use-map TAG=tgpose bash docs/gpu/recipe_rows.sh mixed 570 rspt:0,1
 # A run that starts from another (AD-VAT+ from AD-VAT, TS's student from its teacher:
 # experiments.RUN_NEEDS) starts from that run's seed k of the same recipe and tag, trained earlier
-# in the same call or brought along under TREE/runs/ (its NAME.tgz unpacked there), e.g.
+# in the same call or brought along under TREE/runs/ (its folder copied there from docs/maps/runs/), e.g.
 #   bash docs/gpu/recipe_rows.sh mixed 570 advat:0 advat_plus:0
 # Run from the repository root after the wheel install.
 set -u
@@ -45,7 +45,7 @@ print(RUN_NEEDS.get(run, '-'), *run_flags(run, recipe, '@@'))" "$run" "$recipe" 
     if [[ $dep != - ]]; then  # the run it starts from: this recipe's seed k of it, trained first
       from=${dep}_${recipe}${TAG:+_$TAG}_s$k
       [[ " ${names[*]:-} " == *" $from "* || -d $tree/runs/$from ]] || {
-        echo "recipe_rows.sh: $run:$k starts from $from: put $dep:$k before it, or unpack $from.tgz into $tree/runs/"; exit 2; }
+        echo "recipe_rows.sh: $run:$k starts from $from: put $dep:$k before it, or copy its run folder (docs/maps/runs/$from) into $tree/runs/"; exit 2; }
       own=${own//@@\/runs\/$dep/runs\/$from}
     fi
     names+=("${run}_${recipe}${TAG:+_$TAG}_s$k")
