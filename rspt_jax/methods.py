@@ -197,7 +197,9 @@ register(MethodSpec("seg_vt", "Seg+VT+RL", image="seg", image_depth=True))
 # colour of the episode's look, depth), no Vis_t, trained against the adversarial target in
 # scenes/families/curriculum/flexible_room_empty.toml (the training room, its randomised
 # appearance, no obstacles: run ``advat``). Agrees; simplification: the LSTM runs over a window of
-# 4 frames, not a recurrent state over the episode (AD-VAT's ConvLSTM).
+# 4 frames, not a recurrent state over the episode (AD-VAT's ConvLSTM). Under a recipe whose
+# scripted target hides (``mixed``), that target has nothing to hide behind in the empty room and
+# walks to uniform goals there (``TrackingEnv._hide_goal``).
 # AD-VAT+ (run ``advat_plus``): "Differently, AD-VAT+ is an extension of AD-VAT and aims to handle
 # more complex environments with obstacles via a two-stage learning strategy." Here: train.py
 # --init-from the AD-VAT run (its tracker, target and predictor; fresh optimisers), trained on in
