@@ -57,10 +57,12 @@ HIDE, HIDE_DIMP = "hiding target in flexible_room_mid", "hiding target in flexib
 #: VisT (no map, no prediction) under HIDE's recipe; and RSPT in the mixed game (the adversary in half
 #: the episodes, HIDE's target in the others)
 VIST_HIDE, MIXHIDE = "VisT, hiding target in flexible_room_mid", "mixed game: adversary + hiding target"
-#: the Table 1 / 2 rows VisT and VT+RL under the chosen recipe (the mixed game): rows, not variants
+#: the paper's rows under the chosen recipe (the mixed game): rows, not variants
 VIST_MIXED, VT_RL_MIXED = "VisT, mixed game", "VT+RL, mixed game"
+SEG_VT_MIXED, OBJECT_MASK_MIXED = "Seg+VT+RL, mixed game", "Object Mask, mixed game"
 VARIANTS = (HEAD, "map dropout 0.5", "flexible_room_mid", "the paper's map (target in it)", HIDE, HIDE_DIMP,
-            MIXHIDE, VIST_HIDE, VIST_MIXED, VT_RL_MIXED, "drop rule (1 seed)", "DiMP-like detector (1 seed)", "older policy (1 run)", RULE)
+            MIXHIDE, VIST_HIDE, VIST_MIXED, VT_RL_MIXED, SEG_VT_MIXED, OBJECT_MASK_MIXED, "drop rule (1 seed)",
+            "DiMP-like detector (1 seed)", "older policy (1 run)", RULE)
 
 #: the first screen's policies in the bed: one eval.py call a condition, all in these folders
 ROOMS_LEARNED, ROOMS_SCREEN = three("planner/rooms_hide_learned"), three("planner/rooms_hide_screen")
@@ -89,5 +91,7 @@ EVALUATED = [
     *screen("vist_hide_mid", VIST_HIDE, bed_seeds=(), reads_map=False),
     *screen("vist_mixed", VIST_MIXED, bed_seeds=(), reads_map=False),
     *screen("vt_rl_mixed", VT_RL_MIXED, bed_seeds=(), reads_map=False),
+    *screen("seg_vt_mixed", SEG_VT_MIXED, bed_seeds=(), reads_map=False),
+    *screen("object_mask_mixed", OBJECT_MASK_MIXED, seeds=(0, 1), bed_seeds=(), reads_map=False),
     Evaluated(RULE, Folders("vt_rule"), None, RULE, Folders("planner/rooms_hide")),
 ]
