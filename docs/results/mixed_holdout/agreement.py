@@ -27,8 +27,8 @@ ROWS = (
     ("VT+Planner", "planner", ("baseline",), ("docs/validation/planner/dimp",), "VT+Planner"),
     *((label, run, ("seed0", "seed1", "seed2"),
        tuple(f"docs/validation/screen/{name}_s{s}/seen" for s in range(3)), None)
-      for label, run, name in (("VT+RL", "vt_rl", "vt_rl_mixed"), ("VisT", "vist", "vist_mixed"),
-                               ("RSPT", "rspt", "rspt_mixhide_mid"))),
+      for label, run, name in (("VT+RL", "vt_rl", "vt_rl_mixed"), ("Seg+VT+RL", "seg_vt", "seg_vt_mixed"),
+                               ("VisT", "vist", "vist_mixed"), ("RSPT", "rspt", "rspt_mixhide_mid"))),
 )
 
 
