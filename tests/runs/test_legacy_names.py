@@ -126,6 +126,7 @@ def test_a_shipped_family_named_by_another_machines_path_reads_as_its_name(tmp_p
                                            "config.json"))):
         with open(p) as f:
             fam = json.load(f)["env"]["family"]
-        moved += os.path.isabs(fam) and not os.path.exists(fam)
+        # a path of another checkout (it may exist here too, as .old/head's copy of the tree does)
+        moved += os.path.isabs(fam) and os.path.commonpath([fam, scenes.FAMILIES_DIR]) != scenes.FAMILIES_DIR
         assert os.path.isfile(scenes.family_path(ckpt.load_config(os.path.dirname(p)).env.family)), p
     assert moved
