@@ -53,7 +53,7 @@ from rspt_jax.sensing import sensing
 from rspt_jax.sim import actions as A
 from rspt_jax.sim import groundtruth, scenes
 from rspt_jax.sim.camera import CameraConfig
-from rspt_jax.sim.env import EnvConfig, TrackingEnv
+from rspt_jax.sim.env import NAV_GOALS, EnvConfig, TrackingEnv
 
 UNSEEN_FAMILIES = scenes.UNSEEN_FAMILIES
 METHODS = tuple(PREDICTORS)  # every registered predictor (rspt_jax/predict/registry.py)
@@ -91,12 +91,17 @@ class ExperimentConfig:
     """Sizes of one experiment run (the command line's flags, :class:`PredictionArgs`).
 
     Attributes:
-      num_envs: envs rolled out side by side per family.
+      num_envs: envs rolled out side by side per held-out family (one episode each).
+      train_envs: envs of the training family's rollout (None: ``num_envs``). Each env is one
+        trajectory, so this sets how many distinct paths the trained predictors see.
       steps: rollout steps per family.
       train_updates: supervised updates of the MDN-RNN and of the regression.
       batch: windows per predictor update.
       camera: depth image side, pixels.
       train_family: the family the predictors are trained on.
+      nav_goal: how the scripted navigating target draws its goals (``EnvConfig.nav_goal``):
+        "uniform" (anywhere in the arena) or "hide" (mostly just behind an obstacle as seen from
+        the tracker, so that the path bends around it and the target drops out of view).
       families: held-out families (names or .toml paths).
       history_len: H, past positions fed to the predictors.
       future_len: F, future positions predicted.
@@ -109,11 +114,13 @@ class ExperimentConfig:
     """
 
     num_envs: int = 32
+    train_envs: int | None = None
     steps: int = 400
     train_updates: int = 1500
     batch: int = 256
     camera: int = 32
     train_family: str = scenes.TRAIN_FAMILY
+    nav_goal: str = "uniform"
     families: tuple[str, ...] = UNSEEN_FAMILIES
     history_len: int = 10
     future_len: int = 10
@@ -123,6 +130,20 @@ class ExperimentConfig:
     seed: int = 0
     eval_chunk: int = 512
     log_every: int = 100
+
+    def __post_init__(self):
+        sizes = {"num_envs": self.num_envs, "steps": self.steps, "train_updates": self.train_updates,
+                 "batch": self.batch, "camera": self.camera, "history_len": self.history_len,
+                 "future_len": self.future_len, "eval_chunk": self.eval_chunk, "log_every": self.log_every}
+        if self.train_envs is not None:
+            sizes["train_envs"] = self.train_envs
+        for name, v in sizes.items():
+            if v < 1:
+                raise ValueError(f"{name} must be at least 1, got {v}")
+        if self.future_len < 2:
+            raise ValueError(f"future_len must be at least 2 (a path's bend needs two steps), got {self.future_len}")
+        if self.nav_goal not in NAV_GOALS:
+            raise ValueError(f"nav_goal must be one of {NAV_GOALS}, got {self.nav_goal!r}")
 
 
 def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: int, steps: int):
@@ -168,8 +189,22 @@ def windows_of(rec: dict, history_len: int, future_len: int) -> tuple[Prediction
     kept = jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x)[idx]), w)
     stats = {"windows": int(keep.size), "kept": int(idx.size),
              "found_rate": float(np.mean(rec["found"])), "visible_rate": float(np.mean(rec["visible"])),
-             "episodes_ended": int(np.sum(rec["done"]))}
+             "episodes_ended": int(np.sum(rec["done"])), **path_bends(np.asarray(kept.future))}
     return kept, stats
+
+
+def path_bends(future: np.ndarray, moving: float = 0.02) -> dict[str, float]:
+    """How far the true futures (B, F, 2) bend: the angle, deg, between the target's first and last
+    step of each future (among windows moving >= ``moving`` m a step at both ends), its median and
+    the share above 45 deg. 0 for straight paths; what a constant-velocity predictor cannot follow."""
+    first, last = future[:, 1] - future[:, 0], future[:, -1] - future[:, -2]
+    n1, n2 = np.linalg.norm(first, axis=-1), np.linalg.norm(last, axis=-1)
+    ok = (n1 >= moving) & (n2 >= moving)
+    if not ok.any():
+        return {"turn_deg_median": float("nan"), "turn_over_45": float("nan")}
+    cos = np.sum(first[ok] * last[ok], -1) / (n1[ok] * n2[ok])
+    turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return {"turn_deg_median": float(np.median(turn)), "turn_over_45": float(np.mean(turn > 45.0))}
 
 
 # ----------------------------------------------------------------------------- train / eval
@@ -327,12 +362,12 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     cam = CameraConfig(height=cfg.camera, width=cfg.camera)
 
     def env_config(family):  # every rollout's env: the scripted navigating target, this camera
-        return EnvConfig(family=family, target_mode="navigate", camera=cam)
+        return EnvConfig(family=family, target_mode="navigate", nav_goal=cfg.nav_goal, camera=cam)
 
-    def rollout(family, k):
+    def rollout(family, k, num_envs=cfg.num_envs):
         t0 = time.time()
         env = TrackingEnv(env_config(family))
-        rec = make_collect(env, pcfg, cfg.num_envs, cfg.steps)(k)
+        rec = make_collect(env, pcfg, num_envs, cfg.steps)(k)
         rec = jax.tree_util.tree_map(np.asarray, rec)
         w, stats = windows_of(rec, cfg.history_len, cfg.future_len)
         stats["seconds"] = round(time.time() - t0, 1)
@@ -340,7 +375,7 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
         return w, stats
 
     k_train_roll, k_eval_roll, k_fit, k_eval = jax.random.split(key, 4)
-    train_w, train_stats = rollout(cfg.train_family, k_train_roll)
+    train_w, train_stats = rollout(cfg.train_family, k_train_roll, cfg.train_envs or cfg.num_envs)
     if train_w.future.shape[0] == 0:
         raise RuntimeError("no training windows kept: more steps or envs needed")
     params = {m: {} for m in METHODS if not PREDICTORS[m].trainable}
@@ -383,7 +418,7 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
         with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
-            json.dump(results, fh, indent=1, default=str)
+            json.dump(results, fh, indent=1)
     return results
 
 
@@ -408,10 +443,10 @@ def main(argv=None) -> int:
         ns = parse(PredictionArgs, argv, PROG, __doc__)
         for fam in (ns.train_family, *ns.families):
             scenes.load_family(fam)  # FamilyError (a ValueError) names the file and field
-    except (UsageError, scenes.FamilyError) as e:
+        cfg = ExperimentConfig(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(ExperimentConfig)})
+    except (UsageError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
-    cfg = ExperimentConfig(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(ExperimentConfig)})
     res = run(cfg, out_dir=ns.out_dir, plot=ns.plot, log=lambda s: print(s, flush=True))
     print(res["markdown"])
     print(f"\nwrote {os.path.join(ns.out_dir, 'metrics.json')} ({res['seconds']} s)")

@@ -34,9 +34,20 @@ def test_follower_is_batched():
                                   [A.FORWARD, A.BACKWARD, A.TURN_LEFT])
 
 
+def test_path_bends_measures_the_turn_between_a_futures_first_and_last_step():
+    straight = np.stack([np.arange(5.0) * 0.1, np.zeros(5)], -1)            # along x
+    corner = np.array([[0, 0], [0.1, 0], [0.2, 0], [0.2, 0.1], [0.2, 0.2]])  # x, then y: 90 deg
+    back = np.array([[0, 0], [0.1, 0], [0.15, 0], [0.1, 0], [0.0, 0]])       # reverses: 180 deg
+    still = np.zeros((5, 2))                                                 # not moving: left out
+    out = E.path_bends(np.stack([straight, corner, back, still]).astype(np.float32))
+    assert out["turn_deg_median"] == pytest.approx(90.0, abs=1e-3)          # of 0, 90, 180
+    assert out["turn_over_45"] == pytest.approx(2 / 3)
+    assert math.isnan(E.path_bends(still[None])["turn_deg_median"])
+
+
 @pytest.mark.slow
 def test_tiny_end_to_end(tmp_path):
-    cfg = E.ExperimentConfig(num_envs=2, steps=40, train_updates=20, batch=32,
+    cfg = E.ExperimentConfig(num_envs=2, steps=40, train_updates=20, batch=32, nav_goal="hide",
                              families=("garage",), eval_chunk=128, log_every=10)
     res = E.run(cfg, out_dir=str(tmp_path), log=lambda s: None)
     fam = res["families"]["garage"]
@@ -53,7 +64,17 @@ def test_tiny_end_to_end(tmp_path):
         saved = json.load(fh)
     assert set(saved["families"]["garage"]) == set(E.METHODS)
     # the record says what the rollouts ran with: the training family, the camera, the map's rule
+    assert saved["env_config"]["nav_goal"] == "hide"
     assert saved["env_config"]["family"] == cfg.train_family and saved["env_config"]["camera"]["height"] == cfg.camera
     assert saved["perception_config"]["history_length"] == cfg.history_len
     assert "map_excludes_target" in saved["perception_config"]
     assert "| MDN-RNN |" in res["markdown"]
+
+
+@pytest.mark.parametrize("flags, says", [(["--nav-goal", "behind"], "nav_goal must be one of"),
+                                         (["--train-envs", "0"], "train_envs must be at least 1"),
+                                         (["--future-len", "1"], "future_len must be at least 2")])
+def test_bad_flags_get_one_line(flags, says, capsys):
+    assert E.main(flags + ["--out-dir", "/nonexistent/never-written"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and "\n" not in err and err.startswith(E.PROG)
