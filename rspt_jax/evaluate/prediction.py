@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
-from typing import Any
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -91,9 +92,10 @@ class ExperimentConfig:
     """Sizes of one experiment run (the command line's flags, :class:`PredictionArgs`).
 
     Attributes:
-      num_envs: envs rolled out side by side per held-out family (one episode each).
-      train_envs: envs of the training family's rollout (None: ``num_envs``). Each env is one
-        trajectory, so this sets how many distinct paths the trained predictors see.
+      num_envs: envs rolled out side by side per held-out family.
+      train_envs: envs of the training family's rollout (None: ``num_envs``). An env runs one
+        episode, or a few where one ends (target lost, time limit) and the env resets, so this
+        sets about how many distinct paths the trained predictors see.
       steps: rollout steps per family.
       train_updates: supervised updates of the MDN-RNN and of the regression.
       batch: windows per predictor update.
@@ -120,7 +122,7 @@ class ExperimentConfig:
     batch: int = 256
     camera: int = 32
     train_family: str = scenes.TRAIN_FAMILY
-    nav_goal: str = "uniform"
+    nav_goal: Literal["uniform", "hide"] = "uniform"
     families: tuple[str, ...] = UNSEEN_FAMILIES
     history_len: int = 10
     future_len: int = 10
@@ -137,13 +139,13 @@ class ExperimentConfig:
                  "future_len": self.future_len, "eval_chunk": self.eval_chunk, "log_every": self.log_every}
         if self.train_envs is not None:
             sizes["train_envs"] = self.train_envs
-        for name, v in sizes.items():
+        for name, v in sizes.items():  # named by their flags: the command line is where they come from
             if v < 1:
-                raise ValueError(f"{name} must be at least 1, got {v}")
-        if self.future_len < 2:
-            raise ValueError(f"future_len must be at least 2 (a path's bend needs two steps), got {self.future_len}")
+                raise ValueError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
         if self.nav_goal not in NAV_GOALS:
-            raise ValueError(f"nav_goal must be one of {NAV_GOALS}, got {self.nav_goal!r}")
+            raise ValueError(f"--nav-goal must be one of {', '.join(NAV_GOALS)}, got {self.nav_goal!r}")
+        if not self.families:
+            raise ValueError("--families is empty: name at least one held-out family")
 
 
 def make_collect(env: TrackingEnv, pcfg: perception.PerceptionConfig, num_envs: int, steps: int):
@@ -193,18 +195,23 @@ def windows_of(rec: dict, history_len: int, future_len: int) -> tuple[Prediction
     return kept, stats
 
 
-def path_bends(future: np.ndarray, moving: float = 0.02) -> dict[str, float]:
+def path_bends(future: np.ndarray, moving: float = 0.02) -> dict[str, float | int | None]:
     """How far the true futures (B, F, 2) bend: the angle, deg, between the target's first and last
-    step of each future (among windows moving >= ``moving`` m a step at both ends), its median and
-    the share above 45 deg. 0 for straight paths; what a constant-velocity predictor cannot follow."""
+    step of each future, over the windows moving >= ``moving`` m a step at both ends
+    (``turn_windows`` of them): its median and the share above 45 deg. 0 for straight paths; what
+    a constant-velocity predictor cannot follow. None where no window counts (F < 3: the first
+    and last step overlap; or no window moves)."""
+    if future.shape[1] < 3:
+        return {"turn_windows": 0, "turn_deg_median": None, "turn_over_45": None}
     first, last = future[:, 1] - future[:, 0], future[:, -1] - future[:, -2]
     n1, n2 = np.linalg.norm(first, axis=-1), np.linalg.norm(last, axis=-1)
     ok = (n1 >= moving) & (n2 >= moving)
     if not ok.any():
-        return {"turn_deg_median": float("nan"), "turn_over_45": float("nan")}
+        return {"turn_windows": 0, "turn_deg_median": None, "turn_over_45": None}
     cos = np.sum(first[ok] * last[ok], -1) / (n1[ok] * n2[ok])
     turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-    return {"turn_deg_median": float(np.median(turn)), "turn_over_45": float(np.mean(turn > 45.0))}
+    return {"turn_windows": int(ok.sum()), "turn_deg_median": float(np.median(turn)),
+            "turn_over_45": float(np.mean(turn > 45.0))}
 
 
 # ----------------------------------------------------------------------------- train / eval
@@ -418,8 +425,19 @@ def run(cfg: ExperimentConfig, out_dir: str | None = None, plot: str | None = No
     if out_dir:
         os.makedirs(out_dir, exist_ok=True)
         with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
-            json.dump(results, fh, indent=1)
+            json.dump(_json_safe(results), fh, indent=1, allow_nan=False)
     return results
+
+
+def _json_safe(x):
+    """``x`` with every float that is not finite (a metric over no windows) as None: JSON has no NaN."""
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
 
 
 @dataclasses.dataclass(frozen=True)
@@ -444,6 +462,12 @@ def main(argv=None) -> int:
         for fam in (ns.train_family, *ns.families):
             scenes.load_family(fam)  # FamilyError (a ValueError) names the file and field
         cfg = ExperimentConfig(**{f.name: getattr(ns, f.name) for f in dataclasses.fields(ExperimentConfig)})
+        try:  # before the run, not after it
+            os.makedirs(ns.out_dir, exist_ok=True)
+            if not os.access(ns.out_dir, os.W_OK):
+                raise PermissionError("permission denied")
+        except OSError as e:
+            raise ValueError(f"cannot write --out-dir {ns.out_dir}: {e.strerror or e}; pass a writable folder") from None
     except (UsageError, ValueError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2

@@ -42,12 +42,14 @@ def test_path_bends_measures_the_turn_between_a_futures_first_and_last_step():
     out = E.path_bends(np.stack([straight, corner, back, still]).astype(np.float32))
     assert out["turn_deg_median"] == pytest.approx(90.0, abs=1e-3)          # of 0, 90, 180
     assert out["turn_over_45"] == pytest.approx(2 / 3)
-    assert math.isnan(E.path_bends(still[None])["turn_deg_median"])
+    assert out["turn_windows"] == 3
+    assert E.path_bends(still[None])["turn_deg_median"] is None        # nothing moves
+    assert E.path_bends(corner[None, :2].astype(np.float32))["turn_deg_median"] is None  # F = 2: no bend to see
 
 
 @pytest.mark.slow
 def test_tiny_end_to_end(tmp_path):
-    cfg = E.ExperimentConfig(num_envs=2, steps=40, train_updates=20, batch=32, nav_goal="hide",
+    cfg = E.ExperimentConfig(num_envs=2, train_envs=3, steps=40, train_updates=20, batch=32, nav_goal="hide",
                              families=("garage",), eval_chunk=128, log_every=10)
     res = E.run(cfg, out_dir=str(tmp_path), log=lambda s: None)
     fam = res["families"]["garage"]
@@ -65,16 +67,29 @@ def test_tiny_end_to_end(tmp_path):
     assert set(saved["families"]["garage"]) == set(E.METHODS)
     # the record says what the rollouts ran with: the training family, the camera, the map's rule
     assert saved["env_config"]["nav_goal"] == "hide"
+    # the training rollout has --train-envs envs, the held-out ones --num-envs (one window per env and step)
+    assert saved["rollouts"][cfg.train_family]["windows"] == 3 * cfg.steps
+    assert saved["rollouts"]["garage"]["windows"] == 2 * cfg.steps
+    for st in saved["rollouts"].values():  # how the futures bend, for every rollout
+        assert st["turn_windows"] >= 0 and {"turn_deg_median", "turn_over_45"} <= set(st)
     assert saved["env_config"]["family"] == cfg.train_family and saved["env_config"]["camera"]["height"] == cfg.camera
     assert saved["perception_config"]["history_length"] == cfg.history_len
     assert "map_excludes_target" in saved["perception_config"]
     assert "| MDN-RNN |" in res["markdown"]
 
 
-@pytest.mark.parametrize("flags, says", [(["--nav-goal", "behind"], "nav_goal must be one of"),
-                                         (["--train-envs", "0"], "train_envs must be at least 1"),
-                                         (["--future-len", "1"], "future_len must be at least 2")])
-def test_bad_flags_get_one_line(flags, says, capsys):
-    assert E.main(flags + ["--out-dir", "/nonexistent/never-written"]) == 2
+@pytest.mark.parametrize("flags, says", [(["--nav-goal", "behind"], "--nav-goal"),
+                                         (["--train-envs", "0"], "--train-envs must be at least 1"),
+                                         (["--families"], "--families is empty"),
+                                         (["--out-dir", "/proc/no/such/dir"], "cannot write --out-dir")])
+def test_bad_flags_get_one_line_before_anything_runs(flags, says, capsys):
+    argv = ["--num-envs", "1", "--steps", "45", "--train-updates", "2", "--families", "garage"]  # tiny, should a check go
+    assert E.main(argv + ["--out-dir", "/nonexistent/never-written"] * ("--out-dir" not in flags) + flags) == 2
     err = capsys.readouterr().err.strip()
     assert says in err and "\n" not in err and err.startswith(E.PROG)
+
+
+def test_the_config_checks_its_sizes_without_the_command_line():
+    for bad in ({"num_envs": 0}, {"train_envs": 0}, {"future_len": 0}, {"nav_goal": "behind"}, {"families": ()}):
+        with pytest.raises(ValueError):
+            E.ExperimentConfig(**bad)

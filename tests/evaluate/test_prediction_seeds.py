@@ -45,14 +45,30 @@ def test_the_table_is_the_seeds_mean_and_range(tmp_path):
     assert "| MDN-RNN |" in md and "| garage |" in md
 
 
-def test_runs_of_other_flags_or_a_repeated_seed_are_refused(tmp_path):
+def _refusal(capsys, argv):
+    assert S.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(S.PROG + ": error: ") and "\n" not in err
+    return err
+
+
+def test_runs_of_other_flags_a_repeated_seed_or_bad_files_are_refused_in_one_line(tmp_path, capsys):
     a = _write(tmp_path / "a", 0, 1.0)
-    b = _write(tmp_path / "b", 1, 1.0, future_len=10)
-    with pytest.raises(SystemExit, match="future_len"):
-        S.main([a, b, "--out", str(tmp_path / "x")])
-    c = _write(tmp_path / "c", 0, 2.0)
-    with pytest.raises(SystemExit, match="repeat a seed"):
-        S.main([a, c, "--out", str(tmp_path / "x")])
-    with pytest.raises(SystemExit, match="cannot read"):
-        S.main([a, str(tmp_path / "missing"), "--out", str(tmp_path / "x")])
+    out = ["--out", str(tmp_path / "x")]
+    assert "future_len" in _refusal(capsys, [a, _write(tmp_path / "b", 1, 1.0, future_len=10)] + out)
+    assert "nav_goal" in _refusal(capsys, [a, _write(tmp_path / "n", 1, 1.0, nav_goal="hide")] + out)  # a key only one has
+    assert "repeat a seed" in _refusal(capsys, [a, _write(tmp_path / "c", 0, 2.0)] + out)
+    assert "run the experiment" in _refusal(capsys, [a, str(tmp_path / "missing")] + out)
+    for name, body in (("corrupt", b"{"), ("latin1", b"\xff\xfe"), ("list", b"[]"), ("other", b'{"config": {}}')):
+        os.makedirs(tmp_path / name)
+        (tmp_path / name / "metrics.json").write_bytes(body)
+        _refusal(capsys, [a, str(tmp_path / name)] + out)
+    old = _write(tmp_path / "old", 1, 1.0)   # written before path_bends: no turn figures
+    m = json.load(open(os.path.join(old, "metrics.json")))
+    for st in m["rollouts"].values():
+        del st["turn_deg_median"]
+    json.dump(m, open(os.path.join(old, "metrics.json"), "w"))
+    assert "older prediction.py" in _refusal(capsys, [a, old] + out)
+    assert "names a folder" in _refusal(capsys, [a, "--out", str(tmp_path) + "/"])
+    assert "cannot write" in _refusal(capsys, [a, "--out", "/proc/no/such/summary"])
     assert not os.path.exists(tmp_path / "x.json")
