@@ -3,12 +3,14 @@
     python -m rspt_jax.evaluate.prediction [--num-envs 32 --steps 400 --train-updates 1500
         --batch 256 --families urban_city garage ... --plot docs/prediction.png]
 
-1. Rollouts with the scripted *navigating* target, the tracker driven by a scripted
+1. Rollouts with the scripted *navigating* target (``--nav-goal hide``: the hiding goals, paths
+   that bend round obstacles), the tracker driven by a scripted
    ground-truth follower (:func:`follower_action`) so the target stays mostly in view; the
    perception stage runs clean (no depth / pose / detector noise, the
    :class:`~rspt_jax.perception.pipeline.PerceptionConfig` defaults). One jitted
-   ``lax.scan`` of ``--steps`` steps over ``--num-envs`` envs per scene family: the
-   training family (``flexible_room``) and each held-out unseen family.
+   ``lax.scan`` of ``--steps`` steps per scene family: over ``--train-envs`` envs in the
+   training family (``--train-family``, default ``flexible_room``), over ``--num-envs`` in each
+   held-out unseen family.
 2. Windows by :func:`~rspt_jax.predict.trainer.cut_windows` with the *localised* history
    (``est_world``, valid where the target was detected) and the ground-truth future; kept
    when >= 2 history rows are valid and all F future rows are.
@@ -103,7 +105,7 @@ class ExperimentConfig:
       train_family: the family the predictors are trained on.
       nav_goal: how the scripted navigating target draws its goals (``EnvConfig.nav_goal``):
         "uniform" (anywhere in the arena) or "hide" (mostly just behind an obstacle as seen from
-        the tracker, so that the path bends around it and the target drops out of view).
+        the tracker, so that the path bends around it and the target can drop out of view).
       families: held-out families (names or .toml paths).
       history_len: H, past positions fed to the predictors.
       future_len: F, future positions predicted.
