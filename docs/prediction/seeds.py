@@ -18,9 +18,8 @@ import sys
 
 import numpy as np
 
-METRICS = ("nll", "ade", "fde", "min_ade", "min_fde")
-LABELS = {"mdn": "MDN-RNN", "kf": "KF (const. vel.)", "regression": "Regression"}
-
+from rspt_jax.evaluate.prediction import METRIC_LABELS, METRICS
+from rspt_jax.predict import PREDICTORS
 
 PROG = "python docs/prediction/seeds.py"
 BENDS = ("turn_deg_median", "turn_over_45", "found_rate")
@@ -69,7 +68,7 @@ def _mean(values):
 
 def _stats(values):
     xs = [v for v in values if v is not None]
-    return {"mean": _mean(xs), "min": min(xs, default=None), "max": max(xs, default=None)}
+    return {"mean": _mean(xs), "min": min(xs, default=None), "max": max(xs, default=None)}  # over the numbers
 
 
 def _fmt(v, spec):
@@ -91,13 +90,13 @@ def summarise(runs) -> dict:
 def markdown(s) -> str:
     n = len(s["seeds"])
     out = [f"Mean over {n} seeds ({', '.join(map(str, s['seeds']))}) of the unseen families' average; [min, max] over seeds.", "",
-           "| method | " + " | ".join(("NLL", "ADE", "FDE", "minADE_5", "minFDE_5")) + " |", "|---|" + "---|" * len(METRICS)]
+           "| method | " + " | ".join(METRIC_LABELS) + " |", "|---|" + "---|" * len(METRICS)]
     for m, row in s["table"].items():
-        out.append(f"| {LABELS.get(m, m)} | " + " | ".join(
+        out.append(f"| {PREDICTORS[m].label if m in PREDICTORS else m} | " + " | ".join(
             "n/a" if row[k]["mean"] is None else f"{row[k]['mean']:.3f} [{row[k]['min']:.3f}, {row[k]['max']:.3f}]"
             for k in METRICS) + " |")
     out += ["", "KF - MDN-RNN per seed (positive: the MDN-RNN is better):", "",
-            "| seed | " + " | ".join(("NLL", "ADE", "FDE", "minADE_5", "minFDE_5")) + " |", "|---|" + "---|" * len(METRICS)]
+            "| seed | " + " | ".join(METRIC_LABELS) + " |", "|---|" + "---|" * len(METRICS)]
     for seed, d in zip(s["seeds"], s["kf_minus_mdn"]):
         out.append(f"| {seed} | " + " | ".join(_fmt(d[k], "+.3f") for k in METRICS) + " |")
     out += ["", "How the futures bend (mean over seeds): median turn between a future's first and last step, share above 45 deg, detection rate.", "",

@@ -61,6 +61,7 @@ from rspt_jax.sim.env import NAV_GOALS, EnvConfig, TrackingEnv
 UNSEEN_FAMILIES = scenes.UNSEEN_FAMILIES
 METHODS = tuple(PREDICTORS)  # every registered predictor (rspt_jax/predict/registry.py)
 METRICS = ("nll", "ade", "fde", "min_ade", "min_fde")
+METRIC_LABELS = ("NLL", "ADE", "FDE", "minADE_5", "minFDE_5")  # their names in tables
 NUM_SAMPLES = 5
 
 
@@ -349,7 +350,7 @@ def plot_frames(path: str, windows: PredictionBatch, params_mdn, cfg: Experiment
 # ----------------------------------------------------------------------------- driver
 def markdown_tables(results: dict[str, Any], families) -> str:
     names = {m: PREDICTORS[m].label for m in METHODS}
-    lines = ["| method | NLL | ADE | FDE | minADE_5 | minFDE_5 |", "|---|---|---|---|---|---|"]
+    lines = ["| method | " + " | ".join(METRIC_LABELS) + " |", "|---|" + "---|" * len(METRICS)]
     for m in METHODS:
         a = results["average"][m]
         lines.append(f"| {names[m]} | " + " | ".join(f"{a[k]:.3f}" for k in METRICS) + " |")
